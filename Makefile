@@ -1,0 +1,54 @@
+# secnav: `make demo` runs the default demo, `make test` the test suite. Both set everything up.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+GL_PKGS := libegl1 libopengl0 libgl1-mesa-dri
+export MUJOCO_GL ?= egl
+
+.PHONY: setup gl demo test test-all bench lint format clean
+
+setup: $(STAMP) gl
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+# Headless OpenGL for MuJoCo's EGL renderer (Mesa's software rasteriser when there is no GPU).
+gl:
+	@missing=""; for p in $(GL_PKGS); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'install ok installed' || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing headless GL:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	  else \
+	    echo "headless GL libraries missing; run: sudo apt-get install -y --no-install-recommends$$missing"; \
+	  fi; \
+	fi
+
+demo: setup
+	$(BIN)/secnav render --out out/demo
+
+test: setup
+	$(BIN)/python -m pytest -m "not slow" -q
+
+test-all: setup
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/python benchmarks/render.py
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: setup
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache

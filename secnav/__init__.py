@@ -1,0 +1,1 @@
+"""secnav: a physics-simulated UGV testbed for GPS-denied, landmark-based navigation."""
