@@ -43,14 +43,13 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     import dataclasses
 
+    import mujoco
     import numpy as np
 
+    from secnav.files import write_png
     from secnav.scenario import load_scenario
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
-    from secnav.files import write_png
-
-    import mujoco
 
     scenario = load_scenario(args.scenario)
     camera = scenario.camera
@@ -72,7 +71,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
     depth_img = (255 * (1.0 - finite / scenario.camera.max_range_m)).astype(np.uint8)
     for name, img in (("left.png", left), ("right.png", right), ("depth.png", depth_img)):
         write_png(out / name, img)
-    print(f"rendered {scenario.name!r} from the start of path {path.id!r} at {rig.width}x{rig.height}, baseline {camera.baseline_m} m")
+    print(
+        f"rendered {scenario.name!r} from the start of path {path.id!r} "
+        f"at {rig.width}x{rig.height}, baseline {camera.baseline_m} m"
+    )
     for name in ("left.png", "right.png", "depth.png"):
         print(f"  {out / name}")
     return 0

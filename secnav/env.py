@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper as dm_wrapper
 from dm_control.rl import control
 from dm_env import specs
 
@@ -135,7 +136,10 @@ class RoverTask(control.Task):
             obs["left"], obs["right"] = self._images
         obs["capture"] = np.bool_(capture)
         angles = np.array(
-            [physics.named.data.sensordata[rover_parts.LEFT_ENCODER][0], physics.named.data.sensordata[rover_parts.RIGHT_ENCODER][0]]
+            [
+                physics.named.data.sensordata[rover_parts.LEFT_ENCODER][0],
+                physics.named.data.sensordata[rover_parts.RIGHT_ENCODER][0],
+            ]
         )
         # Encoders count whole ticks.
         per_tick = 2 * math.pi / self._ticks_per_rev
@@ -189,7 +193,7 @@ def make_env(
     config = config or EnvConfig()
     world = world or build_world(scenario)
     rng = rng or np.random.default_rng(scenario.seed)
-    physics = dm_mujoco.Physics.from_model(world.model)
+    physics = dm_mujoco.Physics.from_model(dm_wrapper.MjModel(world.model))  # shares world.model
     task = RoverTask(world, config, rng)
     return RoverEnvironment(
         physics,

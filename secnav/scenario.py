@@ -207,9 +207,7 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
         if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", key_node.start_mark
-            )
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
         seen.add(key)
     return yaml.SafeLoader.construct_mapping(loader, node, deep)
 
@@ -232,15 +230,15 @@ class _Reader:
         allowed = set(required) | set(optional)
         for key in value:
             if key not in allowed:
-                raise self.fail(
-                    _join(path, str(key)), f"unknown key; allowed keys: {', '.join(sorted(allowed))}"
-                )
+                raise self.fail(_join(path, str(key)), f"unknown key; allowed keys: {', '.join(sorted(allowed))}")
         for key in required:
             if key not in value:
                 raise self.fail(_join(path, key), "missing required key")
         return value
 
-    def number(self, value: Any, path: str, lo: float = -math.inf, hi: float = math.inf, *, open_lo: bool = False) -> float:
+    def number(
+        self, value: Any, path: str, lo: float = -math.inf, hi: float = math.inf, *, open_lo: bool = False
+    ) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(path, f"expected a number, got {_kind(value)}")
         v = float(value)
@@ -274,7 +272,9 @@ class _Reader:
             raise self.fail(path, f"expected at least {min_len} items, got {len(value)}")
         return value
 
-    def vector(self, value: Any, path: str, length: int, lo: float = -math.inf, hi: float = math.inf) -> tuple[float, ...]:
+    def vector(
+        self, value: Any, path: str, length: int, lo: float = -math.inf, hi: float = math.inf
+    ) -> tuple[float, ...]:
         items = self.seq(value, path, length=length)
         return tuple(self.number(v, f"{path}[{i}]", lo, hi) for i, v in enumerate(items))
 
@@ -297,7 +297,7 @@ def load_scenario(path: str | Path) -> Scenario:
     except OSError as err:
         raise ScenarioError(file, "<file>", f"cannot read: {err.strerror or err}") from err
     try:
-        tree = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - SafeLoader subclass
+        tree = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "<yaml>"
@@ -319,7 +319,9 @@ def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
     seed = r.integer(top["seed"], "seed", lo=0)
     bounds = r.vector(top["bounds"], "bounds", 4)
     if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
-        raise r.fail("bounds", f"expected [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {list(bounds)}")
+        raise r.fail(
+            "bounds", f"expected [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {list(bounds)}"
+        )
 
     def point(value: Any, path: str) -> Point:
         p = r.vector(value, path, 2)
@@ -332,7 +334,8 @@ def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
         for i, item in enumerate(r.seq(top["landmarks"], "landmarks", min_len=3))
     )
     hazards = tuple(
-        _hazard(r, item, f"hazards[{i}]", point) for i, item in enumerate(r.seq(top.get("hazards", []) or [], "hazards"))
+        _hazard(r, item, f"hazards[{i}]", point)
+        for i, item in enumerate(r.seq(top.get("hazards", []) or [], "hazards"))
     )
     obstacles = tuple(
         _obstacle(r, item, f"obstacles[{i}]", point)
@@ -396,14 +399,17 @@ def _hazard(r: _Reader, item: Any, path: str, point) -> Hazard:
         _check_simple_polygon(r, poly, f"{path}.polygon")
         return Hazard(hid, kind, polygon=poly)
     c = r.mapping(m["circle"], f"{path}.circle", required=("center", "radius"))
-    circle = Circle(point(c["center"], f"{path}.circle.center"), r.number(c["radius"], f"{path}.circle.radius", 0.0, 100.0, open_lo=True))
+    circle = Circle(
+        point(c["center"], f"{path}.circle.center"),
+        r.number(c["radius"], f"{path}.circle.radius", 0.0, 100.0, open_lo=True),
+    )
     return Hazard(hid, kind, circle=circle)
 
 
 def _check_simple_polygon(r: _Reader, poly: Sequence[Point], path: str) -> None:
     from shapely.geometry import Polygon
 
-    for i, (a, b) in enumerate(zip(poly, list(poly[1:]) + [poly[0]], strict=False)):
+    for i, (a, b) in enumerate(zip(poly, [*poly[1:], poly[0]], strict=False)):
         if a == b:
             raise r.fail(f"{path}[{i}]", "repeated vertex")
     shape = Polygon(poly)
@@ -453,7 +459,10 @@ def _safe_path(r: _Reader, item: Any, path: str, point) -> SafePath:
 
 def _rover(r: _Reader, item: Any, path: str, point) -> Rover:
     m = r.mapping(
-        item, path, required=("start", "limits"), optional=("wheel_radius_m", "track_m", "mass_kg", "encoder_ticks_per_rev")
+        item,
+        path,
+        required=("start", "limits"),
+        optional=("wheel_radius_m", "track_m", "mass_kg", "encoder_ticks_per_rev"),
     )
     start = r.vector(m["start"], f"{path}.start", 3)
     point(list(start[:2]), f"{path}.start")
@@ -471,13 +480,20 @@ def _rover(r: _Reader, item: Any, path: str, point) -> Rover:
         wheel_radius_m=r.number(m.get("wheel_radius_m", d.wheel_radius_m), f"{path}.wheel_radius_m", 0.05, 1.0),
         track_m=r.number(m.get("track_m", d.track_m), f"{path}.track_m", 0.2, 3.0),
         mass_kg=r.number(m.get("mass_kg", d.mass_kg), f"{path}.mass_kg", 1.0, 5000.0),
-        encoder_ticks_per_rev=r.integer(m.get("encoder_ticks_per_rev", d.encoder_ticks_per_rev), f"{path}.encoder_ticks_per_rev", 16, 1 << 20),
+        encoder_ticks_per_rev=r.integer(
+            m.get("encoder_ticks_per_rev", d.encoder_ticks_per_rev), f"{path}.encoder_ticks_per_rev", 16, 1 << 20
+        ),
     )
 
 
 def _camera(r: _Reader, item: Any, path: str, timing: Timing) -> Camera:
     d = Camera()
-    m = r.mapping(item or {}, path, required=(), optional=("baseline_m", "resolution", "fovy_deg", "rate_hz", "mast_height_m", "max_range_m"))
+    m = r.mapping(
+        item or {},
+        path,
+        required=(),
+        optional=("baseline_m", "resolution", "fovy_deg", "rate_hz", "mast_height_m", "max_range_m"),
+    )
     res = m.get("resolution", list(d.resolution))
     items = r.seq(res, f"{path}.resolution", length=2)
     w = r.integer(items[0], f"{path}.resolution[0]", 16, 4096)
@@ -502,7 +518,9 @@ def _terrain(r: _Reader, item: Any, path: str) -> Terrain:
     return Terrain(
         amplitude_m=r.number(m.get("amplitude_m", d.amplitude_m), f"{path}.amplitude_m", 0.0, 5.0),
         wavelength_m=r.number(m.get("wavelength_m", d.wavelength_m), f"{path}.wavelength_m", 5.0, 1000.0),
-        texture_repeat_m=r.number(m.get("texture_repeat_m", d.texture_repeat_m), f"{path}.texture_repeat_m", 0.5, 100.0),
+        texture_repeat_m=r.number(
+            m.get("texture_repeat_m", d.texture_repeat_m), f"{path}.texture_repeat_m", 0.5, 100.0
+        ),
     )
 
 
@@ -519,7 +537,12 @@ def _timing(r: _Reader, item: Any, path: str) -> Timing:
 
 def _check_ids(r: _Reader, s: Scenario) -> None:
     seen: dict[str, str] = {}
-    for kind, items in (("landmarks", s.landmarks), ("hazards", s.hazards), ("obstacles", s.obstacles), ("safe_paths", s.safe_paths)):
+    for kind, items in (
+        ("landmarks", s.landmarks),
+        ("hazards", s.hazards),
+        ("obstacles", s.obstacles),
+        ("safe_paths", s.safe_paths),
+    ):
         for i, item in enumerate(items):
             where = f"{kind}[{i}].id"
             if item.id in seen:
@@ -538,7 +561,8 @@ def landmark_footprint_radius(lm: Landmark) -> float:
 
 def _check_geometry(r: _Reader, s: Scenario) -> None:
     """Safe corridors must stay clear of hazards, obstacles and landmark footprints."""
-    from shapely.geometry import LineString, Point as SPoint, Polygon
+    from shapely.geometry import LineString, Polygon
+    from shapely.geometry import Point as SPoint
 
     blockers: list[tuple[str, Any]] = [(f"hazard {h.id!r}", Polygon(h.outline())) for h in s.hazards]
     blockers += [(f"obstacle {o.id!r}", Polygon(o.outline())) for o in s.obstacles]
@@ -552,5 +576,6 @@ def _check_geometry(r: _Reader, s: Scenario) -> None:
                 gap = LineString(sp.points).distance(shape)
                 raise r.fail(
                     f"safe_paths[{i}].points",
-                    f"safe path {sp.id!r} (margin {sp.margin_m} m) crosses {what}: it comes {gap:.2f} m from the reference",
+                    f"safe path {sp.id!r} (margin {sp.margin_m} m) crosses {what}: "
+                    f"it comes {gap:.2f} m from the reference",
                 )

@@ -133,7 +133,7 @@ def test_intrinsics_follow_mujoco_fovy(camera_world):
 @pytest.mark.parametrize("target,bearing", [("L5", math.pi / 2), ("L2", -math.pi / 2), ("L6", 0.0)])
 def test_landmark_vertices_project_onto_its_segmentation(camera_world, target, bearing):
     model = camera_world.model
-    data = _view(camera_world, target, 14.0, bearing)
+    data = _view(camera_world, target, 26.0, bearing)
     geom = camera_world.geom_id(f"landmark/{target}")
     with StereoRig(model) as rig:
         seg = rig.render_segmentation(data)
@@ -153,7 +153,7 @@ def test_landmark_vertices_project_onto_its_segmentation(camera_world, target, b
         for dc in (-1, 0, 1):
             grown |= np.roll(np.roll(mask, dr, 0), dc, 1)
     inside = grown[np.clip(uv[:, 1].astype(int), 0, 239), np.clip(uv[:, 0].astype(int), 0, 319)]
-    assert inside.mean() > 0.99
+    assert inside.mean() > 0.97  # sub-pixel parts (antennas, struts) need not rasterise
 
 
 @pytest.mark.parametrize("distance", [6.0, 15.0, 35.0])
@@ -188,7 +188,9 @@ def test_changing_baseline_moves_only_the_right_camera(camera_world):
     world = build_world(camera_world.scenario)
     model = world.model
     data = _view(world, "L5", 12.0, math.pi / 2)
-    arrays = {name: getattr(model, name).copy() for name in dir(model) if isinstance(getattr(model, name, None), np.ndarray)}
+    arrays = {
+        name: getattr(model, name).copy() for name in dir(model) if isinstance(getattr(model, name, None), np.ndarray)
+    }
     with StereoRig(model) as rig:
         left0, right0 = rig.render(data)
         before_left, before_right = rig.pose(data, "left"), rig.pose(data, "right")

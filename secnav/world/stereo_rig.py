@@ -74,7 +74,7 @@ class StereoRig:
 
     # -- geometry ---------------------------------------------------------------------------
     @property
-    def K(self) -> np.ndarray:  # noqa: N802 - the conventional name
+    def K(self) -> np.ndarray:
         return intrinsics(self.width, self.height, float(self.model.cam_fovy[self._left]))
 
     @property
