@@ -136,7 +136,9 @@ def _visual(spec: mujoco.MjSpec, scenario: Scenario) -> None:
 
 
 def _ground(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> None:
-    spec.add_texture(name="ground", type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(assets_dir / "textures" / "ground.png"))
+    spec.add_texture(
+        name="ground", type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(assets_dir / "textures" / "ground.png")
+    )
     rep = 1.0 / scenario.terrain.texture_repeat_m
     mat = spec.add_material(name="ground", texrepeat=[rep, rep], texuniform=True, specular=0.05, shininess=0.1)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "ground"
@@ -146,7 +148,11 @@ def _ground(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> None:
         half_x = (xmax - xmin) / 2 + GROUND_BORDER_M
         half_y = (ymax - ymin) / 2 + GROUND_BORDER_M
         spec.worldbody.add_geom(
-            name=GROUND, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half_x, half_y, 1.0], pos=[cx, cy, 0.0], material="ground"
+            name=GROUND,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[half_x, half_y, 1.0],
+            pos=[cx, cy, 0.0],
+            material="ground",
         )
         return
     xs, ys, heights = terrain.heightfield_grid(scenario)
@@ -195,7 +201,9 @@ def _landmarks(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> Non
 def _hazards(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> None:
     if not scenario.hazards:
         return
-    spec.add_texture(name="hazard", type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(assets_dir / "textures" / "hazard.png"))
+    spec.add_texture(
+        name="hazard", type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(assets_dir / "textures" / "hazard.png")
+    )
     for kind, rgba in HAZARD_RGBA.items():
         mat = spec.add_material(name=f"hazard/{kind}", rgba=list(rgba), texrepeat=[0.5, 0.5], texuniform=True)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "hazard"
