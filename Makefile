@@ -5,6 +5,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 GL_PKGS := libegl1 libopengl0 libgl1-mesa-dri
 export MUJOCO_GL ?= egl
+# OpenBLAS threads tiny LAPACK calls (L-BFGS-B) and stalls on a busy 2-core machine: one thread.
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup gl demo test test-all bench lint format clean
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see Makefile
 
 REPO = Path(__file__).resolve().parents[1]
 SCENES = REPO / "sim" / "scenes"

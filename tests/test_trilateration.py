@@ -1,0 +1,375 @@
+"""Trilateration (secnav.perception.trilateration): exactness, noise consistency, bounds, degeneracy, faults."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
+
+from secnav.perception.trilateration import (
+    Fix,
+    NoFix,
+    RangeMeasurement,
+    stereo_range_sigma,
+    trilaterate,
+    weighted_range_cost,
+)
+
+MAP = (0.0, 0.0, 200.0, 200.0)
+coord = st.floats(0.0, 200.0, allow_nan=False)
+seeds = st.integers(0, 2**32 - 1)
+
+
+def spread_landmarks(rng: np.random.Generator, n: int, rover: np.ndarray, box=MAP) -> np.ndarray:
+    """n landmarks inside box, well spread (no near-collinear sets, none close together or to the rover)."""
+    xmin, ymin, xmax, ymax = box
+    while True:
+        pts = rng.uniform((xmin, ymin), (xmax, ymax), size=(n, 2))
+        rel = pts - pts.mean(axis=0)
+        sv = np.linalg.svd(rel, compute_uv=False)
+        gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(n, 1)]
+        if sv[-1] / sv[0] >= 0.25 and gaps.min() >= 10.0 and np.linalg.norm(pts - rover, axis=1).min() >= 2.0:
+            return pts
+
+
+def measure(rover, landmarks, sigmas, rng=None, ids=None) -> list[RangeMeasurement]:
+    """Ranges from rover to landmarks, exact or (with rng) with Gaussian noise of the given sigmas."""
+    rover, landmarks = np.asarray(rover, float), np.asarray(landmarks, float)
+    sigmas = np.broadcast_to(np.asarray(sigmas, float), (len(landmarks),))
+    ranges = np.linalg.norm(landmarks - rover, axis=1)
+    if rng is not None:
+        ranges = np.abs(ranges + rng.normal(0.0, sigmas))
+    ids = ids or [f"L{i + 1}" for i in range(len(landmarks))]
+    return [
+        RangeMeasurement(i, (float(p[0]), float(p[1])), float(r), float(s))
+        for i, p, r, s in zip(ids, landmarks, ranges, sigmas, strict=True)
+    ]
+
+
+def cost_at(point, measurements) -> float:
+    """The weighted cost, computed here independently of the module."""
+    return sum(((math.dist(point, m.position) - m.range_m) / m.sigma_m) ** 2 for m in measurements)
+
+
+# --- exactness --------------------------------------------------------------------------------------------
+
+
+@settings(deadline=None, max_examples=60)
+@given(x=coord, y=coord, n=st.integers(3, 8), seed=seeds)
+def test_exact_ranges_recover_the_position(x, y, n, seed):
+    rng = np.random.default_rng(seed)
+    rover = np.array([x, y])
+    landmarks = spread_landmarks(rng, n, rover)
+    sigmas = rng.uniform(0.05, 2.0, n)
+    fix = trilaterate(measure(rover, landmarks, sigmas), MAP)
+    assert isinstance(fix, Fix), fix
+    assert math.dist(fix.position, rover) < 1e-6
+    assert math.dist(fix.initial, rover) < 1e-6  # the linear solution is exact too
+    assert fix.residual_rms_m < 1e-6
+    assert fix.method == "lbfgsb"
+    assert fix.landmarks == tuple(f"L{i + 1}" for i in range(n))
+
+
+def test_exact_ranges_with_large_map_coordinates():
+    """UTM-sized coordinates: the centred linear system keeps full precision."""
+    offset = np.array([512_345.0, 4_312_678.0])
+    rover = offset + np.array([37.0, 81.0])
+    landmarks = offset + np.array([[0.0, 0.0], [150.0, 20.0], [60.0, 170.0], [190.0, 190.0]])
+    box = (*(offset - 10), *(offset + 210))
+    fix = trilaterate(measure(rover, landmarks, 0.3), box)
+    assert isinstance(fix, Fix)
+    assert math.dist(fix.position, rover) < 1e-6
+
+
+# --- noise: the reported covariance is the real one -------------------------------------------------------
+
+GEOMETRIES = {
+    "three": ([30.0, 40.0], [[10.0, 10.0], [70.0, 25.0], [35.0, 90.0]]),
+    "six": ([100.0, 90.0], [[60.0, 60.0], [150.0, 70.0], [130.0, 140.0], [70.0, 150.0], [40.0, 110.0], [110.0, 40.0]]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(GEOMETRIES))
+def test_noisy_fixes_match_their_covariance(name):
+    rover, landmarks = (np.array(v) for v in GEOMETRIES[name])
+    distances = np.linalg.norm(landmarks - rover, axis=1)
+    sigmas = np.array([stereo_range_sigma(d, focal_px=800.0, baseline_m=0.5) for d in distances])
+    rng = np.random.default_rng(20240611)
+    big_map = (-1000.0, -1000.0, 1000.0, 1000.0)  # bounds inactive: the unconstrained statistics apply
+    trials = 2000
+    errors = np.empty((trials, 2))
+    maha = np.empty(trials)
+    covs = np.empty((trials, 2, 2))
+    for t in range(trials):
+        fix = trilaterate(measure(rover, landmarks, sigmas, rng), big_map)
+        assert isinstance(fix, Fix), fix
+        errors[t] = np.subtract(fix.position, rover)
+        covs[t] = fix.covariance
+        maha[t] = errors[t] @ np.linalg.solve(fix.covariance, errors[t])
+    # Each error is within the 99.9 % ellipse of its own reported covariance in >= 99 % of the trials.
+    assert np.mean(maha < stats.chi2.ppf(0.999, 2)) >= 0.99
+    # The empirical covariance matches the reported one within 15 %: whitened by the reported covariance,
+    # its eigenvalues are within [0.85, 1.15] (scale-free, so it checks both size and orientation).
+    reported = covs.mean(axis=0)
+    whiten = np.linalg.inv(np.linalg.cholesky(reported))
+    eig = np.linalg.eigvalsh(whiten @ np.cov(errors.T) @ whiten.T)
+    assert eig.min() > 0.85 and eig.max() < 1.15, eig
+    # No significant bias (mean error well inside its own standard error times 4).
+    mean = errors.mean(axis=0)
+    assert mean @ np.linalg.solve(reported / trials, mean) < 16.0
+
+
+@settings(deadline=None, max_examples=40)
+@given(x=coord, y=coord, n=st.integers(3, 8), seed=seeds, sigma=st.floats(0.1, 5.0))
+def test_refinement_never_increases_the_cost(x, y, n, seed, sigma):
+    rng = np.random.default_rng(seed)
+    rover = np.array([x, y])
+    landmarks = spread_landmarks(rng, n, rover)
+    ms = measure(rover, landmarks, sigma * rng.uniform(0.5, 2.0, n), rng)
+    fix = trilaterate(ms, MAP)
+    assert isinstance(fix, Fix), fix
+    start = np.clip(fix.initial, MAP[:2], MAP[2:])
+    assert cost_at(fix.position, ms) <= cost_at(start, ms) * (1 + 1e-12) + 1e-12
+    assert fix.chi2 == pytest.approx(cost_at(fix.position, ms), rel=1e-9, abs=1e-12)
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    point=st.tuples(st.floats(-50, 250), st.floats(-50, 250)),
+    n=st.integers(3, 8),
+    seed=seeds,
+    sigma=st.floats(0.01, 10),
+)
+def test_gradient_matches_finite_differences(point, n, seed, sigma):
+    rng = np.random.default_rng(seed)
+    p = np.array(point)
+    landmarks = rng.uniform(0, 200, (n, 2))
+    if np.linalg.norm(landmarks - p, axis=1).min() < 1.0:
+        landmarks += 5.0  # keep away from the cone tips, where the cost is not differentiable
+    ranges = rng.uniform(1, 200, n)
+    sigmas = sigma * rng.uniform(0.5, 2.0, n)
+    _, grad = weighted_range_cost(p, landmarks, ranges, sigmas)
+    h = 1e-5 * max(1.0, float(np.abs(p).max()))
+    numeric = np.array(
+        [
+            (
+                weighted_range_cost(p + h * e, landmarks, ranges, sigmas)[0]
+                - weighted_range_cost(p - h * e, landmarks, ranges, sigmas)[0]
+            )
+            / (2 * h)
+            for e in np.eye(2)
+        ]
+    )
+    assert np.allclose(grad, numeric, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
+
+
+def test_gradient_at_a_landmark_is_finite():
+    landmarks = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    cost, grad = weighted_range_cost(np.array([0.0, 0.0]), landmarks, np.array([1.0, 10.0, 10.0]), np.ones(3))
+    assert np.isfinite(cost) and np.all(np.isfinite(grad))
+
+
+# --- bounds -------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rover", [(0.0, 73.0), (200.0, 120.0), (45.0, 0.0), (200.0, 200.0), (0.0, 0.0)])
+def test_fix_on_the_map_edge_stays_inside(rover):
+    rng = np.random.default_rng(7)
+    landmarks = np.array([[30.0, 40.0], [170.0, 30.0], [160.0, 170.0], [40.0, 160.0], [100.0, 100.0]])
+    xmin, ymin, xmax, ymax = MAP
+    outside_start = 0
+    for _ in range(100):
+        fix = trilaterate(measure(rover, landmarks, 1.0, rng), MAP)
+        assert isinstance(fix, Fix), fix
+        assert xmin <= fix.x <= xmax and ymin <= fix.y <= ymax
+        outside_start += not (xmin <= fix.initial[0] <= xmax and ymin <= fix.initial[1] <= ymax)
+    assert outside_start > 0  # the clipped-start path was exercised
+
+
+def test_unbounded():
+    landmarks = np.array([[0.0, 0.0], [50.0, 0.0], [0.0, 50.0]])
+    fix = trilaterate(measure((-30.0, -20.0), landmarks, 0.5), None)
+    assert isinstance(fix, Fix)
+    assert math.dist(fix.position, (-30.0, -20.0)) < 1e-6
+
+
+# --- degenerate input ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "landmarks",
+    [
+        [[0.0, 0.0], [50.0, 0.0], [100.0, 0.0]],
+        [[10.0, 10.0], [40.0, 40.0], [90.0, 90.0], [150.0, 150.0], [200.0, 200.0]],
+        [[0.0, 0.0], [50.0, 1.0], [100.0, 0.0]],  # 1 m off a 100 m line: nearly collinear
+        [[20.0, 20.0], [20.0, 20.0], [20.0, 20.0]],  # all at one point
+    ],
+    ids=["exact", "diagonal", "nearly", "coincident"],
+)
+def test_collinear_landmarks_give_no_fix(landmarks):
+    result = trilaterate(measure((60.0, 70.0), landmarks, 0.5), MAP)
+    assert isinstance(result, NoFix)
+    assert result.code == "collinear"
+    assert "collinear" in result.reason
+    assert result.landmarks == tuple(f"L{i + 1}" for i in range(len(landmarks)))
+
+
+def test_collinearity_tolerance_is_respected():
+    landmarks = [[0.0, 0.0], [50.0, 1.0], [100.0, 0.0]]  # spread ratio ~0.012
+    ms = measure((60.0, 70.0), landmarks, 0.01)
+    assert isinstance(trilaterate(ms, MAP), NoFix)
+    fix = trilaterate(ms, MAP, collinearity_tol=0.001)
+    assert isinstance(fix, Fix)
+    assert math.dist(fix.position, (60.0, 70.0)) < 1e-6
+
+
+def test_a_landmark_without_weight_is_ill_conditioned():
+    """Well spread, but one σ so large that only two landmarks count: ambiguous by reflection again."""
+    landmarks = [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]]
+    ms = measure((60.0, 30.0), landmarks, [0.1, 0.1, 1e9])
+    result = trilaterate(ms, MAP)
+    assert isinstance(result, NoFix)
+    assert result.code == "ill_conditioned"
+
+
+@pytest.mark.parametrize("n", [0, 1, 2])
+def test_too_few_landmarks(n):
+    landmarks = [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]][:n]
+    result = trilaterate(measure((60.0, 30.0), np.reshape(landmarks, (n, 2)), 0.5), MAP)
+    assert isinstance(result, NoFix)
+    assert result.code == "too_few"
+    listed = f" ({', '.join(f'L{i + 1}' for i in range(n))})" if n else ""
+    assert result.reason == f"need at least 3 landmarks, got {n}{listed}"
+
+
+def test_min_landmarks():
+    ms = measure((60.0, 30.0), [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]], 0.5)
+    result = trilaterate(ms, MAP, min_landmarks=4)
+    assert isinstance(result, NoFix) and result.reason == "need at least 4 landmarks, got 3 (L1, L2, L3)"
+    with pytest.raises(ValueError, match="min_landmarks"):
+        trilaterate(ms, MAP, min_landmarks=2)
+
+
+def test_duplicate_ids_are_used_once_keeping_the_smallest_sigma():
+    rover = (60.0, 30.0)
+    landmarks = [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0], [10.0, 80.0]]
+    ms = measure(rover, landmarks, [0.5, 0.5, 0.5, 0.5], np.random.default_rng(3))
+    worse = dataclasses.replace(ms[1], range_m=ms[1].range_m + 7.0, sigma_m=2.0)
+    better = dataclasses.replace(ms[2], range_m=ms[2].range_m - 0.2, sigma_m=0.2)
+    with_dups = trilaterate([ms[0], worse, ms[1], ms[2], better, ms[3]], MAP)
+    assert with_dups == trilaterate([ms[0], ms[1], better, ms[3]], MAP)
+    assert with_dups.landmarks == ("L1", "L2", "L3", "L4")
+    # Two measurements of the same landmark are still one landmark.
+    result = trilaterate([ms[0], ms[1], dataclasses.replace(ms[1], range_m=3.0)], MAP)
+    assert isinstance(result, NoFix) and result.reason == "need at least 3 landmarks, got 2 (L1, L2)"
+
+
+def test_same_id_at_two_positions_is_an_error():
+    ms = measure((60.0, 30.0), [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]], 0.5)
+    with pytest.raises(ValueError, match="L2 given at two positions"):
+        trilaterate([*ms, dataclasses.replace(ms[1], position=(101.0, 0.0))], MAP)
+
+
+# --- faults ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("spoofed", range(6))
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_spoofed_range_is_flagged(spoofed, sign):
+    rover = np.array([100.0, 90.0])
+    landmarks = np.array(GEOMETRIES["six"][1])
+    rng = np.random.default_rng(100 + spoofed)
+    honest = measure(rover, landmarks, 0.3, rng)
+    fix = trilaterate(honest, MAP, max_residual_m=2.0)
+    assert isinstance(fix, Fix), fix
+    spoof = list(honest)
+    spoof[spoofed] = dataclasses.replace(spoof[spoofed], range_m=spoof[spoofed].range_m + sign * 20.0)
+    result = trilaterate(spoof, MAP, max_residual_m=2.0)
+    assert isinstance(result, NoFix), result
+    assert result.code == "inconsistent"
+    assert result.reason.startswith("inconsistent ranges: residual ")
+    # Without the guard the same ranges give a (wrong) fix with a large residual.
+    unguarded = trilaterate(spoof, MAP)
+    assert isinstance(unguarded, Fix) and unguarded.residual_rms_m > 2.0
+
+
+# --- determinism, types, validation -------------------------------------------------------------------------
+
+
+def test_same_input_same_output():
+    rover = np.array([100.0, 90.0])
+    ms = measure(rover, GEOMETRIES["six"][1], 0.8, np.random.default_rng(5))
+    first, second = trilaterate(ms, MAP), trilaterate(list(ms), MAP)
+    assert isinstance(first, Fix)
+    assert first == second and hash(first) == hash(second)
+    assert np.array_equal(first.covariance, second.covariance)
+    # Order-independent (the linear system uses the weighted-mean equation, not the first one).
+    shuffled = trilaterate(ms[::-1], MAP)
+    assert math.dist(shuffled.position, first.position) < 1e-9
+    assert shuffled.landmarks == first.landmarks[::-1]
+
+
+def test_fix_is_immutable_and_covariance_is_sane():
+    ms = measure((60.0, 30.0), [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0], [10.0, 80.0]], 0.5, np.random.default_rng(1))
+    fix = trilaterate(ms, MAP)
+    assert isinstance(fix, Fix)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fix.x = 0.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        fix.covariance[0, 0] = 0.0
+    assert np.allclose(fix.covariance, fix.covariance.T)
+    assert np.all(np.linalg.eigvalsh(fix.covariance) > 0)
+    # Four well-spread landmarks at σ = 0.5 m: the position is known to a few tenths of a metre.
+    assert 0.1 < math.sqrt(np.trace(fix.covariance)) < 1.0
+
+
+def test_stereo_range_sigma():
+    assert stereo_range_sigma(20.0, focal_px=800.0, baseline_m=0.5) == pytest.approx(400 * 0.25 / 400)
+    assert stereo_range_sigma(40.0, 800.0, 0.5) == pytest.approx(4 * stereo_range_sigma(20.0, 800.0, 0.5))
+    assert stereo_range_sigma(20.0, 800.0, 0.5, disparity_sigma_px=1.0) == pytest.approx(1.0)
+    for bad in ({"focal_px": 0.0}, {"baseline_m": -1.0}, {"disparity_sigma_px": math.nan}, {"range_m": -1.0}):
+        kwargs = {"range_m": 10.0, "focal_px": 800.0, "baseline_m": 0.5} | bad
+        with pytest.raises(ValueError):
+            stereo_range_sigma(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"sigma_m": 0.0},
+        {"sigma_m": -1.0},
+        {"sigma_m": math.inf},
+        {"range_m": -0.1},
+        {"range_m": math.nan},
+        {"position": (1.0, math.nan)},
+    ],
+)
+def test_invalid_measurements(kwargs):
+    with pytest.raises(ValueError):
+        RangeMeasurement(**({"landmark_id": "L1", "position": (0.0, 0.0), "range_m": 5.0, "sigma_m": 0.5} | kwargs))
+
+
+def test_measurement_normalises_array_positions():
+    m = RangeMeasurement("L1", np.array([1.0, 2.0]), np.float64(5.0), 0.5)
+    assert m.position == (1.0, 2.0) and type(m.position[0]) is float
+    assert m == RangeMeasurement("L1", (1.0, 2.0), 5.0, 0.5)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"bounds": (0.0, 0.0, 0.0, 10.0)},
+        {"bounds": (0.0, 10.0, 10.0, 5.0)},
+        {"collinearity_tol": 1.0},
+        {"max_residual_m": 0.0},
+    ],
+)
+def test_invalid_arguments(kwargs):
+    ms = measure((60.0, 30.0), [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]], 0.5)
+    with pytest.raises(ValueError):
+        trilaterate(ms, **({"bounds": MAP} | kwargs))
