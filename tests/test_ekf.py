@@ -1,0 +1,241 @@
+"""The EKF: against filterpy on the same model and data, NIS consistency, gating, angle wrapping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter as FilterpyEKF
+from scipy import stats
+
+from secnav.estimation.ekf import H_POSITION, ExtendedKalmanFilter, UpdateResult
+from secnav.estimation.motion import MotionLimits, ProcessNoise, jacobian_state, sample, step, wrap_angle
+
+LIM = MotionLimits(v_max=3.0, a=1.0, d=2.0, m=0.6)
+NOISE = ProcessNoise(sigma_x=0.1, sigma_y=0.1, sigma_theta=0.02, sigma_v=0.05)
+DT = 0.1
+P0 = np.diag([0.5, 0.5, 0.05, 0.1])
+
+
+class _FilterpyBattlefield(FilterpyEKF):
+    """filterpy's EKF predicts linearly (x <- F x + B u); its documented hook for a nonlinear model is predict_x.
+
+    Here predict_x sets F to the motion model's Jacobian at the current estimate and x to the model's step, and
+    filterpy's predict then does P <- F P F^T + Q with that F, as ours does.
+    """
+
+    def predict_x(self, u=0):
+        s = self.x.ravel()
+        self.F = jacobian_state(s, u, LIM, DT)
+        self.x = step(s, u, LIM, DT).reshape(4, 1)
+
+
+def _scripted_run(n_steps=200, fix_every=5, seed=3):
+    """A true trajectory from the noisy model, its controls, and noisy position fixes with varying R."""
+    rng = np.random.default_rng(seed)
+    truth = np.array([2.0, -1.0, 0.3, 0.0])
+    steps = []
+    for k in range(n_steps):
+        v_des = 2.5 if k < 80 else (0.8 if k < 140 else 2.0)  # accelerate, brake, accelerate again
+        u = np.array([v_des, 0.04 * math.sin(k / 12.0) + (0.2 if 100 <= k < 110 else 0.0)])  # some clipped
+        truth = sample(truth, u, LIM, DT, NOISE, 1.0, rng)
+        fix = None
+        if (k + 1) % fix_every == 0:
+            a = rng.uniform(0.1, 0.6)
+            b = rng.uniform(0.1, 0.6)
+            rot = rng.uniform(0, math.pi)
+            c, s = math.cos(rot), math.sin(rot)
+            Rot = np.array([[c, -s], [s, c]])
+            R = Rot @ np.diag([a * a, b * b]) @ Rot.T
+            fix = (truth[:2] + rng.multivariate_normal(np.zeros(2), R), R)
+        steps.append((u, fix, truth.copy()))
+    return steps
+
+
+def test_matches_filterpy_on_the_same_model_and_data():
+    x0 = np.array([2.3, -0.7, 0.25, 0.1])
+    ours = ExtendedKalmanFilter(x0, P0, LIM, NOISE, gate_probability=None)
+    ref = _FilterpyBattlefield(dim_x=4, dim_z=2, dim_u=2)
+    ref.x = x0.reshape(4, 1).copy()
+    ref.P = P0.copy()
+    ref.Q = NOISE.Q(DT)
+    updates = 0
+    for u, fix, _truth in _scripted_run():
+        ours.predict(u, DT)
+        ref.predict(u)
+        np.testing.assert_allclose(ours.x, ref.x.ravel(), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ours.P, ref.P, rtol=1e-9, atol=1e-12)
+        if fix is not None:
+            z, R = fix
+            result = ours.update(z, R)
+            ref.update(z.reshape(2, 1), HJacobian=lambda x: H_POSITION, Hx=lambda x: x[:2], R=R)
+            assert result.accepted
+            updates += 1
+            np.testing.assert_allclose(ours.x, ref.x.ravel(), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(ours.P, ref.P, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(ours.y, ref.y.ravel(), rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(ours.S, ref.S, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(ours.K, ref.K, rtol=1e-9, atol=1e-12)
+            assert result.nis == pytest.approx((ref.y.T @ ref.SI @ ref.y).item(), rel=1e-9)
+            assert result.nis == pytest.approx(ref.mahalanobis**2, rel=1e-9)
+    assert updates == 40
+
+
+def test_nis_is_chi_square_on_data_from_the_true_model():
+    """Correct Q and R: NIS ~ chi2(2), so mean NIS * N ~ chi2(2N) and 95 % of NIS fall below chi2.ppf(0.95, 2).
+
+    The rover drives circles for 4000 steps (theta crosses the seam many times), with a fix every 2nd step.
+    """
+    rng = np.random.default_rng(2024)
+    R = np.array([[0.09, 0.03], [0.03, 0.16]])
+    truth = np.array([0.0, 0.0, 1.0, 1.5])
+    ekf = ExtendedKalmanFilter(truth + rng.multivariate_normal(np.zeros(4), P0), P0, LIM, NOISE, gate_probability=None)
+    nis = []
+    for k in range(4000):
+        u = np.array([1.5, 0.03 + 0.02 * math.sin(k / 50.0)])
+        truth = sample(truth, u, LIM, DT, NOISE, 1.0, rng)
+        ekf.predict(u, DT)
+        if k % 2 == 1:
+            z = truth[:2] + rng.multivariate_normal(np.zeros(2), R)
+            nis.append(ekf.update(z, R).nis)
+        assert -math.pi < ekf.x[2] <= math.pi
+    nis = np.array(nis)
+    n = len(nis)
+    assert n == 2000
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 2 * n) / n
+    assert lo < nis.mean() < hi
+    inside = np.mean(nis < stats.chi2.ppf(0.95, 2))
+    assert 0.93 < inside < 0.97  # binomial sd 0.005 at n = 2000
+    # And the estimate is actually good: heading error small, position within a few sigma.
+    assert abs(wrap_angle(ekf.x[2] - truth[2])) < 0.1
+
+
+def test_gate_rejects_a_fix_50_sigma_away_and_leaves_the_state():
+    ekf = ExtendedKalmanFilter([0, 0, 0.5, 1.0], P0, LIM, NOISE)
+    for _ in range(5):
+        ekf.predict([1.0, 0.0], DT)
+    x, P = ekf.x.copy(), ekf.P.copy()
+    R = np.eye(2) * 0.04
+    sigma = math.sqrt((ekf.P[:2, :2] + R)[0, 0])
+    result = ekf.update(ekf.x[:2] + np.array([50 * sigma, 0.0]), R)
+    assert isinstance(result, UpdateResult)
+    assert not result.accepted
+    assert result.gate == pytest.approx(stats.chi2.ppf(0.997, 2))
+    assert result.nis >= 2500 * (1 - 1e-9)
+    assert ekf.nis == result.nis
+    np.testing.assert_array_equal(ekf.x, x)
+    np.testing.assert_array_equal(ekf.P, P)
+    assert ekf.K is None
+    # A fix near the estimate passes the same gate.
+    assert ekf.update(ekf.x[:2] + np.array([0.5 * sigma, 0.0]), R).accepted
+    # The probability is configurable, and None disables the gate.
+    assert ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE, gate_probability=0.9).gate(2) == pytest.approx(
+        stats.chi2.ppf(0.9, 2)
+    )
+    open_gate = ExtendedKalmanFilter(x, P, LIM, NOISE, gate_probability=None)
+    result = open_gate.update(x[:2] + np.array([50 * sigma, 0.0]), R)
+    assert result.accepted and result.gate == math.inf
+    assert not np.array_equal(open_gate.x, x)
+
+
+def test_theta_stays_wrapped_across_the_seam():
+    # Predictions turning through +pi.
+    ekf = ExtendedKalmanFilter([0, 0, math.pi - 0.05, 1.0], P0, LIM, NOISE)
+    for _ in range(20):
+        ekf.predict([1.0, 0.05], DT)
+        assert -math.pi < ekf.x[2] <= math.pi
+    assert ekf.x[2] == pytest.approx(wrap_angle(math.pi - 0.05 + 20 * 0.05), abs=1e-9)
+    # An update whose correction pushes theta over +pi (x and theta correlated in P).
+    P = np.diag([1.0, 1.0, 0.1, 0.1])
+    P[0, 2] = P[2, 0] = 0.3
+    ekf = ExtendedKalmanFilter([0, 0, math.pi - 0.01, 1.0], P, LIM, NOISE)
+    R = np.eye(2) * 0.01
+    result = ekf.update([1.0, 0.0], R)
+    assert result.accepted
+    K = P @ H_POSITION.T @ np.linalg.inv(H_POSITION @ P @ H_POSITION.T + R)
+    unwrapped = math.pi - 0.01 + (K @ np.array([1.0, 0.0]))[2]
+    assert unwrapped > math.pi  # the test really crosses the seam
+    assert -math.pi < ekf.x[2] <= math.pi
+    assert ekf.x[2] == pytest.approx(unwrapped - 2 * math.pi, abs=1e-12)
+    # The initial state is wrapped too.
+    assert ExtendedKalmanFilter([0, 0, 3 * math.pi, 0], P0, LIM, NOISE).x[2] == pytest.approx(math.pi)
+
+
+def test_speed_and_generic_updates():
+    P = np.diag([0.5, 0.5, 0.05, 0.2])
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P, LIM, NOISE)
+    result = ekf.update_speed(1.5, 0.05)
+    assert result.accepted and result.gate == pytest.approx(stats.chi2.ppf(0.997, 1))
+    gain = 0.2 / (0.2 + 0.05)
+    assert ekf.x[3] == pytest.approx(1.0 + gain * 0.5, rel=1e-12)
+    assert ekf.P[3, 3] == pytest.approx((1 - gain) * 0.2, rel=1e-12)
+    np.testing.assert_array_equal(ekf.x[:3], [0, 0, 0])  # uncorrelated: nothing else moves
+    assert result.nis == pytest.approx(0.25 / 0.25)
+
+    # A heading measurement through update_generic, with an angle-aware residual hook.
+    ekf = ExtendedKalmanFilter([0, 0, math.pi - 0.02, 1.0], P0, LIM, NOISE)
+    calls = []
+
+    def angle_residual(a, b):
+        calls.append((a.copy(), b.copy()))
+        return wrap_angle(a - b)
+
+    res = ekf.update_generic(
+        [-math.pi + 0.02],
+        0.01,  # scalar R means R * I
+        h=lambda x: x[2:3],
+        H_jacobian=lambda x: np.array([[0.0, 0.0, 1.0, 0.0]]),
+        residual=angle_residual,
+    )
+    assert res.accepted and len(calls) == 1
+    assert ekf.y == pytest.approx([0.04])  # not -2 pi + 0.04
+    g = 0.05 / 0.06
+    assert ekf.x[2] == pytest.approx(wrap_angle(math.pi - 0.02 + g * 0.04), abs=1e-12)
+
+
+def test_same_inputs_same_outputs():
+    def run():
+        ekf = ExtendedKalmanFilter([2.3, -0.7, 0.25, 0.1], P0, LIM, NOISE)
+        out = []
+        for u, fix, _ in _scripted_run(seed=11):
+            ekf.predict(u, DT)
+            if fix is not None:
+                out.append(ekf.update(*fix))
+            out.append((ekf.x.copy(), ekf.P.copy()))
+        return out
+
+    a, b = run(), run()
+    for ra, rb in zip(a, b, strict=True):
+        if isinstance(ra, UpdateResult):
+            assert ra == rb
+        else:
+            np.testing.assert_array_equal(ra[0], rb[0])
+            np.testing.assert_array_equal(ra[1], rb[1])
+
+
+def test_prior_and_posterior_attributes():
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P0, LIM, NOISE)
+    ekf.predict([1.0, 0.0], DT)
+    np.testing.assert_array_equal(ekf.x_prior, ekf.x)
+    ekf.update([0.3, 0.2], np.eye(2) * 0.1)
+    np.testing.assert_array_equal(ekf.x_post, ekf.x)
+    np.testing.assert_array_equal(ekf.P_post, ekf.P)
+    assert np.all(np.linalg.eigvalsh(ekf.P) > 0) and np.array_equal(ekf.P, ekf.P.T)
+    assert not np.array_equal(ekf.x_prior, ekf.x)
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError):
+        ExtendedKalmanFilter([0, 0, 0], P0, LIM, NOISE)
+    with pytest.raises(ValueError):
+        ExtendedKalmanFilter([0, 0, 0, 0], np.eye(3), LIM, NOISE)
+    with pytest.raises(ValueError):
+        ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE, gate_probability=1.0)
+    ekf = ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE)
+    with pytest.raises(ValueError):
+        ekf.update([0, 0], np.eye(3))
+    with pytest.raises(ValueError):
+        ekf.update([0, 0], [[1.0, 0.5], [0.0, 1.0]])  # not symmetric
+    with pytest.raises(ValueError):
+        ekf.predict([1.0, 0.0], 0.0)

@@ -1,0 +1,258 @@
+"""Convex hulls (Graham, Chan) and point-in-polygon, against scipy (Qhull) and shapely (GEOS)."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from scipy.spatial import ConvexHull
+
+from secnav.guidance import hull as hullmod
+from secnav.guidance.hull import (
+    chan,
+    graham_scan,
+    orientation,
+    point_in_convex_polygon,
+    points_in_convex_polygon,
+    polygon_area,
+)
+
+FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+# Not powers of two, so that scaled lattice points are no longer exactly collinear in binary.
+SCALES = (1e-6, 1e-3, 0.1, 1.0, 7.3, 1e3, 1e6)
+
+
+@st.composite
+def lattice_sets(draw, min_size=0, max_size=60):
+    """Integer lattice points times a scale: small ranges force duplicates and collinear triples.
+
+    The largest range (2**16) keeps every non-collinear lattice triple more than ~3e-11 (relative) away from
+    collinear, far outside the predicate's 1e-12 tolerance, so the integer hull is the unambiguous answer.
+    """
+    r = draw(st.sampled_from([2, 3, 6, 50, 2**16]))
+    ints = draw(
+        st.lists(st.tuples(st.integers(-r, r), st.integers(-r, r)), min_size=min_size, max_size=max_size).map(
+            lambda pts: np.array(pts, dtype=np.int64).reshape(-1, 2)
+        )
+    )
+    scale = draw(st.sampled_from(SCALES))
+    return ints, scale
+
+
+def _exactly_collinear(ints: np.ndarray) -> bool:
+    u = np.unique(ints, axis=0)
+    if len(u) < 3:
+        return True
+    d = u[1:] - u[0]
+    return not np.any(d[:, 0][:, None] * d[:, 1][None, :] - d[:, 1][:, None] * d[:, 0][None, :])
+
+
+def _exact_cross(o, a, b) -> Fraction:
+    o, a, b = ([Fraction(float(c)) for c in p] for p in (o, a, b))
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _check_hull_shape(h: np.ndarray, pts: np.ndarray) -> None:
+    """ccw, strictly convex (exact arithmetic on the returned floats), from the pivot, no duplicates."""
+    assert h.ndim == 2 and h.shape[1] == 2
+    assert len(np.unique(h, axis=0)) == len(h)
+    pivot = pts[np.lexsort((pts[:, 0], pts[:, 1]))[0]]
+    assert np.array_equal(h[0], pivot)
+    k = len(h)
+    for i in range(k):
+        assert _exact_cross(h[i - 1], h[i], h[(i + 1) % k]) > 0, f"vertex {i} is not a strict left turn"
+
+
+def _vertex_indices(h: np.ndarray, pts: np.ndarray) -> set[int]:
+    where = {tuple(p): i for i, p in enumerate(pts)}
+    return {where[tuple(p)] for p in h}
+
+
+# ------------------------------------------------------------------------------------------ against scipy
+
+
+@FAST
+@given(lattice_sets(min_size=3), st.integers(1, 9))
+def test_general_sets_match_qhull(data, m0):
+    ints, scale = data
+    assume(not _exactly_collinear(ints))
+    u = np.unique(ints, axis=0)
+    pts = u.astype(float) * scale
+    ref = ConvexHull(pts)
+    assert set(ref.vertices.tolist()) == set(ConvexHull(u.astype(float)).vertices.tolist())  # Qhull agrees too
+    for h in (graham_scan(pts), chan(pts, m0=m0)):
+        _check_hull_shape(h, pts)
+        assert _vertex_indices(h, pts) == set(ref.vertices.tolist())
+        assert polygon_area(h) == pytest.approx(ref.volume, rel=1e-9)
+
+
+@FAST
+@given(lattice_sets(min_size=0, max_size=80), st.integers(1, 12))
+def test_graham_and_chan_agree(data, m0):
+    ints, scale = data
+    pts = np.repeat(ints.astype(float) * scale, 2, axis=0)  # every point twice, in the input order
+    assert np.array_equal(graham_scan(pts), chan(pts, m0=m0))
+
+
+@pytest.mark.parametrize("n", [3, 50, 3000])
+@pytest.mark.parametrize("kind", ["gauss", "circle", "square_grid"])
+def test_random_float_sets_match_qhull(n, kind):
+    rng = np.random.default_rng(n)
+    if kind == "gauss":
+        pts = rng.normal(size=(n, 2)) * 37.0 + 1e3
+    elif kind == "circle":  # every point a hull vertex: h = n
+        t = rng.uniform(0, 2 * np.pi, n)
+        pts = np.c_[np.cos(t), np.sin(t)] * 5.0
+    else:  # many points on the hull's edges and many interior duplicates
+        pts = rng.integers(0, int(np.sqrt(n)) + 2, size=(n, 2)) * 0.25
+    u = np.unique(pts, axis=0)
+    ref = ConvexHull(u)
+    g, c = graham_scan(pts), chan(pts)
+    assert np.array_equal(g, c)
+    _check_hull_shape(g, u)
+    assert _vertex_indices(g, u) == set(ref.vertices.tolist())
+    assert polygon_area(g) == pytest.approx(ref.volume, rel=1e-12)
+
+
+# ------------------------------------------------------------------------------------------ degenerate sets
+
+
+def _shapely_hull_points(pts: np.ndarray) -> set[tuple[float, float]]:
+    geom = shapely.MultiPoint(pts).convex_hull
+    assert geom.geom_type in ("Point", "LineString")
+    return {tuple(map(float, xy)) for xy in geom.coords}
+
+
+@FAST
+@given(
+    st.tuples(st.integers(-5, 5), st.integers(-5, 5)),
+    st.tuples(st.integers(-3, 3), st.integers(-3, 3)),
+    st.lists(st.integers(-6, 6), min_size=1, max_size=30),
+    st.sampled_from(SCALES),
+)
+def test_collinear_sets_give_the_extreme_points(base, direction, steps, scale):
+    ints = np.array([[base[0] + k * direction[0], base[1] + k * direction[1]] for k in steps], dtype=float)
+    pts = ints * scale
+    # GEOS's predicates are exact, and 0.1 * k is not exactly collinear in binary, so GEOS judges the integer
+    # points; ours must give the same points at every scale (the relative tolerance's job).
+    expected = {(x * scale, y * scale) for x, y in _shapely_hull_points(ints)}
+    for h in (graham_scan(pts), chan(pts, m0=2)):
+        assert {tuple(p) for p in h} == expected
+        assert len(h) == len(expected)  # 1 (a single or repeated point) or 2 (the two ends)
+        pivot = pts[np.lexsort((pts[:, 0], pts[:, 1]))[0]]
+        assert np.array_equal(h[0], pivot)
+
+
+def test_degenerate_cases_explicitly():
+    for fn in (graham_scan, chan):
+        assert fn([]).shape == (0, 2)
+        assert fn(np.empty((0, 2))).shape == (0, 2)
+        assert np.array_equal(fn([[1.5, -2.0]]), [[1.5, -2.0]])
+        assert np.array_equal(fn([[3.0, 4.0]] * 7), [[3.0, 4.0]])
+        assert np.array_equal(fn([[0.0, 0.0], [-0.0, -0.0]]), [[0.0, 0.0]])
+        assert np.array_equal(fn([[2, 2], [0, 0], [1, 1], [1, 1], [2, 2]]), [[0, 0], [2, 2]])
+        assert np.array_equal(fn([[0, 5], [0, -1], [0, 2]]), [[0, -1], [0, 5]])  # vertical
+        assert np.array_equal(fn([[4, 1], [-3, 1], [0, 1]]), [[-3, 1], [4, 1]])  # horizontal
+        assert np.array_equal(fn([[1, 0], [0, 1]]), [[1, 0], [0, 1]])
+        # A square with points on every edge, duplicated corners and an interior point.
+        sq = [[0, 0], [1, 0], [2, 0], [2, 1], [2, 2], [1, 2], [0, 2], [0, 1], [1, 1], [2, 2], [0, 0]]
+        assert np.array_equal(fn(sq), [[0, 0], [2, 0], [2, 2], [0, 2]])
+        with pytest.raises(ValueError):
+            fn([[0.0, np.nan], [1.0, 1.0], [2.0, 0.0]])
+        with pytest.raises(ValueError):
+            fn([[0.0, 1.0, 2.0]])
+    with pytest.raises(ValueError):
+        chan([[0, 0]], m0=0)
+
+
+def test_orientation_predicate():
+    assert orientation([0, 0], [1, 0], [0, 1]) == 1
+    assert orientation([0, 0], [0, 1], [1, 0]) == -1
+    assert orientation([0, 0], [1, 1], [2, 2]) == 0
+    # Collinear on paper, not in binary: within the relative tolerance at every scale.
+    for s in (1e-300, 1e-6, 0.1, 1e6, 1e300):
+        assert orientation([0.1 * s, 0.2 * s], [0.2 * s, 0.4 * s], [0.3 * s, 0.6 * s]) == 0
+    # A genuinely thin triangle is still a turn.
+    assert orientation([0, 0], [1, 0], [2, 1e-9]) == 1
+
+
+@FAST
+@given(lattice_sets(min_size=3, max_size=40), st.tuples(st.integers(-(2**17), 2**17), st.integers(-(2**17), 2**17)))
+def test_tangent_binary_search_matches_brute_force(data, p):
+    ints, scale = data
+    assume(not _exactly_collinear(ints))
+    pts = np.unique(ints, axis=0).astype(float) * scale
+    poly = hullmod._graham_core(pts)
+    q = (p[0] * scale / 2**15, p[1] * scale / 2**15)  # near and far, on and off the polygon's edge lines
+    assume(not point_in_convex_polygon(q, poly))
+    best = None
+    for v in poly:
+        best = hullmod._better(q, best, v)
+    assert hullmod._tangent(poly, q) == best
+
+
+# ------------------------------------------------------------------------------------------ point in polygon
+
+
+@FAST
+@given(
+    lattice_sets(min_size=3, max_size=30), st.lists(st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2)), max_size=20)
+)
+def test_point_in_polygon_matches_shapely(data, probes):
+    ints, scale = data
+    assume(not _exactly_collinear(ints))
+    r = max(1, int(np.max(np.abs(ints))))
+    h = graham_scan(ints.astype(float) * scale)
+    poly = shapely.Polygon(h)
+    pts = np.array(probes, dtype=float).reshape(-1, 2) * r * scale
+    fast = points_in_convex_polygon(pts, h)
+    fast_cw = points_in_convex_polygon(pts, h[::-1])
+    for p, f, fcw in zip(pts, fast, fast_cw, strict=True):
+        pt = shapely.Point(p)
+        if poly.exterior.distance(pt) <= 1e-9 * r * scale:
+            continue  # too close to the boundary for an exact comparison
+        expected = poly.covers(pt)
+        assert point_in_convex_polygon(p, h) == expected
+        assert point_in_convex_polygon(p, h[::-1]) == expected  # even-odd does not care about orientation
+        assert f == expected and fcw == expected
+
+
+@FAST
+@given(lattice_sets(min_size=3, max_size=30), st.floats(0.0, 1.0))
+def test_vertices_and_edges_count_as_inside(data, t):
+    ints, scale = data
+    assume(not _exactly_collinear(ints))
+    h = graham_scan(ints.astype(float) * scale)
+    on_edges = (1 - t) * h + t * np.roll(h, -1, axis=0)
+    for p in np.vstack([h, on_edges]):
+        assert point_in_convex_polygon(p, h)
+    assert np.all(points_in_convex_polygon(np.vstack([h, on_edges]), h))
+
+
+def test_point_in_degenerate_hulls():
+    assert not point_in_convex_polygon([0, 0], np.empty((0, 2)))
+    assert not points_in_convex_polygon([[0, 0]], np.empty((0, 2))).any()
+    single = [[1.0, 2.0]]
+    assert point_in_convex_polygon([1.0, 2.0], single)
+    assert not point_in_convex_polygon([1.0, 2.0 + 1e-6], single)
+    seg = graham_scan([[0, 0], [4, 4], [2, 2]])
+    assert point_in_convex_polygon([1.0, 1.0], seg) and point_in_convex_polygon([4.0, 4.0], seg)
+    assert not point_in_convex_polygon([1.0, 1.1], seg)
+    assert not point_in_convex_polygon([5.0, 5.0], seg)  # on the line, beyond the segment
+    assert points_in_convex_polygon([[1.0, 1.0], [1.0, 1.1], [5.0, 5.0]], seg).tolist() == [True, False, False]
+
+
+def test_point_in_polygon_ray_through_vertices():
+    # The ray from the point passes exactly through vertices: the half-open rule counts each crossing once.
+    diamond = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    assert point_in_convex_polygon([0.0, 0.0], diamond)
+    assert not point_in_convex_polygon([-2.0, 0.0], diamond)
+    assert not point_in_convex_polygon([2.0, 0.0], diamond)
+    assert not point_in_convex_polygon([-2.0, 1.0], diamond)
+    assert point_in_convex_polygon([0.5, 0.5], diamond)  # on an edge
+    assert not point_in_convex_polygon([0.5, 0.5 + 1e-9], diamond)
