@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -99,6 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Headless defaults, set before anything imports mujoco or numpy (see secnav/world/__init__.py
+    # and the Makefile); values the user set are kept.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from secnav.scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
