@@ -96,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
     p.add_argument("--out", default="out/render")
     p.set_defaults(func=_cmd_render)
+
+    from secnav import datagen
+
+    p = sub.add_parser("dataset", help="render an auto-labelled YOLO dataset (boxes from segmentation)")
+    datagen.add_arguments(p)
+    p.set_defaults(func=datagen.run)
     return parser
 
 
