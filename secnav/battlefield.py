@@ -37,10 +37,11 @@ Stages (a stage that fails drops the attempt, and the next attempt starts from a
 
 The in-view half of the guarantee is tight: 34 landmarks, a 60 m range and a 75 deg field of view
 leave about two landmarks per view cone on average, so the placement has to line them up along the
-paths, and the points where paths start or end at a centroid are the hardest. Many layouts have no
-solution the search finds within ``max_repairs`` moves (an attempt succeeds roughly one time in
-five to ten), so a seed may need several attempts (~8 s each); the default seed succeeds at its
-first.
+paths. About one layout in four meets it within ``max_repairs`` moves (the first attempts of seeds
+0-26: 7 of 26); the others end 2-25 sample points short (of ~1300), each still seeing 2 landmarks in
+view and 4 or more in range, most within 12 m of a centroid where a path starts, ends or turns. So
+a seed takes a few attempts of ~3-8 s each (30 attempts all failing is a ~1e-4 event); the default
+seed succeeds at its first.
 
 :class:`BattlefieldError` is raised when no map meets all guarantees within the caps.
 """
