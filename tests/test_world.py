@@ -64,8 +64,8 @@ def test_constant_wheel_speed_gives_expected_speed(blind_env, flat_ground):
     _drive(blind_env, np.array([w, w]), 3.0)  # past the acceleration ramp (0.75 / a = 1.5 s)
     t, poses = _drive(blind_env, np.array([w, w]), 3.0)
     speed = math.dist(poses[0, :2], poses[-1, :2]) / (t[-1] - t[0])
-    # Tolerance 2 %: tyre contact softness and compliance make the rolling radius slightly smaller.
-    assert speed == pytest.approx(r * w, rel=0.02)
+    # Tolerance 1 % (measured 0.35 % slow): contact softness and the servo's steady-state error.
+    assert speed == pytest.approx(r * w, rel=0.01)
     assert abs(poses[-1, 2] - poses[0, 2]) < 0.01, "a straight command must not turn the rover"
 
 
@@ -76,8 +76,8 @@ def test_differential_wheel_speed_gives_expected_turn_rate(blind_env, flat_groun
     t, poses = _drive(blind_env, np.array([wl, wr]), 3.0)
     yaw = np.unwrap(poses[:, 2])
     rate = (yaw[-1] - yaw[0]) / (t[-1] - t[0])
-    # Tolerance 5 %: the tyres have width, so the effective track differs a little from the nominal one.
-    assert rate == pytest.approx(r * (wr - wl) / track, rel=0.05)
+    # Tolerance 2 % (measured 0.1 %): point contacts at the nominal track; the casters are frictionless.
+    assert rate == pytest.approx(r * (wr - wl) / track, rel=0.02)
 
 
 def test_drive_limits_match_the_motion_model(blind_env, flat_ground):
