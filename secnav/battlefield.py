@@ -50,9 +50,7 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-import tempfile
 import textwrap
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -62,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from secnav.files import atomic_write_text
 from secnav.scenario import (
     HAZARD_KINDS,
     Camera,
@@ -76,26 +75,10 @@ from secnav.scenario import (
     Terrain,
     Timing,
 )
+from secnav.world.assets import LANDMARK_CLASSES
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "battlefield.yaml"
 GENERATOR_VERSION = 1
-
-# The detector's landmark classes (secnav.world.assets.LANDMARK_CLASSES, same order). Kept here so
-# the generator reads nothing from disk; a test checks that the two agree.
-LANDMARK_CLASSES = (
-    "tower",
-    "tank",
-    "silo",
-    "mast",
-    "bunker",
-    "monument",
-    "water_tower",
-    "lighthouse",
-    "chimney",
-    "radar",
-    "windmill",
-    "hangar",
-)
 
 
 class BattlefieldError(RuntimeError):
@@ -1445,16 +1428,7 @@ def write(path: str | Path, params: BattlefieldParams | None = None, scenario: S
     params = params or BattlefieldParams()
     scenario = scenario if scenario is not None else generate(params)
     text = to_yaml(scenario, params)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, text)
     return scenario
 
 

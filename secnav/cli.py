@@ -15,7 +15,7 @@ class CliError(Exception):
     """A bad command-line input: printed as one line, exit status 2."""
 
 
-def _parse_resolution(text: str) -> tuple[int, int]:
+def parse_resolution(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as err:
@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="render the stereo pair at the start of a safe path")
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     p.add_argument("--path", default=None, help="safe path id (default: the first)")
-    p.add_argument("--resolution", type=_parse_resolution, default=None, help="WxH, e.g. 640x480")
+    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
     p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
     p.add_argument("--out", default="out/render")
     p.set_defaults(func=_cmd_render)

@@ -79,6 +79,7 @@ from typing import Any
 
 import numpy as np
 
+from secnav.cli import parse_resolution
 from secnav.files import atomic_write_bytes, atomic_write_text
 from secnav.scenario import Scenario, landmark_footprint_radius, load_scenario
 from secnav.world import rover as rover_parts  # also sets MUJOCO_GL before mujoco is imported
@@ -1282,16 +1283,6 @@ def _data_yaml(out: Path) -> str:
 # Command line
 
 
-def _parse_resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected WxH such as 640x480, got {text!r}") from err
-    if not (16 <= w <= 4096 and 16 <= h <= 4096):
-        raise argparse.ArgumentTypeError(f"resolution {w}x{h} outside 16..4096 pixels per side")
-    return w, h
-
-
 def _parse_split(text: str) -> tuple[float, float, float]:
     try:
         parts = tuple(float(v) for v in text.split(","))
@@ -1318,7 +1309,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--images", type=_positive_int, default=1000, help="images over all splits (default 1000)")
     parser.add_argument("--out", default="out/dataset", help="dataset folder (default out/dataset)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--resolution", type=_parse_resolution, default=(640, 480), help="WxH (default 640x480)")
+    parser.add_argument("--resolution", type=parse_resolution, default=(640, 480), help="WxH (default 640x480)")
     parser.add_argument(
         "--split", type=_parse_split, default=DEFAULT_SPLIT, help="train,val,test (default 0.8,0.1,0.1)"
     )
