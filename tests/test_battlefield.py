@@ -336,7 +336,9 @@ def test_write_is_atomic_on_failure(tmp_path, monkeypatch, committed):
     def boom(*_a, **_k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(bf.os, "replace", boom)
+    import secnav.files
+
+    monkeypatch.setattr(secnav.files.os, "replace", boom)
     with pytest.raises(OSError):
         bf.write(out, bf.params_of(committed), committed)
     assert out.read_text() == "old\n"
