@@ -12,7 +12,8 @@ Pipeline
 1. **Preprocess** (:class:`PreprocessConfig`): optional gray-world white balance, min-max or CLAHE
    normalisation and an unsharp mask, as the paper lists them; each computed on both images with shared
    statistics where that keeps them photometrically consistent. All off by default: on rendered pairs none
-   improved the ranges (``benchmarks/stereo.py --preprocess``); a real rig may want white balance.
+   improved the ranges (``benchmarks/stereo.py --preprocess``: every switch within ±0.1 percentage points of
+   the median error per bin, sharpening worse at 40-60 m); a real rig may want white balance.
 2. **Disparity** (:func:`disparity`): SGBM (3-way) on the grey pair, only over the rows and columns the boxes
    need (plus the ``numDisparities`` columns of left context SGBM needs); large (close) boxes at half
    resolution (:attr:`StereoConfig.coarse_box_px`). Textureless pixels (sky) are invalidated, since SGBM
@@ -20,19 +21,22 @@ Pipeline
    (:func:`refine_disparity`): SGBM's own sub-pixel step (a parabola through three matching costs)
    "pixel-locks", i.e. its fractional parts cluster at 0, a -0.06 to -0.3 px bias on a landmark at 40-60 m
    (2-3 px of disparity), 3-10 % of range. After refinement the median disparity error on landmark surfaces
-   is below 0.01 px in every range bin (``pix d err`` in the benchmark), so no further disparity correction
+   is within ±0.02 px in every range bin (``pix d err`` in the benchmark), so no further disparity correction
    is fitted (:attr:`StereoConfig.disparity_correction` stays available for a real rig).
 3. **Range** (:func:`landmark_range`): valid disparities inside the shrunk box become per-pixel horizontal
    ranges; the landmark is separated from the ground and sky behind it (a landmark is the nearest large thing
-   in its box) by a depth gate anchored at a low percentile of the ranges and as deep as the class's
-   footprint; the gated mask is eroded to drop silhouette pixels; the median of the rest is the surface range.
-   A per-class surface-to-axis offset (:class:`LandmarkSize`), fitted on renders, turns it into the range to
-   the axis; the bearing is the ray through the gated pixels' mean column.
+   in its box, once anything nearer than its known height allows is set aside as an occluder) by a depth gate
+   anchored at a low percentile of the ranges and as deep as the class's footprint; the gated mask is eroded
+   to drop silhouette pixels; the median of the rest is the surface range. A per-class surface-to-axis offset
+   (:class:`LandmarkSize`), fitted on renders, turns it into the range to the axis; the bearing is the ray
+   through the gated pixels' mean column. A box whose height disagrees with the class's height at that range
+   gives :class:`NoRange` (``size_mismatch``), the guard against gross mismatches (periodic texture).
 
 Accuracy (``benchmarks/stereo.py``, 640x480, 0.30 m baseline, 12 classes, views not used for the fit): median
-|range error| about 1.1 % at 3-10 m, 0.6 % at 10-20 m, 0.6 % at 20-40 m, 0.9 % at 40-60 m. Close up the
-error is the shape (how far the visible surface is from the axis depends on the view of an elongated
-landmark: pass ``view_azimuth_rad`` to use the fitted azimuth term); far away it is the disparity (0.03 px).
+|range error| 1.1 % at 3-10 m, 0.6 % at 10-20 m, 0.6 % at 20-40 m, 0.9 % at 40-60 m; 95th percentiles 6.4,
+3.0, 1.6 and 3.7 %. Close up the error is the shape (how far the visible surface is from the axis depends on
+the view of an elongated landmark: pass ``view_azimuth_rad`` to use the fitted azimuth term); far away it is
+the disparity (~0.03 px). At 320x240 (its own calibration) the far bins are about 2x and 5x worse.
 
 Conventions: images are rectified, left is the reference; disparity ``d = x_left - x_right`` in pixels,
 ``Z = f B / d``; pixel ``(i, j)`` (column, row) has its centre at ``(i + 0.5, j + 0.5)``, as in
@@ -182,6 +186,10 @@ class StereoConfig:
     size_tolerance
         With the landmark's height known and a box that touches no image border, reject a range whose implied
         box height differs from the observed one by more than this fraction (None = no check).
+    occluder_margin
+        With the landmark's height known and its box clear of the top and bottom borders, the depth gate is
+        anchored on pixels farther than ``f H / box_height / (1 + margin) - 1.5 footprint_radius`` (nearer ones
+        are an occluder in front of the landmark). None: anchor on all pixels.
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -205,6 +213,7 @@ class StereoConfig:
     disparity_sigma_px: float = 0.05
     default_offset_fraction: float = 0.5
     size_tolerance: float | None = 0.5
+    occluder_margin: float | None = 0.1
 
     def __post_init__(self) -> None:
         if self.refine_iterations < 0:
@@ -224,16 +233,17 @@ class LandmarkSize:
     """What :func:`landmark_range` needs to know about a landmark class.
 
     The surface-to-axis offset (horizontal distance from the visible surface's aggregated range to the
-    landmark's axis) is modelled as ``a + b / R + Σ_k (c_k cos kα + s_k sin kα)``, with ``R`` the surface
-    range and ``α`` the view azimuth (direction from the axis to the camera in the landmark's frame), fitted
-    per class from renders by ``benchmarks/stereo.py --calibrate``. The ``1/R`` term is perspective: close up
-    the camera sees less of the shape's sides. Without ``axis_offset_m`` the offset is
+    landmark's axis) is modelled as ``a + b / R [+ c_coarse] [+ Σ_k (c_k cos kα + s_k sin kα)]``, with ``R``
+    the surface range and ``α`` the view azimuth (direction from the axis to the camera in the landmark's
+    frame), fitted per class and resolution on renders by ``benchmarks/stereo.py --calibrate``, end to end on
+    stereo surface ranges (so it also absorbs how SGBM treats the silhouette). The ``1/R`` term is
+    perspective: close up the camera sees less of the shape's sides. Without ``axis_offset_m`` the offset is
     ``default_offset_fraction * footprint_radius_m`` with sigma half the radius.
 
     ``axis_offset_sigma_m``: the model's residual spread with the azimuth unknown (the Fourier terms dropped);
     ``axis_offset_sigma_azimuth_m``: with it known. ``axis_offset_coarse_m`` is added for a disparity map
-    matched at half resolution: SGBM fattens a silhouette by about a pixel of the matching scale, which moves
-    the aggregated surface by a scale-dependent amount.
+    matched at half resolution (silhouette fattening and noise are in pixels of the matching scale; it is 0
+    where too few calibration views used that scale).
     """
 
     height_m: float
@@ -659,7 +669,19 @@ def landmark_range(
         z = np.where(valid, fb / patch, np.nan)
     xn = (np.arange(c0, c1) + 0.5 - cx) / f  # normalised image x of each column's pixel centres
     ranges = z * np.sqrt(1.0 + xn * xn)[None, :]  # horizontal distance of each surface point (level camera)
-    front = float(np.percentile(ranges[valid], config.front_percentile))
+    full_height = y1 > 0.5 and y2 < h - 0.5  # the landmark's whole height is in the image
+    anchor = valid
+    if size is not None and config.occluder_margin is not None and full_height:
+        # Something nearer than the landmark's size allows is an occluder (another landmark, an obstacle) seen
+        # through or beside it in the box; the gate must not anchor on it. The box height gives a range
+        # f H / h that is 0.66-1.04 x the true axis range over all classes and views (low, wide shapes lowest),
+        # and the visible surface is at most a footprint radius nearer than the axis. Only the anchor ignores
+        # nearer pixels: the gate below still admits the landmark's own noisy near tail.
+        r_size = f * size.height_m / (y2 - y1)
+        behind = valid & (ranges >= r_size / (1.0 + config.occluder_margin) - 1.5 * size.footprint_radius_m)
+        if int(behind.sum()) >= config.min_valid_px:
+            anchor = behind
+    front = float(np.percentile(ranges[anchor], config.front_percentile))
     pixel_sigma = front * front * config.pixel_disparity_sigma_px / fb
     far = config.gate_far_factor * size.footprint_radius_m if size is not None else 0.25 * front
     keep = valid & (ranges >= front - config.gate_near_m - 3.0 * pixel_sigma)
@@ -677,16 +699,15 @@ def landmark_range(
         return NoRange("too_few_valid", f"{n} gated valid disparities in box {box}, need {config.min_valid_px}")
     surface = float(np.percentile(ranges[keep], config.range_percentile))
     z_depth = float(np.median(z[keep]))
-    if size is not None and config.size_tolerance is not None:
-        touches = y1 <= 0.5 or y2 >= h - 0.5 or x1 <= 0.5 or x2 >= w - 0.5
-        if not touches:
-            expected = f * size.height_m / z_depth
-            if abs((y2 - y1) / expected - 1.0) > config.size_tolerance:
-                return NoRange(
-                    "size_mismatch",
-                    f"box {box} is {y2 - y1:.0f} px tall; a {size.height_m:.1f} m landmark at {z_depth:.1f} m"
-                    f" would be {expected:.0f} px",
-                )
+    checkable = full_height and x1 > 0.5 and x2 < w - 0.5  # the box shows the landmark's whole height
+    if size is not None and config.size_tolerance is not None and checkable:
+        expected = f * size.height_m / z_depth
+        if abs((y2 - y1) / expected - 1.0) > config.size_tolerance:
+            return NoRange(
+                "size_mismatch",
+                f"box {box} is {y2 - y1:.0f} px tall; a {size.height_m:.1f} m landmark at {z_depth:.1f} m"
+                f" would be {expected:.0f} px",
+            )
     # Bearing: the ray through the gated pixels' mean column (for a landmark symmetric about its axis, the
     # axis' column; the mean weights the whole silhouette, where a median would follow its densest part).
     u = float(np.mean(np.nonzero(keep)[1])) + c0 + 0.5
