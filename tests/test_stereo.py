@@ -39,7 +39,7 @@ VIEWS = {
     "far": ("tank", 25.0, 2.5, 0.05),
 }
 # Tolerances from `benchmarks/stereo.py --resolution 320x240` (its own 320x240 calibration, evaluation views):
-# 95th percentiles of |range error| 8.3 % at 3-10 m, 3.0 % at 10-20 m, 3.8 % at 20-40 m, and of |bearing error|
+# 95th percentiles of |range error| 8.3 % at 3-10 m, 3.0 % at 10-20 m, 3.9 % at 20-40 m, and of |bearing error|
 # about 3.5° at 3-10 m (asymmetric shapes: the silhouette's mean column is not the axis). One view each, so
 # the test allows that 95th percentile plus a margin (the views here measure 3.8 %, 0.3 % and 3.3 %).
 RANGE_TOL = {"near": 0.09, "mid": 0.05, "far": 0.06}
