@@ -220,25 +220,38 @@ def _translation(offset: Point) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def _build_tower() -> list[trimesh.Trimesh]:
-    """Square watch tower: four splayed legs with X bracing, a railed platform and a cabin."""
-    parts = []
-    base, top, z_top = 1.8, 1.35, 6.0
+def _braced_legs(
+    base: float,
+    top: float,
+    z_top: float,
+    leg: tuple[float, int],
+    levels: list[float],
+    brace_r: float,
+    ring_levels: list[float],
+) -> list[trimesh.Trimesh]:
+    """Four splayed square-set legs (half-spacing ``base`` at the ground, ``top`` at ``z_top``),
+    X braces between successive ``levels`` and horizontal rings at ``ring_levels``."""
     corners = [(1, 1), (1, -1), (-1, -1), (-1, 1)]
 
-    def leg(sx: int, sy: int, z: float) -> tuple[float, float, float]:
+    def at(sx: int, sy: int, z: float) -> tuple[float, float, float]:
         w = base + (top - base) * z / z_top
         return (sx * w, sy * w, z)
 
-    for sx, sy in corners:
-        parts.append(_strut(leg(sx, sy, 0.0), leg(sx, sy, z_top), 0.16, 8))
-    levels = [0.3, 3.0, 5.9]
+    parts = [_strut(at(sx, sy, 0.0), at(sx, sy, z_top), *leg) for sx, sy in corners]
     for i in range(4):
         a, b = corners[i], corners[(i + 1) % 4]
         for z0, z1 in itertools.pairwise(levels):
-            parts.append(_strut(leg(*a, z0), leg(*b, z1), 0.07))
-            parts.append(_strut(leg(*b, z0), leg(*a, z1), 0.07))
-        parts.append(_strut(leg(*a, levels[1]), leg(*b, levels[1]), 0.08))
+            parts.append(_strut(at(*a, z0), at(*b, z1), brace_r))
+            parts.append(_strut(at(*b, z0), at(*a, z1), brace_r))
+        for z in ring_levels:
+            parts.append(_strut(at(*a, z), at(*b, z), 0.08))
+    return parts
+
+
+def _build_tower() -> list[trimesh.Trimesh]:
+    """Square watch tower: four splayed legs with X bracing, a railed platform and a cabin."""
+    corners = [(1, 1), (1, -1), (-1, -1), (-1, 1)]
+    parts = _braced_legs(1.8, 1.35, 6.0, (0.16, 8), [0.3, 3.0, 5.9], 0.07, [3.0])
     parts.append(_box((-2.0, -2.0, 5.9), (2.0, 2.0, 6.15)))  # platform
     # Cabin: solid walls, a recessed window band (dark in shadow) and corner posts.
     parts.append(_box((-1.4, -1.4, 6.15), (1.4, 1.4, 7.2)))
@@ -418,24 +431,7 @@ def _build_monument() -> list[trimesh.Trimesh]:
 
 def _build_water_tower() -> list[trimesh.Trimesh]:
     """Spherical water tank on four braced legs, with riser pipe, balcony and finial."""
-    parts = []
-    base, top, z_top = 2.5, 1.35, 7.2
-    corners = [(1, 1), (1, -1), (-1, -1), (-1, 1)]
-
-    def leg(sx: int, sy: int, z: float) -> tuple[float, float, float]:
-        w = base + (top - base) * z / z_top
-        return (sx * w, sy * w, z)
-
-    for sx, sy in corners:
-        parts.append(_strut(leg(sx, sy, 0.0), leg(sx, sy, z_top), 0.17, 10))
-    levels = [0.3, 2.6, 5.0]
-    for i in range(4):
-        a, b = corners[i], corners[(i + 1) % 4]
-        for z0, z1 in itertools.pairwise(levels):
-            parts.append(_strut(leg(*a, z0), leg(*b, z1), 0.06))
-            parts.append(_strut(leg(*b, z0), leg(*a, z1), 0.06))
-        for z in levels[1:]:
-            parts.append(_strut(leg(*a, z), leg(*b, z), 0.08))
+    parts = _braced_legs(2.5, 1.35, 7.2, (0.17, 10), [0.3, 2.6, 5.0], 0.06, [2.6, 5.0])
     parts.append(_frustum(0.45, 0.45, 0.0, 6.8, 16))  # riser
     parts.append(_ellipsoid((0.0, 0.0, 8.7), (2.35, 2.35, 2.2), 28))  # tank
     parts.append(_frustum(2.75, 2.75, 8.55, 8.65, 32))  # balcony at the equator
