@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -473,10 +473,9 @@ def _rover(r: _Reader, item: Any, path: str, point) -> Rover:
         d=r.number(lim["d"], f"{path}.limits.d", 0.0, 20.0, open_lo=True),
         m=r.number(lim["m"], f"{path}.limits.m", 0.0, 2 * math.pi, open_lo=True),
     )
-    d = Rover(start=(start[0], start[1], start[2]), limits=limits)
-    return Rover(
-        start=d.start,
-        limits=limits,
+    d = Rover(start=(start[0], start[1], start[2]), limits=limits)  # holds the optional fields' defaults
+    return replace(
+        d,
         wheel_radius_m=r.number(m.get("wheel_radius_m", d.wheel_radius_m), f"{path}.wheel_radius_m", 0.05, 1.0),
         track_m=r.number(m.get("track_m", d.track_m), f"{path}.track_m", 0.2, 3.0),
         mass_kg=r.number(m.get("mass_kg", d.mass_kg), f"{path}.mass_kg", 1.0, 5000.0),
