@@ -69,9 +69,8 @@ class RoverTask(control.Task):
     """Applies wheel commands, returns the rover's sensors. Not an RL task: the reward is 0."""
 
     def __init__(self, world: World, config: EnvConfig, rng: np.random.Generator) -> None:
-        # dm_control's Task keeps a RandomState that this task never draws from (every draw of ours
-        # comes from rng); a fixed seed keeps even that one deterministic.
-        super().__init__(random=0)
+        # control.Task keeps no random state of its own: every draw comes from rng.
+        super().__init__()
         self.world = world
         self.scenario = world.scenario
         self.config = config
