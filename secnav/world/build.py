@@ -21,7 +21,8 @@ from secnav.world import terrain
 from secnav.world.assets import ASSETS_DIR, load_manifest
 
 GROUND = "ground"
-GROUND_BORDER_M = 40.0  # ground beyond the map, so the horizon is not the edge of the world
+GROUND_BORDER_M = 40.0
+GROUND_GRID_M = 10.0  # ground beyond the map, so the horizon is not the edge of the world
 HAZARD_LIFT_M = 0.01  # hazard overlays float this far above the ground (no z-fighting)
 HAZARD_THICKNESS_M = 0.02
 HAZARD_RGBA = {
@@ -150,7 +151,9 @@ def _ground(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> None:
         spec.worldbody.add_geom(
             name=GROUND,
             type=mujoco.mjtGeom.mjGEOM_PLANE,
-            size=[half_x, half_y, 1.0],
+            # size[2] is the plane's rendering grid: 1 m cells drew 78 000 quads (~6 ms per image on
+            # llvmpipe); lighting is directional, so 10 m cells look the same.
+            size=[half_x, half_y, GROUND_GRID_M],
             pos=[cx, cy, 0.0],
             material="ground",
         )
