@@ -211,3 +211,28 @@ def test_changing_baseline_moves_only_the_right_camera(camera_world):
     body_y = data.xmat[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, rover_parts.ROVER)].reshape(3, 3)[:, 1]
     np.testing.assert_allclose(after_right.position - after_left.position, -0.45 * body_y, atol=1e-9)
     np.testing.assert_allclose(after_right.rotation, before_right.rotation)
+
+
+def test_view_culling_does_not_change_the_images():
+    """StereoRig skips landmarks and obstacles outside the view; the pixels must be the same as drawing all."""
+    from conftest import BATTLEFIELD
+
+    scenario = with_camera(load_scenario(BATTLEFIELD), resolution=(160, 120))
+    world = build_world(scenario)
+    model = world.model
+    groups = model.geom_group.copy()
+    rng = np.random.default_rng(5)
+    with StereoRig(model) as culled, StereoRig(model) as full:
+        full._static = full._static[:0]  # draws everything
+        skipped = 0
+        for path in scenario.safe_paths[:4]:
+            for k in range(0, len(path.points), 3):
+                x, y = path.points[k]
+                data = mujoco.MjData(model)
+                data.qpos[:] = start_qpos(model, scenario, (x, y, rng.uniform(-math.pi, math.pi)))
+                mujoco.mj_forward(model, data)
+                skipped += len(culled._outside_view(data))
+                for a, b in zip(culled.render(data), full.render(data), strict=True):
+                    np.testing.assert_array_equal(a, b)
+    assert skipped > 0, "some landmarks must have been outside the view"
+    np.testing.assert_array_equal(model.geom_group, groups)

@@ -17,6 +17,10 @@ from secnav.world import rover as rover_parts
 
 # OpenCV/pinhole convention from MuJoCo's camera frame: flip y and z.
 CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
+# Landmarks and obstacles (geom group 1) outside the view are moved to this group, which MuJoCo's
+# default visual options do not draw: llvmpipe pays for every triangle, even behind the camera.
+CULLED_GROUP = 5
+STATIC_GROUP = 1
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,7 @@ class StereoRig:
         self.height = int(height if height is not None else res[1])
         self._renderer = mujoco.Renderer(model, height=self.height, width=self.width)
         self._camera_names = {"left": left, "right": right}
+        self._static = np.flatnonzero(model.geom_group == STATIC_GROUP)
 
     # -- geometry ---------------------------------------------------------------------------
     @property
@@ -107,11 +112,34 @@ class StereoRig:
 
     def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Left and right RGB images, uint8 (H, W, 3)."""
-        self._update(data, "left")
-        left = self._renderer.render().copy()
-        self._update(data, "right")
-        right = self._renderer.render().copy()
+        hidden = self._outside_view(data)
+        groups = self.model.geom_group[hidden].copy()
+        self.model.geom_group[hidden] = CULLED_GROUP
+        try:
+            self._update(data, "left")
+            left = self._renderer.render().copy()
+            self._update(data, "right")
+            right = self._renderer.render().copy()
+        finally:
+            self.model.geom_group[hidden] = groups
         return left, right
+
+    def _outside_view(self, data: mujoco.MjData) -> np.ndarray:
+        """Ids of static geoms whose bounding spheres lie wholly outside both cameras' frusta."""
+        if self._static.size == 0:
+            return self._static
+        pose = self.pose(data, "left")
+        # Test against the left camera's frustum with spheres grown by the baseline: it covers the right one.
+        centres = (data.geom_xpos[self._static] - pose.position) @ pose.rotation_cv
+        radius = self.model.geom_rbound[self._static] + self.baseline
+        fx, fy = self.K[0, 0], self.K[1, 1]
+        outside = centres[:, 2] < -radius
+        for half, f, axis in ((self.width / 2, fx, 0), (self.height / 2, fy, 1)):
+            a = math.atan2(half, f)
+            c, s = math.cos(a), math.sin(a)
+            for sign in (1.0, -1.0):  # the two side planes: z sin(a) - (+-u) cos(a) >= 0 inside
+                outside |= centres[:, 2] * s - sign * centres[:, axis] * c < -radius
+        return self._static[outside]
 
     def render_depth(self, data: mujoco.MjData, side: str = "left") -> np.ndarray:
         """Ground-truth z-depth (along the optical axis) in metres, float32 (H, W)."""
