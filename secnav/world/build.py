@@ -123,8 +123,8 @@ def _visual(spec: mujoco.MjSpec, scenario: Scenario) -> None:
         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
         rgb1=[0.55, 0.7, 0.9],
         rgb2=[0.95, 0.95, 1.0],
-        width=256,
-        height=256,
+        width=32,  # a smooth gradient: 32 px looks the same as 256 and fills faster on llvmpipe
+        height=32,
     )
     spec.worldbody.add_light(
         name="sun",
