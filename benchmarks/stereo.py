@@ -227,39 +227,26 @@ def measure(
         pix = float(np.median(disp[inner] - fb / s.depth[inner])) if inner.any() else math.nan
         if isinstance(rb, stereo.RangeBearing):
             err_b = (rb.bearing_rad - s.true_bearing_rad + math.pi) % (2 * math.pi) - math.pi
-            out.append(
-                Result(
-                    s.cls,
-                    s.nominal_range_m,
-                    s.true_range_m,
-                    s.view_azimuth_rad,
-                    rb.range_m,
-                    rb.surface_range_m,
-                    err_b,
-                    rb.sigma_m,
-                    pix,
-                    dt,
-                    "ok",
-                    scale,
-                )
-            )
+            measured = (rb.range_m, rb.surface_range_m, err_b, rb.sigma_m, "ok")
         else:
-            out.append(
-                Result(
-                    s.cls,
-                    s.nominal_range_m,
-                    s.true_range_m,
-                    s.view_azimuth_rad,
-                    math.nan,
-                    math.nan,
-                    math.nan,
-                    math.nan,
-                    pix,
-                    dt,
-                    rb.code,
-                    scale,
-                )
+            measured = (math.nan, math.nan, math.nan, math.nan, rb.code)
+        rng_m, surface_m, bearing_err, sigma, status = measured
+        out.append(
+            Result(
+                s.cls,
+                s.nominal_range_m,
+                s.true_range_m,
+                s.view_azimuth_rad,
+                rng_m,
+                surface_m,
+                bearing_err,
+                sigma,
+                pix,
+                dt,
+                status,
+                scale,
             )
+        )
     return out
 
 
