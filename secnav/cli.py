@@ -81,6 +81,63 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
+    from secnav.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.path is not None:
+        scenario.path(args.path)  # a clear error for an unknown id, before anything is built
+    config = EpisodeConfig(
+        path_id=args.path,
+        approach=args.approach,
+        perception=args.perception,
+        seed=args.seed,
+        resolution=args.resolution,
+        baseline_m=args.baseline,
+        time_limit_s=args.time_limit,
+    )
+    recorder = None
+    if args.record or args.connect:
+        from secnav.episode import configure_scenario, rig_calibration
+        from secnav.guidance.safe_path import build_safe_path
+        from secnav.recording import Recorder
+
+        configured = configure_scenario(scenario, config)
+        path = configured.path(args.path) if args.path else configured.safe_paths[0]
+        recorder = Recorder(
+            configured,
+            build_safe_path(path),
+            rig_calibration(configured),
+            record_path=args.record,
+            connect=args.connect,
+            recording_id=f"{configured.name}/{path.id}/{args.approach}/{args.perception}/seed{args.seed}",
+        )
+    result = run_episode(
+        scenario,
+        config,
+        scenario_file=args.scenario,
+        recorder=recorder,
+        progress=None if args.quiet else print_progress,
+    )
+    out = write_outputs(result, args.out)
+    s = result.summary
+    print(
+        f"{s['path']} ({s['approach']}, {s['perception']}, seed {s['seed']}): {s['status']}, "
+        f"reached_goal {s['reached_goal']}, inside {s['inside_fraction']:.3f}, min margin {s['min_margin_m']:.2f} m, "
+        f"hazard intrusions {s['hazard_intrusions']}"
+    )
+    print(
+        f"  ADE {s['ade_m']:.3f} m, FDE {s['fde_m']:.3f} m, length error {s['length_error_pct']:.2f} %, "
+        f"APE rmse {s['ape_rmse_m']:.3f} m, fixes {s['fixes']}/{s['captures']}, "
+        f"{s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.1f}x)"
+    )
+    print(f"  {out / 'summary.json'}")
+    if args.record:
+        print(f"  {args.record}")
+    return 0 if s["status"] in ("goal",) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="secnav", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -97,11 +154,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/render")
     p.set_defaults(func=_cmd_render)
 
+    p = sub.add_parser("run", help="drive one closed-loop episode along a safe path")
+    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
+    p.add_argument("--path", default=None, help="safe path id (default: the first)")
+    p.add_argument("--approach", choices=["ekf", "lanbloc"], default="ekf")
+    p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
+    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
+    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds (default: from the path)")
+    p.add_argument("--record", default=None, help="write a Rerun recording (.rrd)")
+    p.add_argument("--connect", nargs="?", const=True, default=None, help="stream to a running Rerun viewer [URL]")
+    p.add_argument("--out", default="out/run")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_run)
+
     from secnav import datagen
 
     p = sub.add_parser("dataset", help="render an auto-labelled YOLO dataset (boxes from segmentation)")
     datagen.add_arguments(p)
     p.set_defaults(func=datagen.run)
+
+    from secnav import detector_training
+
+    p = sub.add_parser("train-detector", help="train the YOLO landmark detector offline and export it to ONNX")
+    detector_training.add_arguments(p)
+    p.set_defaults(func=detector_training.run)
     return parser
 
 

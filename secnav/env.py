@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import collections
 import math
+import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from dm_control import mujoco as dm_mujoco
@@ -68,9 +70,18 @@ class DriveLimiter:
 class RoverTask(control.Task):
     """Applies wheel commands, returns the rover's sensors. Not an RL task: the reward is 0."""
 
-    def __init__(self, world: World, config: EnvConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self, world: World, config: EnvConfig, rng: np.random.Generator, sensor_model: Any | None = None
+    ) -> None:
         # control.Task keeps no random state of its own: every draw comes from rng.
         super().__init__()
+        # `--perception model`: the statistical LanBLoc model is a sensor here, fed with the true pose, so the
+        # navigator still sees only its output (secnav.perception.sensor_model).
+        self.sensor_model = sensor_model
+        self._model_rng = rng.spawn(1)[0] if sensor_model is not None else None
+        self.last_model_result = None
+        self.render_time_s = 0.0
+        self.model_time_s = 0.0
         self.world = world
         self.scenario = world.scenario
         self.config = config
@@ -96,6 +107,7 @@ class RoverTask(control.Task):
         self.limiter.reset()
         self.tick = 0
         self._images = None
+        self.last_model_result = None
 
     def before_step(self, action: np.ndarray, physics: dm_mujoco.Physics) -> None:
         action = np.asarray(action, dtype=float)
@@ -122,6 +134,12 @@ class RoverTask(control.Task):
             obs["left"] = specs.Array(shape, np.uint8, "left")
             obs["right"] = specs.Array(shape, np.uint8, "right")
         obs["capture"] = specs.Array((), np.bool_, "capture")
+        if self.sensor_model is not None:
+            obs["fix_ok"] = specs.Array((), np.bool_, "fix_ok")
+            obs["fix_xy"] = specs.Array((2,), np.float64, "fix_xy")
+            obs["fix_cov"] = specs.Array((2, 2), np.float64, "fix_cov")
+            obs["fix_heading"] = specs.Array((), np.float64, "fix_heading")
+            obs["fix_heading_sigma"] = specs.Array((), np.float64, "fix_heading_sigma")
         obs["wheel_angles"] = specs.Array((2,), np.float64, "wheel_angles")
         obs["gyro_z"] = specs.Array((), np.float64, "gyro_z")
         obs["time"] = specs.Array((), np.float64, "time")
@@ -132,9 +150,13 @@ class RoverTask(control.Task):
         obs = collections.OrderedDict()
         if self.rig is not None:
             if capture or self._images is None:
+                t0 = time.perf_counter()
                 self._images = self.rig.render(physics.data.ptr)
+                self.render_time_s += time.perf_counter() - t0
             obs["left"], obs["right"] = self._images
         obs["capture"] = np.bool_(capture)
+        if self.sensor_model is not None:
+            self._model_observation(physics, capture, obs)
         angles = np.array(
             [
                 physics.named.data.sensordata[rover_parts.LEFT_ENCODER][0],
@@ -148,6 +170,26 @@ class RoverTask(control.Task):
         obs["gyro_z"] = np.float64(gyro + self.rng.normal(0.0, self.config.gyro_noise_std))
         obs["time"] = np.float64(physics.data.time)
         return obs
+
+    def _model_observation(self, physics: dm_mujoco.Physics, capture: bool, obs: collections.OrderedDict) -> None:
+        ok, xy, cov, heading, heading_sigma = False, np.full(2, np.nan), np.full((2, 2), np.nan), np.nan, np.nan
+        self.last_model_result = None
+        if capture:
+            t0 = time.perf_counter()
+            pose = true_pose(physics)
+            # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
+            result = self.sensor_model.observe(pose, self._model_rng, prior=pose)
+            self.model_time_s += time.perf_counter() - t0
+            self.last_model_result = result
+            if result.ok:
+                ok, xy, cov = True, np.array(result.fix.position), np.array(result.fix.covariance)
+                if result.heading is not None:
+                    heading, heading_sigma = result.heading, result.heading_sigma
+        obs["fix_ok"] = np.bool_(ok)
+        obs["fix_xy"] = xy
+        obs["fix_cov"] = cov
+        obs["fix_heading"] = np.float64(heading)
+        obs["fix_heading_sigma"] = np.float64(heading_sigma)
 
     def get_reward(self, physics: dm_mujoco.Physics) -> float:
         return 0.0
@@ -184,17 +226,20 @@ def make_env(
     config: EnvConfig | None = None,
     rng: np.random.Generator | None = None,
     world: World | None = None,
+    sensor_model: Any | None = None,
 ) -> RoverEnvironment:
     """Build the dm_control environment for ``scenario``.
 
     ``rng`` is the episode's generator (see DESIGN.md: one Generator per episode); by default it is
-    derived from the scenario seed.
+    derived from the scenario seed. ``sensor_model`` (a :class:`secnav.perception.sensor_model.SensorModel`)
+    adds the model perception's fix to the observation on capture ticks (``fix_ok``, ``fix_xy``,
+    ``fix_cov``, ``fix_heading``, ``fix_heading_sigma``; NaN and False on other ticks).
     """
     config = config or EnvConfig()
     world = world or build_world(scenario)
     rng = rng or np.random.default_rng(scenario.seed)
     physics = dm_mujoco.Physics.from_model(dm_wrapper.MjModel(world.model))  # shares world.model
-    task = RoverTask(world, config, rng)
+    task = RoverTask(world, config, rng, sensor_model)
     return RoverEnvironment(
         physics,
         task,

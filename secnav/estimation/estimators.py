@@ -1,0 +1,144 @@
+"""The paper's two navigation estimators behind one interface.
+
+- :class:`EkfEstimator` (approach 2, BMM + EKF + LanBLoc): the EKF on the battlefield motion model predicts
+  every control tick and fuses each LanBLoc fix (position with the fix's own covariance, gated by chi-square).
+- :class:`FixEstimator` (approach 1, BMM + LanBLoc): the motion model dead-reckons between fixes and the latest
+  fix replaces the position outright.
+
+Both use the same odometry, which is what the rover's sensors give every tick (the choice the paper leaves
+open, "velocity from the measurement sensor"):
+
+- the **control** of the motion model is ``(v_desired, dtheta)`` with the commanded speed and the heading
+  change the gyro measured over the tick (the command's own dtheta is what was asked, the gyro says what
+  happened: wheel slip and the drive's lag are in the second, not the first);
+- the wheel encoders' mean speed updates ``v`` (EKF: ``update_speed``; approach 1: it replaces ``v``);
+- LanBLoc's heading (bearings to the landmarks of a fix, see :mod:`secnav.perception.lanbloc`) is fused in
+  the EKF as a measurement of theta with an angle-aware residual, and replaces theta in approach 1.
+  Without it the heading would drift with the gyro's bias and noise; ``fuse_heading=False`` turns it off.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from secnav.estimation.ekf import ExtendedKalmanFilter, UpdateResult
+from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V, step, wrap_angle
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise levels and initial uncertainty (the paper gives none; see docs/navigation.md for the choices)."""
+
+    init_sigma_xy_m: float = 0.5  # the start pose is the mission's start point, known to about this
+    init_sigma_theta_rad: float = 0.05
+    init_sigma_v: float = 0.05
+    process_sigma_xy: float = 0.05  # m/sqrt(s): slip and terrain beyond the model
+    process_sigma_theta: float = 0.01  # rad/sqrt(s): gyro noise and bias after integration
+    process_sigma_v: float = 0.3  # (m/s)/sqrt(s): the drive's response differs from the model's ramp
+    odometry_speed_sigma: float = 0.03  # m/s, one tick's encoder speed (quantisation over 0.1 s)
+    heading_sigma_floor_rad: float = 0.005
+    fuse_heading: bool = True
+    gate_probability: float | None = 0.997
+
+    def noise(self) -> ProcessNoise:
+        s = self.process_sigma_xy
+        return ProcessNoise(s, s, self.process_sigma_theta, self.process_sigma_v)
+
+
+def _heading_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
+    return np.array([float(wrap_angle(z[0] - hx[0]))])
+
+
+class EkfEstimator:
+    """Approach 2: the EKF; ``predict`` every tick, ``correct`` on each fix."""
+
+    name = "ekf"
+
+    def __init__(self, start: tuple[float, float, float], limits: MotionLimits, config: EstimatorConfig) -> None:
+        c = config
+        P0 = np.diag([c.init_sigma_xy_m**2, c.init_sigma_xy_m**2, c.init_sigma_theta_rad**2, c.init_sigma_v**2])
+        self.config = config
+        self.filter = ExtendedKalmanFilter(
+            [start[0], start[1], start[2], 0.0], P0, limits, c.noise(), gate_probability=c.gate_probability
+        )
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.filter.x.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self.filter.P.copy()
+
+    def predict(self, v_desired: float, dtheta: float, dt: float, odometry_speed: float | None) -> None:
+        self.filter.predict([v_desired, dtheta], dt)
+        if odometry_speed is not None:
+            self.filter.update_speed(odometry_speed, self.config.odometry_speed_sigma**2, gated=False)
+
+    def correct(
+        self, xy: tuple[float, float], cov: np.ndarray, heading: float | None, heading_sigma: float | None
+    ) -> UpdateResult:
+        res = self.filter.update(np.asarray(xy, dtype=float), np.asarray(cov, dtype=float))
+        if res.accepted and self.config.fuse_heading and heading is not None:
+            var = max(heading_sigma or 0.0, self.config.heading_sigma_floor_rad) ** 2
+            self.filter.update_generic(
+                [heading], [[var]], lambda x: x[THETA : THETA + 1], _heading_jacobian, residual=_heading_residual
+            )
+        return res
+
+
+def _heading_jacobian(x: np.ndarray) -> np.ndarray:
+    H = np.zeros((1, 4))
+    H[0, THETA] = 1.0
+    return H
+
+
+class FixEstimator:
+    """Approach 1: dead reckoning with the motion model, position reset to each fix."""
+
+    name = "lanbloc"
+
+    def __init__(self, start: tuple[float, float, float], limits: MotionLimits, config: EstimatorConfig) -> None:
+        self.config = config
+        self.limits = limits
+        self.x = np.array([start[0], start[1], start[2], 0.0])
+        s = config.init_sigma_xy_m
+        self._cov = np.diag([s * s, s * s])
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.x.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        P = np.zeros((4, 4))
+        P[:2, :2] = self._cov
+        return P
+
+    def predict(self, v_desired: float, dtheta: float, dt: float, odometry_speed: float | None) -> None:
+        self.x = step(self.x, [v_desired, dtheta], self.limits, dt)
+        if odometry_speed is not None:
+            self.x[V] = odometry_speed
+
+    def correct(
+        self, xy: tuple[float, float], cov: np.ndarray, heading: float | None, heading_sigma: float | None
+    ) -> UpdateResult:
+        self.x[0], self.x[1] = xy
+        self._cov = np.asarray(cov, dtype=float).copy()
+        if self.config.fuse_heading and heading is not None:
+            self.x[THETA] = wrap_angle(heading)
+        return UpdateResult(accepted=True, nis=math.nan, gate=math.inf)
+
+
+def make_estimator(
+    approach: str, start: tuple[float, float, float], limits: MotionLimits, config: EstimatorConfig | None = None
+) -> EkfEstimator | FixEstimator:
+    config = config or EstimatorConfig()
+    if approach == "ekf":
+        return EkfEstimator(start, limits, config)
+    if approach == "lanbloc":
+        return FixEstimator(start, limits, config)
+    raise ValueError(f"approach must be 'ekf' or 'lanbloc', got {approach!r}")

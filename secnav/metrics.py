@@ -1,0 +1,281 @@
+"""Trajectory metrics: the paper's ADE, FDE and length error, evo-style APE, and corridor/hazard safety.
+
+Pure functions in the manner of MichaelGrupp/evo: numpy arrays in, floats or small frozen dataclasses out, no
+state and no MuJoCo, so that a run's log can be scored again offline and the numbers compared across runs.
+Definitions follow DESIGN.md ("Metrics"):
+
+* R, the reference: the safe path's reference polyline; T, the true trajectory: the rover's physics position at
+  the control ticks; E, the estimate: the navigation estimate at the same ticks.
+* Paper metrics, T against R. They have no common time base (R is a polyline, not a timed track), so ADE
+  compares the two after resampling both to the same number of points at equal *normalised* arc length: the
+  k-th point of each is the same fraction of the way along.
+* Estimation metrics, E against T at the same ticks: evo's APE in translation, unaligned (the estimate lives in
+  the map frame already, aligning it would hide a bias), xy only.
+* Safety, T against the corridor and the hazards.
+
+Every array argument must be an ``(n, 2)`` array of finite numbers; a bad one raises a ValueError that names it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike
+
+from secnav.guidance.safe_path import SafePathGeometry
+from secnav.scenario import Hazard
+
+__all__ = [
+    "ApeStats",
+    "PathMetrics",
+    "ade_m",
+    "ape",
+    "fde_m",
+    "hazard_intrusions",
+    "inside_fraction",
+    "length_error_pct",
+    "min_margin_m",
+    "path_metrics",
+    "reached_goal",
+    "resample_by_arc_length",
+    "trajectory_length",
+]
+
+
+def _xy(a: ArrayLike, name: str, min_points: int = 1) -> np.ndarray:
+    """Validate one trajectory argument: a finite float ``(n, 2)`` array with at least ``min_points`` rows."""
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be an (n, 2) array of numbers: {err}") from err
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
+    if len(arr) < min_points:
+        raise ValueError(f"{name} must have at least {min_points} point(s), got {len(arr)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return arr
+
+
+def _positive(value: float, name: str) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+def _count(value: int, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+# --------------------------------------------------------------------------------------------- shape
+
+
+def _cumulative_length(xy: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+
+def trajectory_length(xy: ArrayLike) -> float:
+    """Length of the polyline through the points, in metres (0 for a single point)."""
+    pts = _xy(xy, "xy")
+    return float(_cumulative_length(pts)[-1])
+
+
+def resample_by_arc_length(xy: ArrayLike, n: int) -> np.ndarray:
+    """``n`` points along the polyline at equal normalised arc length, first and last points kept exactly.
+
+    Repeated points (a rover standing still) carry no arc length and are skipped; a polyline of zero length
+    (one point, or one point repeated) gives that point ``n`` times. With ``n = 1`` the start point is returned.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 2)
+    """
+    pts = _xy(xy, "xy")
+    n = _count(n, "n")
+    s = _cumulative_length(pts)
+    total = s[-1]
+    if total <= 0.0:
+        return np.repeat(pts[:1], n, axis=0)
+    # np.interp needs strictly increasing abscissae: keep the first point and every point that moved.
+    moved = np.concatenate([[True], np.diff(s) > 0.0])
+    s, pts_m = s[moved], pts[moved]
+    target = np.linspace(0.0, total, n)
+    out = np.stack([np.interp(target, s, pts_m[:, 0]), np.interp(target, s, pts_m[:, 1])], axis=1)
+    out[0] = pts[0]
+    if n > 1:
+        out[-1] = pts[-1]
+    return out
+
+
+def length_error_pct(traj: ArrayLike, reference: ArrayLike) -> float:
+    """The paper's percent error of trajectory length: ``|len(T) - len(R)| / len(R) * 100``."""
+    t_len = trajectory_length(_xy(traj, "traj"))
+    r_len = trajectory_length(_xy(reference, "reference"))
+    if r_len <= 0.0:
+        raise ValueError("reference must have a positive length")
+    return abs(t_len - r_len) / r_len * 100.0
+
+
+def ade_m(traj: ArrayLike, reference: ArrayLike, n: int | None = None) -> float:
+    """Average displacement error: mean distance between T and R resampled to ``n`` points each.
+
+    Resampling at equal normalised arc length pairs the k-th point of one with the same fraction of the other,
+    so a trajectory that follows the reference at any speed scores its shape error only. ``n`` defaults to the
+    larger of the two point counts, so neither polyline loses detail. Symmetric in its two arguments.
+    """
+    t = _xy(traj, "traj")
+    r = _xy(reference, "reference")
+    n = max(len(t), len(r)) if n is None else _count(n, "n")
+    diff = resample_by_arc_length(t, n) - resample_by_arc_length(r, n)
+    return float(np.mean(np.hypot(diff[:, 0], diff[:, 1])))
+
+
+def fde_m(traj: ArrayLike, reference: ArrayLike) -> float:
+    """Final displacement error: distance between the last points of T and R."""
+    t = _xy(traj, "traj")
+    r = _xy(reference, "reference")
+    return float(math.dist(t[-1], r[-1]))
+
+
+# --------------------------------------------------------------------------------------------- APE
+
+
+@dataclass(frozen=True)
+class ApeStats:
+    """Absolute pose error statistics, translation part, as evo's ``evo_ape`` reports them (std with ddof 0)."""
+
+    rmse_m: float
+    mean_m: float
+    median_m: float
+    max_m: float
+    std_m: float
+    n: int
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {k: (int(v) if k == "n" else float(v)) for k, v in asdict(self).items()}
+
+
+def ape(estimate: ArrayLike, truth: ArrayLike) -> ApeStats:
+    """APE of the estimate against the truth at the same ticks: xy translation error, no alignment.
+
+    Row k of ``estimate`` and row k of ``truth`` must be the same instant; the arrays must have equal length
+    (resample or associate them first, as evo's ``--t_max_diff`` does).
+    """
+    e = _xy(estimate, "estimate")
+    t = _xy(truth, "truth")
+    if len(e) != len(t):
+        raise ValueError(f"estimate and truth must have the same number of points, got {len(e)} and {len(t)}")
+    diff = e - t
+    err = np.hypot(diff[:, 0], diff[:, 1])
+    return ApeStats(
+        rmse_m=float(np.sqrt(np.mean(err**2))),
+        mean_m=float(np.mean(err)),
+        median_m=float(np.median(err)),
+        max_m=float(np.max(err)),
+        std_m=float(np.std(err)),
+        n=len(err),
+    )
+
+
+# --------------------------------------------------------------------------------------------- safety
+
+
+def inside_fraction(traj: ArrayLike, geometry: SafePathGeometry) -> float:
+    """Share of the trajectory's points inside the corridor (its edge counts as inside)."""
+    t = _xy(traj, "traj")
+    return float(np.mean(geometry.contains(t)))
+
+
+def min_margin_m(traj: ArrayLike, geometry: SafePathGeometry) -> float:
+    """Smallest signed distance to the corridor edge over the trajectory: negative means it left the corridor."""
+    t = _xy(traj, "traj")
+    return float(np.min(geometry.signed_distance(t)))
+
+
+def hazard_intrusions(traj: ArrayLike, hazards: Sequence[Hazard]) -> int:
+    """Number of times the trajectory enters a hazard, summed over the hazards.
+
+    A run of consecutive points inside one hazard (edge included) is one intrusion; a trajectory that starts
+    inside a hazard counts one for it. The test is on the sampled points: at the control rate (0.1 s) a rover
+    moves well under a metre per tick, less than any hazard is across (4-12 m in the battlefield).
+    """
+    t = _xy(traj, "traj")
+    total = 0
+    for hz in hazards:
+        poly = shapely.Polygon(hz.outline())
+        inside = np.asarray(shapely.intersects_xy(poly, t[:, 0], t[:, 1]), dtype=bool)
+        total += int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
+    return total
+
+
+def reached_goal(traj: ArrayLike, geometry: SafePathGeometry, goal_radius_m: float) -> bool:
+    """Whether the trajectory ends within ``goal_radius_m`` of the reference's end point."""
+    t = _xy(traj, "traj")
+    radius = _positive(goal_radius_m, "goal_radius_m")
+    return bool(math.dist(t[-1], geometry.goal) <= radius)
+
+
+# --------------------------------------------------------------------------------------------- summary
+
+
+@dataclass(frozen=True)
+class PathMetrics:
+    """All metrics of one run along one safe path (see the module docstring for what each compares)."""
+
+    reached_goal: bool
+    inside_fraction: float
+    min_margin_m: float
+    hazard_intrusions: int
+    ade_m: float
+    fde_m: float
+    length_error_pct: float
+    ape_rmse_m: float
+    ape_mean_m: float
+    ape_max_m: float
+
+    def to_dict(self) -> dict[str, bool | int | float]:
+        """Plain Python values (no numpy scalars), ready for ``json.dumps``."""
+        out: dict[str, bool | int | float] = {}
+        for k, v in asdict(self).items():
+            if k == "reached_goal":
+                out[k] = bool(v)
+            elif k == "hazard_intrusions":
+                out[k] = int(v)
+            else:
+                out[k] = float(v)
+        return out
+
+
+def path_metrics(
+    truth_xy: ArrayLike,
+    estimate_xy: ArrayLike,
+    geometry: SafePathGeometry,
+    hazards: Sequence[Hazard],
+    goal_radius_m: float,
+) -> PathMetrics:
+    """Every metric of one run: T = ``truth_xy``, E = ``estimate_xy`` (same ticks), R = ``geometry.reference``."""
+    t = _xy(truth_xy, "truth_xy")
+    e = _xy(estimate_xy, "estimate_xy")
+    if len(e) != len(t):
+        raise ValueError(f"estimate_xy and truth_xy must have the same number of points, got {len(e)} and {len(t)}")
+    r = geometry.reference
+    stats = ape(e, t)
+    return PathMetrics(
+        reached_goal=reached_goal(t, geometry, goal_radius_m),
+        inside_fraction=inside_fraction(t, geometry),
+        min_margin_m=min_margin_m(t, geometry),
+        hazard_intrusions=hazard_intrusions(t, hazards),
+        ade_m=ade_m(t, r),
+        fde_m=fde_m(t, r),
+        length_error_pct=length_error_pct(t, r),
+        ape_rmse_m=stats.rmse_m,
+        ape_mean_m=stats.mean_m,
+        ape_max_m=stats.max_m,
+    )

@@ -1,0 +1,192 @@
+"""The navigator: the paper's method as an agent acting on the environment's observations.
+
+``Navigator.act(observation) -> wheel speeds`` each control tick. It sees only what the rover senses (the
+stereo pair on capture ticks, the wheel encoders, the gyro, the clock; in ``model`` perception the sensor
+model's fix instead of the pair) and what the mission gives it (the landmark database, the safe path, its own
+rig calibration and drive geometry, its start pose). Never ground truth.
+
+One tick:
+
+1. odometry: encoder speed ``r (dphi_l + dphi_r) / 2 / dt`` and the gyro's heading change ``omega_z dt``;
+2. estimator predict with the motion model (control = last commanded speed, measured heading change), then
+   the encoder speed update (:mod:`secnav.estimation.estimators`);
+3. on a capture tick: LanBLoc on the pair (``rendered``) or the sensor model's fix (``model``), then the
+   estimator's correction (approach ``ekf``: EKF update; ``lanbloc``: the fix replaces the position);
+4. guidance (:class:`secnav.guidance.controller.Guidance`, the paper's safety check) and the wheel controller.
+
+Safety stop: with no accepted fix for ``max_fix_age_s`` the rover commands zero speed and reports
+``status = "no_fix"``; it finishes once stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from secnav.estimation.estimators import EstimatorConfig, make_estimator
+from secnav.estimation.motion import MotionLimits
+from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
+from secnav.guidance.safe_path import SafePathGeometry
+from secnav.perception.lanbloc import LanBLoc, LanBLocResult
+from secnav.perception.trilateration import Fix
+from secnav.scenario import Scenario
+
+Status = str  # "running" | "goal" | "no_fix"
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    approach: str = "ekf"  # "ekf" (paper approach 2) or "lanbloc" (approach 1)
+    max_fix_age_s: float = 15.0  # no accepted fix for this long: stop safely
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+
+    def __post_init__(self) -> None:
+        if self.approach not in ("ekf", "lanbloc"):
+            raise ValueError(f"approach must be 'ekf' or 'lanbloc', got {self.approach!r}")
+        if not self.max_fix_age_s > 0:
+            raise ValueError(f"max_fix_age_s must be > 0, got {self.max_fix_age_s}")
+
+
+@dataclass
+class TickLog:
+    """What the navigator did this tick (for the episode's records and the recording)."""
+
+    command: GuidanceCommand | None = None
+    wheel_speeds: np.ndarray | None = None
+    result: LanBLocResult | None = None  # on capture ticks with rendered perception
+    fix_xy: tuple[float, float] | None = None  # the fix this tick, if any (either perception)
+    fix_cov: np.ndarray | None = None
+    fix_accepted: bool | None = None
+    nis: float | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class Navigator:
+    """The paper's navigation on one safe path.
+
+    Parameters
+    ----------
+    scenario
+        Mission knowledge: landmark database (via ``localizer``), rover limits and drive geometry, timing.
+    geometry
+        The safe path's segments and hulls.
+    start
+        The start pose (x, y, heading) the mission gives.
+    localizer
+        :class:`~secnav.perception.lanbloc.LanBLoc` for ``rendered`` perception; None for ``model`` (the
+        observation then carries the sensor model's fix).
+    config
+        :class:`NavigatorConfig`.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        geometry: SafePathGeometry,
+        start: tuple[float, float, float],
+        localizer: LanBLoc | None = None,
+        config: NavigatorConfig | None = None,
+    ) -> None:
+        self.config = config or NavigatorConfig()
+        self.scenario = scenario
+        self.geometry = geometry
+        self.start = tuple(float(v) for v in start)
+        self.localizer = localizer
+        self.dt = scenario.timing.control_dt
+        self.limits = MotionLimits.from_limits(scenario.rover.limits)
+        self.guidance = Guidance(geometry, self.limits, self.dt, self.config.guidance)
+        rv = scenario.rover
+        self.wheels = WheelController(rv.wheel_radius_m, rv.track_m, self.limits, self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.estimator = make_estimator(self.config.approach, self.start, self.limits, self.config.estimator)
+        self.guidance.reset()
+        self._prev_angles: np.ndarray | None = None
+        self._last_v_des = 0.0
+        self._last_fix_time = 0.0
+        self.status: Status = "running"
+        self.done = False
+        self.fixes = 0
+        self.last = TickLog()
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """[x, y, theta, v]."""
+        return self.estimator.state
+
+    def act(self, observation: Mapping[str, Any]) -> np.ndarray:
+        log = TickLog()
+        t = float(observation["time"])
+        t0 = time.perf_counter()
+        angles = np.asarray(observation["wheel_angles"], dtype=float)
+        if self._prev_angles is not None:
+            dphi = angles - self._prev_angles
+            v_odo = self.scenario.rover.wheel_radius_m * float(dphi.mean()) / self.dt
+            dtheta = float(observation["gyro_z"]) * self.dt
+            self.estimator.predict(self._last_v_des, dtheta, self.dt, v_odo)
+        self._prev_angles = angles
+        log.timings["estimate"] = time.perf_counter() - t0
+
+        if bool(observation["capture"]):
+            fix = self._localize(observation, log)
+            if fix is not None:
+                xy, cov, heading, heading_sigma = fix
+                t1 = time.perf_counter()
+                res = self.estimator.correct(xy, cov, heading, heading_sigma)
+                log.timings["estimate"] += time.perf_counter() - t1
+                log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
+                self.fixes += 1
+                if res.accepted:
+                    self._last_fix_time = t
+
+        t2 = time.perf_counter()
+        if self.status == "running" and t - self._last_fix_time > self.config.max_fix_age_s:
+            self.status = "no_fix"
+        cmd = self.guidance(self.estimator.state)
+        if self.status == "no_fix":
+            v_des, dtheta = 0.0, 0.0
+            self.done = abs(self.estimator.state[3]) < self.config.guidance.stopped_speed
+        else:
+            v_des, dtheta = cmd.v_desired, cmd.dtheta
+            if cmd.done:
+                self.status, self.done = "goal", True
+        wheels = self.wheels(v_des, dtheta)
+        self._last_v_des = v_des
+        log.timings["guidance"] = time.perf_counter() - t2
+        log.command, log.wheel_speeds = cmd, wheels
+        self.last = log
+        return wheels
+
+    def _localize(
+        self, observation: Mapping[str, Any], log: TickLog
+    ) -> tuple[tuple[float, float], np.ndarray, float | None, float | None] | None:
+        if self.localizer is not None:
+            x, y, theta, _ = self.estimator.state
+            result = self.localizer(observation["left"], observation["right"], prior=(x, y, theta))
+            log.result = result
+            for k, v in result.timings.items():
+                if k != "total":
+                    log.timings[k] = v
+            if not isinstance(result.fix, Fix):
+                return None
+            return result.fix.position, np.asarray(result.fix.covariance), result.heading, result.heading_sigma
+        if "fix_ok" not in observation:
+            raise ValueError("no localizer and no sensor-model fix in the observation (perception 'model' env?)")
+        if not bool(observation["fix_ok"]):
+            return None
+        xy = tuple(float(v) for v in observation["fix_xy"])
+        heading = float(observation["fix_heading"])
+        hs = float(observation["fix_heading_sigma"])
+        return (
+            xy,
+            np.asarray(observation["fix_cov"], dtype=float),
+            (None if math.isnan(heading) else heading),
+            (None if math.isnan(hs) else hs),
+        )

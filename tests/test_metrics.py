@@ -1,0 +1,376 @@
+"""Trajectory metrics against hand-computed cases, direct numpy formulas and shapely."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+from conftest import BATTLEFIELD
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString, Point, Polygon
+
+from secnav import metrics
+from secnav.guidance.safe_path import build_safe_path
+from secnav.metrics import (
+    ApeStats,
+    PathMetrics,
+    ade_m,
+    ape,
+    fde_m,
+    hazard_intrusions,
+    inside_fraction,
+    length_error_pct,
+    min_margin_m,
+    path_metrics,
+    reached_goal,
+    resample_by_arc_length,
+    trajectory_length,
+)
+from secnav.scenario import Circle, Hazard, SafePath, load_scenario
+
+FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(BATTLEFIELD)
+
+
+@pytest.fixture(scope="module")
+def battlefield_path(scenario):
+    path = scenario.path("pc1-p3")
+    return path, build_safe_path(path)
+
+
+def _straight(margin: float = 2.0):
+    path = SafePath(id="s", path_class=1, points=((0.0, 0.0), (30.0, 0.0)), margin_m=margin, segment_length_m=10.0)
+    return build_safe_path(path)
+
+
+# Polylines of small integer coordinates: repeated points, reversals and collinear runs come up often.
+coords = st.integers(-50, 50).map(float)
+polylines = st.lists(st.tuples(coords, coords), min_size=1, max_size=15).map(lambda p: np.array(p, dtype=float))
+
+
+# --------------------------------------------------------------------------------------------- shape
+
+
+def test_trajectory_length_hand_cases():
+    assert trajectory_length([(0, 0), (3, 4), (3, 0)]) == 9.0
+    assert trajectory_length([(2, 2)]) == 0.0
+    assert trajectory_length([(1, 1), (1, 1), (4, 5)]) == 5.0
+
+
+def test_resample_hand_cases():
+    np.testing.assert_allclose(resample_by_arc_length([(0, 0), (10, 0)], 3), [(0, 0), (5, 0), (10, 0)])
+    # An L of 10 + 10 m: the midpoint is the corner.
+    np.testing.assert_allclose(resample_by_arc_length([(0, 0), (10, 0), (10, 10)], 5)[2], (10, 0))
+    np.testing.assert_array_equal(resample_by_arc_length([(3, 4)], 4), [(3, 4)] * 4)
+    np.testing.assert_array_equal(resample_by_arc_length([(3, 4), (3, 4)], 2), [(3, 4)] * 2)
+    np.testing.assert_array_equal(resample_by_arc_length([(3, 4), (5, 6)], 1), [(3, 4)])
+    for bad in (0, -2, 2.5, True):
+        with pytest.raises(ValueError, match="n must"):
+            resample_by_arc_length([(0, 0), (1, 0)], bad)
+
+
+@FAST
+@given(pts=polylines, n=st.integers(2, 40))
+def test_resample_keeps_endpoints_and_equal_arc_spacing(pts, n):
+    out = resample_by_arc_length(pts, n)
+    assert out.shape == (n, 2)
+    np.testing.assert_array_equal(out[0], pts[0])
+    np.testing.assert_array_equal(out[-1], pts[-1])
+    total = trajectory_length(pts)
+    if total == 0:
+        np.testing.assert_array_equal(out, np.repeat(pts[:1], n, axis=0))
+        return
+    # shapely's interpolate walks the same polyline by arc length: an independent oracle.
+    line = LineString(pts)
+    for k, p in enumerate(out):
+        q = line.interpolate(k * total / (n - 1))
+        np.testing.assert_allclose(p, (q.x, q.y), atol=1e-9)
+    # Chords never exceed the arcs they cut.
+    assert trajectory_length(out) <= total + 1e-9
+
+
+@FAST
+@given(pts=st.lists(st.tuples(coords, coords), min_size=2, max_size=8), n=st.integers(2, 30))
+def test_resample_of_a_straight_line_is_evenly_spaced(pts, n):
+    # Points on one ray, in increasing order along it: the resampled points are equally far apart.
+    t = np.sort(np.abs(np.array(pts)[:, 0]))
+    assume(t[-1] > t[0])
+    direction = np.array([0.6, 0.8])
+    line = t[:, None] * direction
+    out = resample_by_arc_length(line, n)
+    gaps = np.hypot(*np.diff(out, axis=0).T)
+    np.testing.assert_allclose(gaps, (t[-1] - t[0]) / (n - 1), atol=1e-9)
+
+
+def test_length_error_pct_hand_cases():
+    assert length_error_pct([(0, 0), (110, 0)], [(0, 0), (100, 0)]) == pytest.approx(10.0)
+    assert length_error_pct([(0, 0), (90, 0)], [(0, 0), (50, 0), (100, 0)]) == pytest.approx(10.0)
+    assert length_error_pct([(0, 0), (3, 4)], [(0, 0), (5, 0)]) == 0.0
+    with pytest.raises(ValueError, match="reference must have a positive length"):
+        length_error_pct([(0, 0), (1, 0)], [(2, 2), (2, 2)])
+
+
+def test_ade_and_fde_hand_cases():
+    ref = [(0.0, 0.0), (100.0, 0.0)]
+    offset = np.column_stack([np.linspace(0, 100, 11), np.full(11, 3.0)])
+    assert ade_m(offset, ref) == pytest.approx(3.0, abs=1e-12)
+    assert fde_m(offset, ref) == pytest.approx(3.0, abs=1e-12)
+    assert ade_m(ref, ref) == 0.0
+    assert fde_m(ref, ref) == 0.0
+    # Same geometry at an uneven pace (points bunched at the start): the shape matches exactly.
+    uneven = np.column_stack([np.array([0, 1, 2, 3, 50, 100.0]), np.zeros(6)])
+    assert ade_m(uneven, ref) == pytest.approx(0.0, abs=1e-12)
+    # Half as long, n = 3: resampled to 0, 5, 10 against 0, 10, 20 -> distances 0, 5, 10.
+    assert ade_m([(0, 0), (10, 0)], [(0, 0), (20, 0)], n=3) == pytest.approx(5.0)
+    assert fde_m([(0, 0), (10, 0)], [(0, 0), (20, 0)]) == 10.0
+    # Reversed direction: the k-th points pair start with end.
+    assert ade_m([(10, 0), (0, 0)], [(0, 0), (10, 0)], n=2) == 10.0
+
+
+@FAST
+@given(a=polylines, b=polylines, n=st.one_of(st.none(), st.integers(1, 30)))
+def test_ade_is_symmetric_and_bounded(a, b, n):
+    forward = ade_m(a, b, n)
+    assert forward == pytest.approx(ade_m(b, a, n), abs=1e-12)
+    assert forward >= 0.0
+    assert ade_m(a, a, n) == 0.0
+    # A rigid shift moves every resampled point by the same vector.
+    assert ade_m(a + np.array([3.0, -4.0]), a, n) == pytest.approx(5.0, abs=1e-9)
+
+
+# --------------------------------------------------------------------------------------------- APE
+
+
+def test_ape_hand_case():
+    truth = np.array([(0.0, 0.0), (1.0, 1.0), (2.0, 0.0), (5.0, 5.0)])
+    estimate = truth + np.array([(3.0, 0.0), (0.0, 4.0), (0.0, 0.0), (3.0, -4.0)])  # errors 3, 4, 0, 5
+    s = ape(estimate, truth)
+    assert s.n == 4
+    assert s.rmse_m == pytest.approx(math.sqrt(50 / 4))
+    assert s.mean_m == pytest.approx(3.0)
+    assert s.median_m == pytest.approx(3.5)
+    assert s.max_m == pytest.approx(5.0)
+    assert s.std_m == pytest.approx(math.sqrt((0 + 1 + 9 + 4) / 4))  # population std, as evo
+    json.dumps(s.to_dict())
+
+
+@FAST
+@given(
+    data=st.lists(
+        st.tuples(*[st.floats(-1e3, 1e3, allow_nan=False)] * 4),
+        min_size=1,
+        max_size=40,
+    )
+)
+def test_ape_matches_direct_formulas(data):
+    arr = np.array(data)
+    est, truth = arr[:, :2], arr[:, 2:]
+    err = np.sqrt(((est - truth) ** 2).sum(axis=1))
+    s = ape(est, truth)
+    assert s.n == len(arr)
+    assert s.rmse_m == pytest.approx(np.sqrt((err**2).mean()), rel=1e-12, abs=1e-12)
+    assert s.mean_m == pytest.approx(err.mean(), rel=1e-12, abs=1e-12)
+    assert s.median_m == pytest.approx(np.median(err), rel=1e-12, abs=1e-12)
+    assert s.max_m == pytest.approx(err.max(), rel=1e-12, abs=1e-12)
+    assert s.std_m == pytest.approx(err.std(), rel=1e-9, abs=1e-9)
+    assert s.mean_m <= s.rmse_m + 1e-9 <= s.max_m + 2e-9
+
+
+def test_ape_matches_evo():
+    evo_metrics = pytest.importorskip("evo.core.metrics")
+    from evo.core.trajectory import PosePath3D
+
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(0, 100, (50, 2))
+    est = truth + rng.normal(0, 2, (50, 2))
+
+    def path(xy):
+        xyz = np.column_stack([xy, np.zeros(len(xy))])
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(xy), 1))
+        return PosePath3D(positions_xyz=xyz, orientations_quat_wxyz=quat)
+
+    m = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    m.process_data((path(truth), path(est)))
+    ref = m.get_all_statistics()
+    s = ape(est, truth)
+    for ours, theirs in ((s.rmse_m, "rmse"), (s.mean_m, "mean"), (s.median_m, "median"), (s.max_m, "max")):
+        assert ours == pytest.approx(ref[theirs], rel=1e-9)
+    assert s.std_m == pytest.approx(ref["std"], rel=1e-9)
+
+
+def test_ape_requires_equal_lengths():
+    with pytest.raises(ValueError, match=r"same number of points.*3 and 2"):
+        ape(np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+# --------------------------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        (np.zeros((3, 3)), r"traj must have shape \(n, 2\)"),
+        (np.zeros(2), r"traj must have shape \(n, 2\)"),
+        (np.zeros((0, 2)), r"traj must have at least 1 point"),
+        ([(0.0, 0.0), (math.inf, 1.0)], "traj must be finite"),
+        ([(0.0, 0.0), (math.nan, 1.0)], "traj must be finite"),
+        ([("a", "b")], "traj must be an"),
+    ],
+)
+def test_bad_trajectories_are_named(bad, match):
+    with pytest.raises(ValueError, match=match):
+        fde_m(bad, [(0, 0), (1, 1)])
+
+
+def test_bad_arguments_are_named():
+    ok = [(0.0, 0.0), (1.0, 0.0)]
+    with pytest.raises(ValueError, match="reference must"):
+        ade_m(ok, [(0.0, math.nan)])
+    with pytest.raises(ValueError, match="estimate must"):
+        ape(np.zeros((2, 3)), ok)
+    with pytest.raises(ValueError, match="truth must"):
+        ape(ok, [(0, 0), (math.nan, 0)])
+    with pytest.raises(ValueError, match="goal_radius_m"):
+        reached_goal(ok, _straight(), 0.0)
+    with pytest.raises(ValueError, match="estimate_xy and truth_xy"):
+        path_metrics(ok, ok[:1], _straight(), (), 1.0)
+    with pytest.raises(ValueError, match="truth_xy must"):
+        path_metrics(np.zeros((2, 3)), ok, _straight(), (), 1.0)
+
+
+# --------------------------------------------------------------------------------------------- safety
+
+SQUARE = Hazard(id="sq", kind="minefield", polygon=((10.0, -1.0), (12.0, -1.0), (12.0, 1.0), (10.0, 1.0)))
+DISC = Hazard(id="disc", kind="crater", circle=Circle(center=(20.0, 0.0), radius=1.0))
+
+
+def test_hazard_intrusions_hand_cases():
+    xs = np.array([8.0, 10.5, 11.0, 13.0, 11.5, 14.0])  # out, in, in, out, in, out: two entries into the square
+    traj = np.column_stack([xs, np.zeros_like(xs)])
+    assert hazard_intrusions(traj, [SQUARE]) == 2
+    assert hazard_intrusions(traj, [DISC]) == 0
+    assert hazard_intrusions(traj, []) == 0
+    assert hazard_intrusions([(11.0, 0.0), (15.0, 0.0)], [SQUARE]) == 1  # starts inside
+    assert hazard_intrusions([(11.0, 0.0)], [SQUARE]) == 1
+    assert hazard_intrusions([(10.0, 0.0), (9.0, 0.0)], [SQUARE]) == 1  # the edge counts as inside
+    line = np.column_stack([np.linspace(0, 30, 61), np.zeros(61)])  # through both, 0.5 m steps
+    assert hazard_intrusions(line, [SQUARE, DISC]) == 2
+    # Overlapping hazards: entering both at once is an intrusion into each.
+    assert hazard_intrusions([(0.0, 0.0), (11.0, 0.0)], [SQUARE, dataclasses.replace(SQUARE, id="sq2")]) == 2
+
+
+def _runs_inside(traj: np.ndarray, poly: Polygon) -> int:
+    flags = [poly.covers(Point(*p)) for p in traj]
+    return sum(1 for inside, _ in itertools.groupby(flags) if inside)
+
+
+@FAST
+@given(data=st.data())
+def test_hazard_intrusions_match_shapely(scenario, data):
+    hazards = scenario.hazards
+    hz = [hazards[i] for i in data.draw(st.lists(st.integers(0, len(hazards) - 1), max_size=4, unique=True))]
+    # A walk that starts in or near a hazard and wanders through it with steps of about its size.
+    anchor = np.array(
+        shapely.Polygon(hazards[data.draw(st.integers(0, len(hazards) - 1))].outline()).centroid.coords[0]
+    )
+    steps = np.array(
+        data.draw(st.lists(st.tuples(st.floats(-4, 4), st.floats(-4, 4)), min_size=1, max_size=40)), dtype=float
+    )
+    traj = anchor + np.cumsum(steps, axis=0)
+    expected = sum(_runs_inside(traj, Polygon(h.outline())) for h in hz)
+    assert hazard_intrusions(traj, hz) == expected
+
+
+@FAST
+@given(data=st.data())
+def test_inside_fraction_and_margin_match_shapely(battlefield_path, data):
+    path, geo = battlefield_path
+    xs, ys = np.asarray(path.points).T
+    pts = np.array(
+        data.draw(
+            st.lists(
+                st.tuples(st.floats(xs.min() - 8, xs.max() + 8), st.floats(ys.min() - 8, ys.max() + 8)),
+                min_size=1,
+                max_size=30,
+            )
+        )
+    )
+    corridor = LineString(path.points).buffer(path.margin_m)
+    covered = [corridor.covers(Point(*p)) for p in pts]
+    assert inside_fraction(pts, geo) == pytest.approx(np.mean(covered), abs=1e-12)
+    signed = [corridor.boundary.distance(Point(*p)) * (1 if c else -1) for p, c in zip(pts, covered, strict=True)]
+    assert min_margin_m(pts, geo) == pytest.approx(min(signed), abs=1e-9)
+
+
+def test_safety_hand_cases():
+    geo = _straight(margin=2.0)
+    traj = [(1.0, 0.0), (5.0, 1.0), (10.0, 3.0), (15.0, -2.0)]
+    assert inside_fraction(traj, geo) == 0.75
+    assert min_margin_m(traj, geo) == pytest.approx(-1.0)
+    assert min_margin_m(traj[:2], geo) == pytest.approx(1.0)
+    assert reached_goal([(0, 0), (29.0, 0.5)], geo, 1.5) is True
+    assert reached_goal([(0, 0), (29.0, 1.5)], geo, 1.5) is False
+
+
+# --------------------------------------------------------------------------------------------- summary
+
+
+def test_path_metrics_on_a_perfect_run(scenario, battlefield_path):
+    path, geo = battlefield_path
+    truth = np.asarray(shapely.segmentize(LineString(geo.reference), 0.5).coords)  # the reference, vertices kept
+    estimate = truth + np.array([0.3, 0.4])
+    pm = path_metrics(truth, estimate, geo, scenario.hazards, goal_radius_m=2.0)
+    assert pm.reached_goal is True
+    assert pm.inside_fraction == 1.0
+    assert pm.min_margin_m == pytest.approx(path.margin_m, abs=0.01)
+    assert pm.hazard_intrusions == 0
+    assert pm.ade_m == pytest.approx(0.0, abs=1e-9)
+    assert pm.fde_m == 0.0
+    assert pm.length_error_pct == pytest.approx(0.0, abs=1e-9)
+    assert (pm.ape_rmse_m, pm.ape_mean_m, pm.ape_max_m) == pytest.approx((0.5, 0.5, 0.5))
+
+
+def test_path_metrics_to_dict_is_plain_json(scenario, battlefield_path):
+    _, geo = battlefield_path
+    rng = np.random.default_rng(7)
+    truth = resample_by_arc_length(geo.reference, 300) + rng.normal(0, 1.5, (300, 2))
+    estimate = truth + rng.normal(0, 0.5, (300, 2))
+    pm = path_metrics(truth, estimate, geo, scenario.hazards, goal_radius_m=3.0)
+    d = pm.to_dict()
+    assert list(d) == [
+        "reached_goal",
+        "inside_fraction",
+        "min_margin_m",
+        "hazard_intrusions",
+        "ade_m",
+        "fde_m",
+        "length_error_pct",
+        "ape_rmse_m",
+        "ape_mean_m",
+        "ape_max_m",
+    ]
+    assert [f.name for f in dataclasses.fields(PathMetrics)] == list(d)
+    assert type(d["reached_goal"]) is bool
+    assert type(d["hazard_intrusions"]) is int
+    assert all(type(d[k]) is float for k in d if k not in ("reached_goal", "hazard_intrusions"))
+    assert json.loads(json.dumps(d)) == d
+    # Each field is the standalone function's answer.
+    assert d["ade_m"] == ade_m(truth, geo.reference)
+    assert d["ape_rmse_m"] == ape(estimate, truth).rmse_m
+    assert d["min_margin_m"] == min_margin_m(truth, geo)
+    assert isinstance(ape(estimate, truth), ApeStats)
+
+
+def test_public_api_is_listed():
+    for name in metrics.__all__:
+        assert callable(getattr(metrics, name))
