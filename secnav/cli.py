@@ -169,11 +169,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
 
+    p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
+    p.add_argument("file")
+    p.set_defaults(func=lambda a: __import__("secnav.recording", fromlist=["view"]).view(a.file))
+
     from secnav import datagen
 
     p = sub.add_parser("dataset", help="render an auto-labelled YOLO dataset (boxes from segmentation)")
     datagen.add_arguments(p)
     p.set_defaults(func=datagen.run)
+
+    from secnav import perception_eval
+
+    p = sub.add_parser("eval-perception", help="measure LanBLoc on rendered views (perception.json + plot)")
+    perception_eval.add_eval_arguments(p)
+    p.set_defaults(func=perception_eval.run_eval)
+
+    p = sub.add_parser("calibrate-sensor", help="fit the model-perception sensor model from rendered views")
+    perception_eval.add_calibrate_arguments(p)
+    p.set_defaults(func=perception_eval.run_calibrate)
 
     from secnav import detector_training
 

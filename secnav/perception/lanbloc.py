@@ -90,9 +90,10 @@ class LanBLocConfig:
     """
 
     min_landmarks: int = 3
+    max_range_m: float = 60.0  # ranges beyond the detection range are dropped (identity is unique only within)
     max_residual_m: float | None = 3.0
     identity_gate_m: float = 2.0
-    prior_radius_m: float = 90.0
+    prior_radius_m: float = 80.0
     max_assignments: int = 4096
     min_score: float = 0.25
     min_range_sigma_m: float = 0.05
@@ -171,6 +172,33 @@ def assign_identities(
     return best, best_rms
 
 
+def robust_assignment(
+    body_xy: np.ndarray,
+    candidates: Sequence[Sequence[LandmarkRef]],
+    gate_m: float,
+    min_size: int = 3,
+    max_assignments: int = 4096,
+) -> tuple[list[int], tuple[LandmarkRef, ...] | None, float]:
+    """:func:`assign_identities` that sets aside observations that fit no layout (a misdetection, a range gone wrong).
+
+    Tries all observations, then every subset one smaller, and so on down to ``min_size``; the first size with
+    an assignment whose misfit is within ``gate_m`` wins (the smallest misfit among that size's subsets).
+    Returns the kept observation indices, the assignment (None if none fits) and its misfit.
+    """
+    n = len(candidates)
+    best_rms = math.inf
+    for size in range(n, min_size - 1, -1):
+        found: tuple[list[int], tuple[LandmarkRef, ...], float] | None = None
+        for keep in itertools.combinations(range(n), size):
+            combo, rms = assign_identities(body_xy[list(keep)], [candidates[k] for k in keep], max_assignments)
+            best_rms = min(best_rms, rms)
+            if combo is not None and rms <= gate_m and (found is None or rms < found[2]):
+                found = (list(keep), combo, rms)
+        if found is not None:
+            return found
+    return [], None, best_rms
+
+
 class LanBLoc:
     """The localisation pipeline; build once per rig and map, call once per stereo pair.
 
@@ -225,6 +253,8 @@ class LanBLoc:
         cam = scenario.camera
         rig = rig or RigCalibration.from_camera(cam.resolution, cam.fovy_deg, cam.baseline_m)
         refs = [LandmarkRef(lm.id, lm.cls, tuple(lm.position), lm.yaw) for lm in scenario.landmarks]
+        if "config" not in kwargs:
+            kwargs["config"] = LanBLocConfig(max_range_m=cam.max_range_m, prior_radius_m=cam.max_range_m + 20.0)
         resized = [lm.id for lm in scenario.landmarks if lm.size is not None]
         if resized and "landmark_sizes" not in kwargs:
             # The fitted shape offsets and the size check are per class at the asset's own height.
@@ -266,7 +296,11 @@ class LanBLoc:
         t3 = time.perf_counter()
         timings["ranges"] = t3 - t2
 
-        ranged = [i for i, m in enumerate(measured) if isinstance(m, RangeBearing) and candidates[i]]
+        ranged = [
+            i
+            for i, m in enumerate(measured)
+            if isinstance(m, RangeBearing) and candidates[i] and m.range_m <= self.config.max_range_m
+        ]
         polar = [(measured[i].range_m, measured[i].bearing_rad) for i in ranged]
         body_xy = np.array([[r * math.cos(b), r * math.sin(b)] for r, b in polar]).reshape(-1, 2)
         ids: dict[int, LandmarkRef] = {}
@@ -279,8 +313,15 @@ class LanBLoc:
                 "too_few",
             )
         else:
-            combo, rms = assign_identities(body_xy, [candidates[i] for i in ranged], self.config.max_assignments)
-            if combo is None or rms > self.config.identity_gate_m:
+            keep, combo, rms = robust_assignment(
+                body_xy,
+                [candidates[i] for i in ranged],
+                self.config.identity_gate_m,
+                self.config.min_landmarks,
+                self.config.max_assignments,
+            )
+            ranged = [ranged[k] for k in keep]
+            if combo is None:
                 fix = NoFix(
                     f"no assignment of database landmarks fits the observed layout (best RMS {rms:.2f} m > "
                     f"{self.config.identity_gate_m} m)",

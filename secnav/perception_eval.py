@@ -1,0 +1,346 @@
+"""LanBLoc measured on rendered views: ``secnav eval-perception`` and ``secnav calibrate-sensor``.
+
+Both commands run the same survey (:func:`survey`): ``views`` poses drawn along the scenario's safe paths
+(a path uniformly, arc length uniform, lateral offset uniform within half the margin, heading along the path
++- 5 deg: where the navigator drives), the stereo pair rendered there by MuJoCo, LanBLoc run on it with a
+prior as the navigator would have one (the true pose + N(0, 0.5 m) per axis, N(0, 2 deg)), and the outcome
+compared with MuJoCo's ground truth:
+
+- every landmark the sensor model counts as visible (in the camera's horizontal field of view, within the
+  detection range, clear 2-D line of sight: :func:`secnav.perception.sensor_model.visible_landmarks`) gives
+  one record: detected and ranged or not, range error against the true horizontal distance from the rover's
+  reference point to the landmark's axis, bearing error, the sigma the pipeline reported;
+- every view gives the fix error (x, y), or the reason there was no fix, and LanBLoc's stage timings.
+
+``eval-perception`` summarises it in ``perception.json`` (+ a plot of range error against range);
+``calibrate-sensor`` fits the sensor model (:func:`secnav.perception.sensor_model.fit_sensor_model`) and
+writes ``sim/assets/sensor_model.json``. Views are independent; the random draws come from one seeded
+Generator, so the same seed gives the same views.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from secnav.scenario import Scenario, load_scenario
+
+RANGE_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0))
+
+
+@dataclass(frozen=True)
+class ViewOutcome:
+    pose: tuple[float, float, float]
+    fix_xy: tuple[float, float] | None
+    no_fix_reason: str | None
+    heading: float | None
+    landmarks_used: int
+    timings: dict[str, float]
+
+
+def sample_poses(scenario: Scenario, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
+    """``n`` poses along the safe paths (see the module docstring)."""
+    from secnav.guidance.safe_path import build_safe_path
+
+    geos = [build_safe_path(p) for p in scenario.safe_paths]
+    poses = []
+    for _ in range(n):
+        g = geos[int(rng.integers(len(geos)))]
+        s = float(rng.uniform(0.0, g.length_m))
+        lateral = float(rng.uniform(-0.5, 0.5)) * g.margin_m
+        p = g.point_at(s)
+        q = g.point_at(min(s + 0.5, g.length_m))
+        o = g.point_at(max(s - 0.5, 0.0))
+        heading = math.atan2(q[1] - o[1], q[0] - o[0])
+        normal = np.array([-math.sin(heading), math.cos(heading)])
+        xy = p + lateral * normal
+        poses.append((float(xy[0]), float(xy[1]), heading + float(rng.normal(0.0, math.radians(5.0)))))
+    return poses
+
+
+def survey(
+    scenario: Scenario,
+    views: int,
+    seed: int = 0,
+    detector: Any | None = None,
+    progress: bool = True,
+) -> tuple[list[dict[str, Any]], list[ViewOutcome]]:
+    """Render ``views`` poses, run LanBLoc, return (per-visible-landmark records, per-view outcomes)."""
+    import secnav.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+
+    import mujoco  # isort: skip
+    from secnav.episode import rig_calibration
+    from secnav.perception.lanbloc import LanBLoc
+    from secnav.perception.sensor_model import occluders_from_scenario, visible_landmarks
+    from secnav.world.build import build_world, start_qpos
+    from secnav.world.stereo_rig import StereoRig
+
+    rng = np.random.default_rng(np.random.SeedSequence([scenario.seed, seed, 7]))
+    poses = sample_poses(scenario, views, rng)
+    rig_cal = rig_calibration(scenario)
+    lanbloc = LanBLoc.from_scenario(scenario, rig=rig_cal, detector=detector)
+    refs = lanbloc.landmarks
+    occluders = occluders_from_scenario(scenario)
+    w, h = scenario.camera.resolution
+    hfov = 2.0 * math.atan(math.tan(math.radians(scenario.camera.fovy_deg) / 2) * w / h)
+    world = build_world(scenario)
+    data = mujoco.MjData(world.model)
+    records: list[dict[str, Any]] = []
+    outcomes: list[ViewOutcome] = []
+    t_start = time.perf_counter()
+    with StereoRig(world.model) as rig:
+        for k, pose in enumerate(poses):
+            data.qpos[:] = start_qpos(world.model, scenario, pose)
+            mujoco.mj_forward(world.model, data)
+            t0 = time.perf_counter()
+            left, right = rig.render(data)
+            render_s = time.perf_counter() - t0
+            prior = (
+                pose[0] + float(rng.normal(0, 0.5)),
+                pose[1] + float(rng.normal(0, 0.5)),
+                pose[2] + float(rng.normal(0, math.radians(2.0))),
+            )
+            result = lanbloc(left, right, prior=prior)
+            by_id = {
+                o.landmark_id: o.measurement
+                for o in result.observations
+                if o.landmark_id is not None and hasattr(o.measurement, "range_m")
+            }
+            visible = visible_landmarks(
+                pose, refs, occluders, hfov, scenario.camera.max_range_m, rig_cal.camera_xy_body
+            )
+            for lm, true_range, true_bearing in visible:
+                m = by_id.get(lm.id)
+                ranged = m is not None and m.range_m <= scenario.camera.max_range_m
+                records.append(
+                    {
+                        "landmark": lm.id,
+                        "cls": lm.cls,
+                        "range_m": float(true_range),
+                        "detected": bool(ranged),
+                        "range_error_m": float(m.range_m - true_range) if ranged else math.nan,
+                        "bearing_error_rad": float(_wrap(m.bearing_rad - true_bearing)) if ranged else math.nan,
+                        "reported_sigma_m": float(m.sigma_m) if ranged else math.nan,
+                        "confused": False,
+                    }
+                )
+            timings = {"render_pair": render_s, **{k2: float(v) for k2, v in result.timings.items()}}
+            outcomes.append(
+                ViewOutcome(
+                    pose,
+                    result.fix.position if result.ok else None,
+                    None if result.ok else result.fix.reason,
+                    result.heading,
+                    len(result.landmarks_used),
+                    timings,
+                )
+            )
+            if progress and (k + 1) % max(1, views // 10) == 0:
+                rate = (k + 1) / (time.perf_counter() - t_start)
+                fixes = sum(o.fix_xy is not None for o in outcomes)
+                print(f"  {k + 1}/{views} views, {fixes} fixes, {rate:.1f} views/s", file=sys.stderr, flush=True)
+    return records, outcomes
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dict[str, Any]:
+    """``perception.json``'s range, localization and timing figures (mAP is added by the caller)."""
+    bins: dict[str, Any] = {}
+    for lo, hi in RANGE_BINS:
+        sel = [r for r in records if lo <= r["range_m"] < hi]
+        errs = np.array([r["range_error_m"] for r in sel if r["detected"]])
+        rel = np.array([r["range_error_m"] / r["range_m"] for r in sel if r["detected"]])
+        key = f"{lo:.0f}-{hi:.0f}"
+        if len(errs) == 0:
+            bins[key] = {"n": 0, "visible": len(sel)}
+            continue
+        bins[key] = {
+            "n": len(errs),
+            "visible": len(sel),
+            "detected_share": round(len(errs) / len(sel), 4) if sel else None,
+            "median_abs_m": round(float(np.median(np.abs(errs))), 4),
+            "p95_abs_m": round(float(np.percentile(np.abs(errs), 95)), 4),
+            "median_rel_pct": round(100 * float(np.median(np.abs(rel))), 3),
+            "p95_rel_pct": round(100 * float(np.percentile(np.abs(rel), 95)), 3),
+            "median_signed_rel_pct": round(100 * float(np.median(rel)), 3),
+        }
+    fixed = [o for o in outcomes if o.fix_xy is not None]
+    ex = np.array([o.fix_xy[0] - o.pose[0] for o in fixed])
+    ey = np.array([o.fix_xy[1] - o.pose[1] for o in fixed])
+    eh = np.array([_wrap(o.heading - o.pose[2]) for o in fixed if o.heading is not None])
+    reasons: dict[str, int] = {}
+    for o in outcomes:
+        if o.no_fix_reason is not None:
+            key = o.no_fix_reason.split(" (")[0].split(",")[0][:60]
+            reasons[key] = reasons.get(key, 0) + 1
+    stages = sorted({k for o in outcomes for k in o.timings})
+    latency = {k: round(1e3 * float(np.median([o.timings[k] for o in outcomes if k in o.timings])), 2) for k in stages}
+    err = np.hypot(ex, ey) if len(fixed) else np.array([])
+    return {
+        "range_error": bins,
+        "localization_rmse_x_m": round(float(np.sqrt(np.mean(ex**2))), 4) if len(fixed) else None,
+        "localization_rmse_y_m": round(float(np.sqrt(np.mean(ey**2))), 4) if len(fixed) else None,
+        "localization_median_m": round(float(np.median(err)), 4) if len(fixed) else None,
+        "localization_p95_m": round(float(np.percentile(err, 95)), 4) if len(fixed) else None,
+        "localization_max_m": round(float(err.max()), 4) if len(fixed) else None,
+        "heading_rmse_deg": round(math.degrees(float(np.sqrt(np.mean(eh**2)))), 4) if len(eh) else None,
+        "fix_rate": round(len(fixed) / len(outcomes), 4) if outcomes else 0.0,
+        "no_fix_reasons": reasons,
+        "landmarks_per_fix": round(float(np.mean([o.landmarks_used for o in fixed])), 3) if fixed else None,
+        "latency_median_ms": latency,
+        "views": len(outcomes),
+    }
+
+
+def detector_map(weights: Path, data: Path | None) -> dict[str, Any]:
+    """mAP on the held-out split: measured now with ultralytics on ``data`` or, without it, the training JSON's."""
+    if data is None:
+        info = json.loads(weights.with_suffix(".json").read_text())
+        test = info.get("metrics", {}).get("test_onnx") or info.get("metrics", {}).get("test", {})
+        return {"map50": test.get("map50"), "map50_95": test.get("map50_95"), "map_source": f"{weights.name} JSON"}
+    from secnav.perception import offline
+
+    offline.configure()
+    from ultralytics import YOLO
+
+    info = json.loads(weights.with_suffix(".json").read_text())
+    res = YOLO(str(weights), task="detect").val(
+        data=str((data / "data.yaml").resolve()), split="test", imgsz=info["imgsz"], batch=16, plots=False, device="cpu"
+    )
+    return {"map50": round(float(res.box.map50), 4), "map50_95": round(float(res.box.map), 4), "map_source": str(data)}
+
+
+def plot_range_error(records: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sel = [r for r in records if r["detected"]]
+    r = np.array([x["range_m"] for x in sel])
+    e = np.array([100 * x["range_error_m"] / x["range_m"] for x in sel])
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    ax.scatter(r, e, s=4, alpha=0.4, label="per landmark and view")
+    for lo, hi in RANGE_BINS:
+        m = (r >= lo) & (r < hi)
+        if m.any():
+            ax.hlines(np.median(e[m]), lo, hi, colors="k", lw=2)
+            ax.hlines(np.percentile(np.abs(e[m]), 95) * np.array([-1, 1]), lo, hi, colors="r", lw=1, linestyles="--")
+    ax.axhline(0, color="grey", lw=0.5)
+    ax.set_xlabel("true range (m)")
+    ax.set_ylabel("range error (%)")
+    ax.set_ylim(-10, 10)
+    ax.set_title("LanBLoc stereo range error: median (black), ±95th pct of |error| (red)")
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def _common_args(p: argparse.ArgumentParser, default_views: int) -> None:
+    from secnav.cli import DEFAULT_SCENARIO, parse_resolution
+
+    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
+    p.add_argument("--views", type=int, default=default_views, help=f"rendered views (default {default_views})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default: the scenario's)")
+    p.add_argument("--weights", default=None, help="detector ONNX (default: the committed weights)")
+    p.add_argument("--quiet", action="store_true")
+
+
+def add_eval_arguments(p: argparse.ArgumentParser) -> None:
+    _common_args(p, 300)
+    p.add_argument("--out", default="out/perception")
+    p.add_argument("--data", default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)")
+
+
+def add_calibrate_arguments(p: argparse.ArgumentParser) -> None:
+    from secnav.perception.sensor_model import DEFAULT_PATH
+
+    _common_args(p, 400)
+    p.add_argument("--out", default=str(DEFAULT_PATH))
+
+
+def _setup(args: argparse.Namespace) -> tuple[Scenario, Any, Path]:
+    from secnav.perception.detector import DEFAULT_WEIGHTS, OnnxDetector
+
+    if args.views < 1:
+        raise ValueError(f"--views: {args.views} must be >= 1")
+    scenario = load_scenario(args.scenario)
+    if args.resolution:
+        scenario = dataclasses.replace(
+            scenario, camera=dataclasses.replace(scenario.camera, resolution=args.resolution)
+        )
+    weights = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
+    return scenario, OnnxDetector(weights), weights
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from secnav.files import atomic_write_text
+
+    scenario, detector, weights = _setup(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    # mAP first: ultralytics imports torchvision, which segfaults once MuJoCo has an EGL context (the survey's).
+    detector_scores = detector_map(weights, Path(args.data) if args.data else None)
+    records, outcomes = survey(scenario, args.views, args.seed, detector, progress=not args.quiet)
+    summary = summarize(records, outcomes)
+    result = {
+        **detector_scores,
+        **summary,
+        "resolution": list(scenario.camera.resolution),
+        "baseline_m": scenario.camera.baseline_m,
+        "seed": args.seed,
+        "scenario": args.scenario,
+        "weights": str(weights),
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+    }
+    atomic_write_text(out / "perception.json", json.dumps(result, indent=2) + "\n")
+    plot_range_error(records, out / "range_error.png")
+    print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}")
+    print(f"  mAP50 {result['map50']}, mAP50-95 {result['map50_95']} ({result['map_source']})")
+    print(
+        f"  fix rate {result['fix_rate']:.3f}, RMSE x {result['localization_rmse_x_m']} m, "
+        f"y {result['localization_rmse_y_m']} m over {result['views']} views"
+    )
+    for key, b in result["range_error"].items():
+        if b.get("n"):
+            print(
+                f"  range {key:>5} m: n {b['n']:4d}  median {b['median_rel_pct']:.2f} %  p95 {b['p95_rel_pct']:.2f} %  "
+                f"detected {b['detected_share']:.2f}"
+            )
+    print(f"  latency (median ms): {result['latency_median_ms']}")
+    return 0
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    from secnav.perception.sensor_model import fit_sensor_model
+
+    scenario, detector, weights = _setup(args)
+    records, outcomes = survey(scenario, args.views, args.seed, detector, progress=not args.quiet)
+    info = {
+        "command": "secnav calibrate-sensor " + " ".join(sys.argv[2:]),
+        "views": args.views,
+        "seed": args.seed,
+        "resolution": list(scenario.camera.resolution),
+        "weights": weights.name,
+        "fix_rate": summarize(records, outcomes)["fix_rate"],
+    }
+    params = fit_sensor_model(records, fit_info=info)
+    params.to_json(args.out)
+    print(f"sensor model: {args.out} from {args.views} views ({len(records)} visible-landmark records)")
+    return 0

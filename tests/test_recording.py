@@ -1,0 +1,297 @@
+"""secnav.recording: a short episode to an .rrd file, read back with rerun's own reader and CLI."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from secnav.perception.lanbloc import RigCalibration
+from secnav.recording import Recorder, covariance_ellipse, make_recording_id, view
+from secnav.scenario import load_scenario
+
+BATTLEFIELD = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "battlefield.yaml"
+TICKS = 30
+CAPTURE_TICKS = (5, 15, 25)  # the third capture gets no fix
+W, H = 64, 48
+
+
+@dataclass
+class _Segment:
+    index: int
+    hull: np.ndarray
+    centroid: np.ndarray
+
+
+@dataclass
+class _Geometry:
+    path_id: str
+    reference: np.ndarray
+    margin_m: float
+    corridor: object
+    segments: list
+
+
+def _geometry(path):
+    try:
+        from secnav.guidance.safe_path import build_safe_path
+    except ImportError:  # stand-in while the real module is missing
+        from shapely.geometry import LineString
+
+        ref = np.asarray(path.points, dtype=float)
+        segments = []
+        for i, (a, b) in enumerate(itertools.pairwise(ref)):
+            poly = LineString([a, b]).buffer(path.margin_m, cap_style="flat")
+            hull = np.asarray(poly.exterior.coords)[:-1]
+            segments.append(_Segment(i, hull, hull.mean(axis=0)))
+        corridor = LineString(ref).buffer(path.margin_m)
+        return _Geometry(path.id, ref, path.margin_m, corridor, segments)
+    return build_safe_path(path)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scenario = load_scenario(BATTLEFIELD)
+    geometry = _geometry(scenario.safe_paths[0])
+    rig = RigCalibration.from_camera((W, H), 60.0, 0.3)
+    return scenario, geometry, rig
+
+
+def _result(scenario, ok: bool):
+    lms = scenario.landmarks[:3]
+    observations = []
+    for k, lm in enumerate(lms):
+        det = SimpleNamespace(cls=lm.cls, box=(2.0 + 10 * k, 5.0, 10.0 + 10 * k, 30.0), score=0.9)
+        if k < 2 or ok:
+            meas = SimpleNamespace(range_m=20.0 + k, bearing_rad=0.1 * k)
+        else:
+            meas = SimpleNamespace(code="too_few_pixels", reason="too few valid disparity pixels")
+        observations.append(SimpleNamespace(detection=det, landmark_id=lm.id, measurement=meas, used=ok))
+    disparity = np.full((H, W), np.nan, dtype=np.float32)
+    disparity[5:30, 2:40] = 4.0
+    if ok:
+        fix = SimpleNamespace(x=10.0, y=20.0, covariance=np.array([[0.5, 0.1], [0.1, 0.2]]))
+    else:
+        fix = SimpleNamespace(reason="2 landmarks ranged, 3 needed", code="too_few")
+    return SimpleNamespace(ok=ok, fix=fix, observations=tuple(observations), disparity=disparity, mode="rendered")
+
+
+def _episode(rec: Recorder, scenario, geometry) -> int:
+    """Logs a 30-tick episode with 3 captures; returns the number of ok results."""
+    rng = np.random.default_rng(7)
+    rec.log_static()
+    x0, y0, th0 = scenario.safe_paths[0].start_pose
+    n_ok = 0
+    for tick in range(TICKS):
+        t = tick * scenario.timing.control_dt
+        truth = (x0 + 0.5 * tick * math.cos(th0), y0 + 0.5 * tick * math.sin(th0), th0)
+        est = (truth[0] + 0.1, truth[1] - 0.1, th0 + 0.01)
+        cmd = SimpleNamespace(v_desired=1.0, dtheta=0.01, predicted=(truth[0] + 1, truth[1]))
+        rec.log_tick(
+            tick,
+            t,
+            truth,
+            est,
+            estimate_cov=np.diag([0.04, 0.09, 0.001, 0.01]),
+            segment_index=min(tick // 10, len(geometry.segments) - 1),
+            command=cmd,
+            wheel_speeds=(6.0, 6.5),
+            ape_m=0.14,
+            margin_m=1.5,
+        )
+        if tick in CAPTURE_TICKS:
+            left = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+            right = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+            ok = tick != CAPTURE_TICKS[-1]
+            n_ok += ok
+            rec.log_capture(tick, t, left, right, result=_result(scenario, ok), truth=truth)
+    return n_ok
+
+
+def _temporal_rows(path: Path) -> tuple[set[str], Counter]:
+    """Entity paths in the recording, and non-null temporal values per (entity, component column)."""
+    from rerun.chunk import RrdReader
+
+    entities: set[str] = set()
+    rows: Counter = Counter()
+    for chunk in RrdReader(path).stream():
+        entity = chunk.entity_path.lstrip("/")
+        entities.add(entity)
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" in name:
+                col = batch.column(name)
+                rows[entity, name] += len(col) - col.null_count
+    return entities, rows
+
+
+@pytest.fixture(scope="module")
+def recorded(setup, tmp_path_factory):
+    scenario, geometry, rig = setup
+    path = tmp_path_factory.mktemp("rec") / "sub" / "ep.rrd"
+    with Recorder(scenario, geometry, rig, record_path=path, recording_id="ep-0") as rec:
+        assert rec.enabled
+        n_ok = _episode(rec, scenario, geometry)
+    assert not rec.enabled
+    rec.close()  # idempotent
+    return path, n_ok, rec
+
+
+def test_file_verifies_and_is_complete(recorded):
+    path, _, rec = recorded
+    assert path.is_file()
+    assert [p.name for p in path.parent.iterdir()] == ["ep.rrd"]  # the temp file was renamed
+    out = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    (store,) = reader.recordings()
+    assert store.application_id == "secnav"
+    assert store.recording_id == rec.recording_id == make_recording_id("ep-0")
+    assert reader.blueprints(), "the default blueprint is in the file"
+
+
+def test_entities_and_counts(recorded, setup):
+    path, n_ok, _ = recorded
+    entities, rows = _temporal_rows(path)
+    expected = {
+        "world",
+        "world/terrain",
+        "world/landmarks",
+        "world/hazards",
+        "world/safe_path/reference",
+        "world/safe_path/corridor",
+        "world/safe_path/hulls",
+        "world/safe_path/active_hull",
+        "world/rover",
+        "world/rover/body",
+        "world/rover/camera/left",
+        "world/rover/camera/right",
+        "world/rover/camera/left/detections",
+        "world/rover/camera/left/depth",
+        "world/estimate",
+        "world/estimate/covariance",
+        "world/trajectory/truth",
+        "world/trajectory/estimate",
+        "world/fixes",
+        "world/fix",
+        "world/fix/covariance",
+        "world/rover_to_landmarks",
+        "world/guidance/predicted",
+        "metrics/ape_m",
+        "metrics/margin_m",
+        "control/v_desired",
+        "control/dtheta",
+        "control/wheel_left",
+        "control/wheel_right",
+        "log/lanbloc",
+    }
+    assert expected <= entities, expected - entities
+    assert rows["world/rover", "Transform3D:translation"] == TICKS
+    assert rows["world/rover/camera/left", "EncodedImage:blob"] == len(CAPTURE_TICKS)
+    assert rows["world/rover/camera/right", "EncodedImage:blob"] == len(CAPTURE_TICKS)
+    assert rows["world/rover/camera/left/detections", "Boxes2D:half_sizes"] == len(CAPTURE_TICKS)
+    assert rows["world/rover/camera/left/depth", "DepthImage:buffer"] == len(CAPTURE_TICKS)
+    assert rows["world/fixes", "Points3D:positions"] == n_ok == 2
+    assert rows["log/lanbloc", "TextLog:text"] == len(CAPTURE_TICKS)
+    assert rows["metrics/ape_m", "Scalars:scalars"] == TICKS
+    assert rows["control/v_desired", "Scalars:scalars"] == TICKS
+    # strips every 10 ticks (0, 10, 20) and once more at close for ticks 21-29
+    assert rows["world/trajectory/truth", "LineStrips3D:strips"] == 4
+    assert rows["world/safe_path/active_hull", "LineStrips3D:strips"] == min(3, len(setup[1].segments))  # 0, 1, 2
+
+
+def test_recording_off_is_a_no_op(setup, tmp_path):
+    scenario, geometry, rig = setup
+    rec = Recorder(scenario, geometry, rig, record_path=None, connect=None)
+    assert not rec.enabled and rec.stream is None
+    rec.log_static()
+    rec.log_tick(0, 0.0, (0, 0, 0), (0, 0, 0))
+    rec.log_capture(0, 0.0, np.zeros((H, W, 3), np.uint8), None, result=_result(scenario, True))
+    rec.close()
+    assert rec.stream is None and rec._truth_xy == []
+
+
+def test_recording_ids_differ(setup, tmp_path):
+    scenario, geometry, rig = setup
+    a = Recorder(scenario, geometry, rig, record_path=tmp_path / "a.rrd")
+    b = Recorder(scenario, geometry, rig, record_path=tmp_path / "b.rrd")
+    assert a.recording_id != b.recording_id
+    assert a.stream.get_recording_id() == a.recording_id
+    a.close()
+    b.close()
+    assert make_recording_id("x") == make_recording_id("x") != make_recording_id("y")
+    u = "12345678-1234-5678-1234-567812345678"
+    assert make_recording_id(u) == u
+
+
+def test_error_leaves_no_file(setup, tmp_path):
+    scenario, geometry, rig = setup
+    path = tmp_path / "ep.rrd"
+    with pytest.raises(RuntimeError, match="boom"), Recorder(scenario, geometry, rig, record_path=path) as rec:
+        rec.log_static()
+        rec.log_tick(0, 0.0, (0, 0, 0), (0, 0, 0))
+        raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_covariance_ellipse():
+    e = covariance_ellipse((1.0, 2.0), np.diag([4.0, 1.0]), n_sigma=2.0, points=4)
+    assert e.shape == (5, 2)
+    np.testing.assert_allclose(e[-1], e[0])
+    np.testing.assert_allclose(np.abs(e[:4] - (1.0, 2.0)).max(axis=0), (4.0, 2.0), atol=1e-12)
+    assert covariance_ellipse((0, 0), None) is None
+    assert covariance_ellipse((0, 0), np.full((2, 2), np.nan)) is None
+
+
+def test_view(tmp_path, monkeypatch, capsys):
+    assert view(tmp_path / "missing.rrd") == 2
+    assert "no such recording" in capsys.readouterr().err
+    f = tmp_path / "ep.rrd"
+    f.write_bytes(b"")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert view(f) == 0
+    out = capsys.readouterr().out
+    assert f"rerun {f}" in out and "--serve-web" in out
+
+
+def test_thinned_trajectory_and_depth_every(setup, tmp_path):
+    from rerun.chunk import RrdReader
+
+    scenario, geometry, rig = setup
+    path = tmp_path / "thin.rrd"
+    with Recorder(scenario, geometry, rig, record_path=path, trajectory_max_points=4, depth_every=2) as rec:
+        for tick in range(TICKS):
+            rec.log_tick(tick, 0.1 * tick, (tick, 0.0, 0.0), (tick, 0.5, 0.0))
+        for tick in CAPTURE_TICKS:
+            rec.log_capture(tick, 0.1 * tick, None, None, result=_result(scenario, True))
+    _, rows = _temporal_rows(path)
+    assert rows["world/rover/camera/left/depth", "DepthImage:buffer"] == 2  # captures 0 and 2
+    assert rows["world/rover/camera/left/depth", "Clear:is_recursive"] == 1
+    assert rows["world/rover/camera/left", "EncodedImage:blob"] == 0  # model mode: no images
+    strips = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path.lstrip("/") == "world/trajectory/truth" and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            ticks = batch.column("tick").to_pylist()
+            strips += zip(ticks, batch.column("LineStrips3D:strips").to_pylist(), strict=True)
+    tick, last = max(strips, key=lambda ts: ts[0])  # the final re-log, at close: thinned, ending at the last point
+    assert tick == TICKS - 1
+    last = np.asarray(last[0])
+    assert len(last) <= 5
+    np.testing.assert_allclose(last[-1][:2], (TICKS - 1, 0.0))
