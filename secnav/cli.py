@@ -138,6 +138,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0 if s["status"] in ("goal",) else 1
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from secnav.recording import view
+
+    return view(args.file)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="secnav", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -171,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
     p.add_argument("file")
-    p.set_defaults(func=lambda a: __import__("secnav.recording", fromlist=["view"]).view(a.file))
+    p.set_defaults(func=_cmd_view)
 
     from secnav import datagen
 

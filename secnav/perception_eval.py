@@ -115,6 +115,7 @@ def survey(
                 for o in result.observations
                 if o.landmark_id is not None and hasattr(o.measurement, "range_m")
             }
+            # The same visibility rule as the sensor model at run time (DEFAULT_FOOTPRINT_IN_VIEW).
             visible = visible_landmarks(
                 pose, refs, occluders, hfov, scenario.camera.max_range_m, rig_cal.camera_xy_body
             )

@@ -39,7 +39,7 @@ def drive(path_id: str, start_offset=(0.0, 0.0, 0.0), max_steps: int = 6000):
 
 @pytest.mark.parametrize("path_id", [p.id for p in SCENARIO.safe_paths])
 def test_controller_alone_stays_inside_and_stops_at_the_goal(path_id):
-    geo, traj, modes, last = drive(path_id)
+    geo, traj, _, last = drive(path_id)
     assert last.done, f"did not finish: {last}"
     margins = geo.signed_distance(traj)
     # Independent check with shapely of the same corridor.

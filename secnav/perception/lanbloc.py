@@ -131,18 +131,28 @@ class LanBLocResult:
         return self.fix.landmarks if isinstance(self.fix, Fix) else ()
 
 
-def rigid_fit_rms(body_xy: np.ndarray, world_xy: np.ndarray) -> float:
-    """RMS residual of the best 2-D rotation + translation taking ``body_xy`` onto ``world_xy`` (Kabsch)."""
-    a = body_xy - body_xy.mean(axis=0)
-    b = world_xy - world_xy.mean(axis=0)
-    h = a.T @ b
-    u, _, vt = np.linalg.svd(h)
+def rigid_fit(body_xy: np.ndarray, world_xy: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """The 2-D rotation + translation taking ``body_xy`` onto ``world_xy`` (Kabsch), least squares.
+
+    Returns (RMS residual, rotation angle, translation): ``world ≈ R(angle) body + t``, so ``t`` is the body
+    origin's world position and ``angle`` the body's heading. A layout that only a reflection fits has RMS inf.
+    """
+    mb, mw = body_xy.mean(axis=0), world_xy.mean(axis=0)
+    a, b = body_xy - mb, world_xy - mw
+    u, _, vt = np.linalg.svd(a.T @ b)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
     rot = vt.T @ np.diag([1.0, d]) @ u.T
+    t = mw - rot @ mb
+    angle = math.atan2(rot[1, 0], rot[0, 0])
     if d < 0:  # a reflection fits better than any rotation: the layout is mirrored, a wrong assignment
-        return math.inf
+        return math.inf, angle, t
     res = (a @ rot.T) - b
-    return float(np.sqrt((res * res).sum(axis=1).mean()))
+    return float(np.sqrt((res * res).sum(axis=1).mean())), angle, t
+
+
+def rigid_fit_rms(body_xy: np.ndarray, world_xy: np.ndarray) -> float:
+    """RMS residual of :func:`rigid_fit` (inf for a mirrored layout)."""
+    return rigid_fit(body_xy, world_xy)[0]
 
 
 def assign_identities(
@@ -254,7 +264,8 @@ class LanBLoc:
         rig = rig or RigCalibration.from_camera(cam.resolution, cam.fovy_deg, cam.baseline_m)
         refs = [LandmarkRef(lm.id, lm.cls, tuple(lm.position), lm.yaw) for lm in scenario.landmarks]
         if "config" not in kwargs:
-            kwargs["config"] = LanBLocConfig(max_range_m=cam.max_range_m, prior_radius_m=cam.max_range_m + 20.0)
+            # 5 m beyond the detection range: a landmark just inside it may measure a little beyond.
+            kwargs["config"] = LanBLocConfig(max_range_m=cam.max_range_m + 5.0, prior_radius_m=cam.max_range_m + 25.0)
         resized = [lm.id for lm in scenario.landmarks if lm.size is not None]
         if resized and "landmark_sizes" not in kwargs:
             # The fitted shape offsets and the size check are per class at the asset's own height.
@@ -296,53 +307,7 @@ class LanBLoc:
         t3 = time.perf_counter()
         timings["ranges"] = t3 - t2
 
-        ranged = [
-            i
-            for i, m in enumerate(measured)
-            if isinstance(m, RangeBearing) and candidates[i] and m.range_m <= self.config.max_range_m
-        ]
-        polar = [(measured[i].range_m, measured[i].bearing_rad) for i in ranged]
-        body_xy = np.array([[r * math.cos(b), r * math.sin(b)] for r, b in polar]).reshape(-1, 2)
-        ids: dict[int, LandmarkRef] = {}
-        fix: Fix | NoFix
-        if len(ranged) < self.config.min_landmarks:
-            fix = NoFix(
-                f"need at least {self.config.min_landmarks} ranged landmarks, got {len(ranged)} "
-                f"({len(detections)} detected)",
-                (),
-                "too_few",
-            )
-        else:
-            keep, combo, rms = robust_assignment(
-                body_xy,
-                [candidates[i] for i in ranged],
-                self.config.identity_gate_m,
-                self.config.min_landmarks,
-                self.config.max_assignments,
-            )
-            ranged = [ranged[k] for k in keep]
-            if combo is None:
-                fix = NoFix(
-                    f"no assignment of database landmarks fits the observed layout (best RMS {rms:.2f} m > "
-                    f"{self.config.identity_gate_m} m)",
-                    (),
-                    "inconsistent",
-                )
-            else:
-                ids = dict(zip(ranged, combo, strict=True))
-                meas = [
-                    RangeMeasurement(
-                        ids[i].id,
-                        ids[i].position,
-                        measured[i].range_m,
-                        max(measured[i].sigma_m, self.config.min_range_sigma_m),
-                    )
-                    for i in ranged
-                ]
-                cfg_l = self.config
-                fix = trilaterate(
-                    meas, self.bounds, min_landmarks=cfg_l.min_landmarks, max_residual_m=cfg_l.max_residual_m
-                )
+        fix, ids, ranged = self.identify_and_fix(detections, measured, candidates)
         t4 = time.perf_counter()
         timings["trilateration"] = t4 - t3
         timings["total"] = t4 - t0
@@ -368,6 +333,67 @@ class LanBLoc:
         return LanBLocResult(fix, observations, heading, heading_sigma, timings, disparity=merged)
 
     # -- steps ----------------------------------------------------------------------------------------------
+    def identify_and_fix(
+        self,
+        detections: Sequence[Detection],
+        measured: Sequence[RangeBearing | NoRange],
+        candidates: Sequence[Sequence[LandmarkRef]],
+    ) -> tuple[Fix | NoFix, dict[int, LandmarkRef], list[int]]:
+        """Steps 4 and 5 on ranged detections: identity, then trilateration (the sensor model reuses this).
+
+        Returns the fix, the identities (observation index -> landmark) and the observations used.
+        """
+        cfg = self.config
+        ranged = [
+            i
+            for i, m in enumerate(measured)
+            if isinstance(m, RangeBearing) and candidates[i] and m.range_m <= cfg.max_range_m
+        ]
+        ids: dict[int, LandmarkRef] = {}
+        if len(ranged) < cfg.min_landmarks:
+            reason = (
+                f"need at least {cfg.min_landmarks} ranged landmarks, got {len(ranged)} ({len(detections)} detected)"
+            )
+            return NoFix(reason, (), "too_few"), ids, ranged
+        polar = [(measured[i].range_m, measured[i].bearing_rad) for i in ranged]
+        body_xy = np.array([[r * math.cos(b), r * math.sin(b)] for r, b in polar]).reshape(-1, 2)
+        keep, combo, rms = robust_assignment(
+            body_xy, [candidates[i] for i in ranged], cfg.identity_gate_m, cfg.min_landmarks, cfg.max_assignments
+        )
+        ranged = [ranged[k] for k in keep]
+        if combo is None:
+            reason = (
+                f"no assignment of database landmarks fits the observed layout (best RMS {rms:.2f} m > "
+                f"{cfg.identity_gate_m} m)"
+            )
+            return NoFix(reason, (), "inconsistent"), ids, ranged
+        ids = dict(zip(ranged, combo, strict=True))
+        # The layout fit's translation is a position from bearings and ranges together: it starts the range-only
+        # refinement on the right side of a near-collinear layout (see trilaterate's ``hint``).
+        _, _, origin = rigid_fit(body_xy[keep], np.array([lm.position for lm in combo], dtype=float))
+        meas = [
+            RangeMeasurement(
+                ids[i].id, ids[i].position, measured[i].range_m, max(measured[i].sigma_m, cfg.min_range_sigma_m)
+            )
+            for i in ranged
+        ]
+        fix = trilaterate(
+            meas,
+            self.bounds,
+            min_landmarks=cfg.min_landmarks,
+            max_residual_m=cfg.max_residual_m,
+            hint=(float(origin[0]), float(origin[1])),
+        )
+        return fix, ids, ranged
+
+    def best_per_class(self, detections: Sequence[Detection]) -> list[Detection]:
+        """One detection per class, the highest-scoring above ``min_score``, left to right."""
+        return self._best_per_class(detections)
+
+    def candidates(self, cls: str, prior: tuple[float, float, float] | None) -> list[LandmarkRef]:
+        """The database landmarks a detection of ``cls`` may be (near ``prior`` when given)."""
+        return self._candidates(cls, prior)
+
     def _best_per_class(self, detections: Sequence[Detection]) -> list[Detection]:
         best: dict[str, Detection] = {}
         for d in detections:

@@ -514,12 +514,22 @@ def disparity(
             for im in (cl, cr)
         )
         sgbm = replace(sgbm, num_disparities=max(16, 16 * math.ceil(sgbm.num_disparities / 32)))
+    # SGBM leaves the first num_disparities columns of its input invalid. At the image's left border there is
+    # no context to give it, so pad with replicated columns and crop them off after: a landmark at the left
+    # edge keeps every disparity it can have (a pixel at x can match up to disparity x).
+    pad = max(0, sgbm.num_disparities - cols.start // scale) if cols.start // scale < sgbm.num_disparities else 0
+    if pad:
+        cl, cr = (cv2.copyMakeBorder(im, 0, 0, pad, 0, cv2.BORDER_REPLICATE) for im in (cl, cr))
     raw = _matcher(sgbm).compute(cl, cr).astype(np.float32) / 16.0
     d = np.where(raw > 0, raw, np.nan).astype(np.float32)
     if config.min_texture > 0:
         d[texture_energy(cl, config.texture_window) < config.min_texture] = np.nan
     if config.refine_iterations:
         d = refine_disparity(cl, cr, d, config.refine_iterations, config.refine_window)
+    if pad:
+        d = d[:, pad:]
+        col_index = np.arange(d.shape[1], dtype=np.float32) + cols.start // scale
+        d[d > col_index[None, :] + 0.5] = np.nan  # a match inside the padding is no match
     if scale == 2:
         # Each half-resolution pixel covers a 2x2 block whose centre is its own centre: nearest-neighbour
         # upsampling keeps the geometry (and NaN) exact; disparities double in full-resolution pixels.

@@ -242,6 +242,7 @@ def trilaterate(
     min_landmarks: int = 3,
     collinearity_tol: float = DEFAULT_COLLINEARITY_TOL,
     max_residual_m: float | None = None,
+    hint: Point | None = None,
 ) -> Fix | NoFix:
     """The rover's 2-D position from ranges to known landmarks: linear least squares refined by L-BFGS-B.
 
@@ -260,6 +261,11 @@ def trilaterate(
         (in [0, 1)) count as collinear.
     max_residual_m
         If given, a fix whose RMS range residual exceeds it becomes a NoFix (``"inconsistent"``).
+    hint
+        A rough position from other information (LanBLoc's bearings): the refinement starts there instead of
+        at the linear solution. Near-collinear landmarks give two minima mirrored across their line, of nearly
+        equal cost, and ranges alone cannot tell them apart; the noisy linear solution may fall on either side,
+        a hint on the right side resolves it. ``Fix.initial`` stays the linear solution.
 
     Returns
     -------
@@ -326,7 +332,8 @@ def trilaterate(
     if not (math.isfinite(initial[0]) and math.isfinite(initial[1])):
         return NoFix("linear least squares gave no finite position", ids, "no_solution")
 
-    q, iterations = _refine(q, centre, rel, ranges, sigmas, bounds)
+    start = q if hint is None else np.array([float(hint[0]) - centre[0], float(hint[1]) - centre[1]])
+    q, iterations = _refine(start, centre, rel, ranges, sigmas, bounds)
     if not np.all(np.isfinite(q)):
         return NoFix("L-BFGS-B gave no finite position", ids, "no_solution")
 

@@ -1,0 +1,175 @@
+"""LanBLoc end to end on rendered pairs, and its identity step on synthetic layouts."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from secnav.episode import rig_calibration
+from secnav.perception.detector import Detection
+from secnav.perception.lanbloc import LanBLoc, LandmarkRef, assign_identities, rigid_fit_rms, robust_assignment
+from secnav.perception.trilateration import Fix, NoFix
+from secnav.scenario import load_scenario
+from secnav.world.assets import LANDMARK_CLASSES
+from secnav.world.build import build_world, start_qpos
+from secnav.world.stereo_rig import StereoRig
+
+import mujoco  # isort: skip  (conftest sets MUJOCO_GL)
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
+
+
+def rotate(xy: np.ndarray, angle: float, shift) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return xy @ np.array([[c, s], [-s, c]]) + np.asarray(shift)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    angle=st.floats(-math.pi, math.pi),
+    shift=st.tuples(st.floats(-100, 100), st.floats(-100, 100)),
+    seed=st.integers(0, 10_000),
+)
+def test_rigid_fit_is_zero_for_the_true_layout_and_large_for_a_wrong_one(angle, shift, seed):
+    rng = np.random.default_rng(seed)
+    world = rng.uniform(-50, 50, (4, 2))
+    body = rotate(world - np.asarray(shift), -angle, (0, 0))  # world = R body + shift
+    assert rigid_fit_rms(body, world) < 1e-6
+    swapped = world[[1, 0, 2, 3]]
+    if np.linalg.norm(world[0] - world[1]) > 10:
+        assert rigid_fit_rms(body, swapped) > 1.0
+
+
+def test_mirrored_layout_is_rejected():
+    world = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 5.0]])
+    body = world * np.array([1.0, -1.0])  # a reflection, not a rotation
+    assert rigid_fit_rms(body, world) == math.inf
+
+
+def test_assignment_picks_the_candidates_that_fit():
+    a, b, c = LandmarkRef("a1", "x", (0.0, 0.0)), LandmarkRef("b1", "y", (20.0, 0.0)), LandmarkRef("c1", "z", (0, 15))
+    decoy = LandmarkRef("a2", "x", (150.0, 40.0))
+    body = rotate(np.array([a.position, b.position, c.position], dtype=float) - (5, 5), 0.3, (0, 0))
+    combo, rms = assign_identities(body, [[decoy, a], [b], [c]])
+    assert [lm.id for lm in combo] == ["a1", "b1", "c1"] and rms < 1e-6
+    # An observation that fits nothing is set aside by the robust search.
+    bad = np.vstack([body, [[400.0, 3.0]]])
+    keep, combo, rms = robust_assignment(bad, [[decoy, a], [b], [c], [LandmarkRef("d1", "w", (60, 60))]], 2.0)
+    assert keep == [0, 1, 2] and [lm.id for lm in combo] == ["a1", "b1", "c1"]
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """A world, its rig and a renderer; yields a function pose -> (left, right, segmentation)."""
+    world = build_world(SCENARIO)
+    data = mujoco.MjData(world.model)
+    with StereoRig(world.model) as rig:
+
+        def render(pose):
+            data.qpos[:] = start_qpos(world.model, SCENARIO, pose)
+            mujoco.mj_forward(world.model, data)
+            left, right = rig.render(data)
+            return left, right, rig.render_segmentation(data)
+
+        yield world, render
+
+
+class SegmentationDetector:
+    """Ground-truth boxes from MuJoCo's segmentation (a test detector, to check the rest of the pipeline)."""
+
+    classes = LANDMARK_CLASSES
+
+    def __init__(self, world, keep: int | None = None):
+        self.world, self.keep, self.seg = world, keep, None
+
+    def __call__(self, image):
+        by_lm: dict[str, list[int]] = {}
+        for g, lid in self.world.landmark_geoms.items():
+            by_lm.setdefault(lid, []).append(g)
+        dets = []
+        for lid, geoms in by_lm.items():
+            mask = np.isin(self.seg[..., 0], geoms) & (self.seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
+            if mask.sum() < 200:
+                continue
+            ys, xs = np.nonzero(mask)
+            cls = next(lm.cls for lm in SCENARIO.landmarks if lm.id == lid)
+            box = (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+            dets.append(Detection(cls, LANDMARK_CLASSES.index(cls), box, 1.0))
+        dets.sort(key=lambda d: -(d.box[2] - d.box[0]) * (d.box[3] - d.box[1]))
+        return dets[: self.keep] if self.keep else dets
+
+
+def poses_along(path_ids, fractions):
+    out = []
+    for pid in path_ids:
+        path = SCENARIO.path(pid)
+        pts = np.array(path.points)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        s = np.concatenate([[0], np.cumsum(seg)])
+        for f in fractions:
+            t = f * s[-1]
+            i = min(int(np.searchsorted(s, t, side="right")) - 1, len(seg) - 1)
+            d = (pts[i + 1] - pts[i]) / seg[i]
+            p = pts[i] + (t - s[i]) * d
+            out.append((float(p[0]), float(p[1]), math.atan2(d[1], d[0])))
+    return out
+
+
+def well_covered(pose) -> bool:
+    """At least 3 landmarks in view within 55 m with a clear line of sight (the sensor model's rule)."""
+    from secnav.perception.sensor_model import SensorModel, SensorModelParams
+
+    model = SensorModel(SCENARIO, SensorModelParams.nominal(), rig_calibration(SCENARIO))
+    return sum(1 for _, r, _ in model.visible(pose) if r < 55.0) >= 3
+
+
+POSES = [
+    p for p in poses_along(["pc1-p1", "pc2-p3", "pc3-p4", "pc3-p6"], np.linspace(0.05, 0.95, 7)) if well_covered(p)
+][:6]
+
+
+@pytest.mark.parametrize("pose", POSES, ids=[f"{p[0]:.0f},{p[1]:.0f}" for p in POSES])
+def test_lanbloc_on_rendered_pairs_lands_within_a_metre(rendered, pose):
+    _, render = rendered
+    left, right, _ = render(pose)
+    lanbloc = LanBLoc.from_scenario(SCENARIO, rig=rig_calibration(SCENARIO))
+    prior = (pose[0] + 0.7, pose[1] - 0.5, pose[2] + 0.03)
+    result = lanbloc(left, right, prior=prior)
+    assert isinstance(result.fix, Fix), result.fix
+    err = math.dist(result.fix.position, pose[:2])
+    assert err < 1.0, f"fix {result.fix.position} vs true {pose[:2]}: {err:.2f} m, used {result.landmarks_used}"
+    assert abs(math.remainder(result.heading - pose[2], math.tau)) < math.radians(2.0)
+    assert set(result.timings) >= {"detect", "disparity", "ranges", "trilateration", "total"}
+    # The reported covariance is not wildly optimistic: the error is within 5 sigma.
+    sigma = math.sqrt(np.trace(result.fix.covariance) / 2)
+    assert err < 5 * sigma + 0.3
+
+
+def test_ground_truth_boxes_give_a_fix_within_half_a_metre(rendered):
+    world, render = rendered
+    for pose in POSES[:4]:
+        left, right, seg = render(pose)
+        det = SegmentationDetector(world)
+        det.seg = seg
+        lanbloc = LanBLoc.from_scenario(SCENARIO, rig=rig_calibration(SCENARIO), detector=det)
+        result = lanbloc(left, right, prior=pose)
+        assert isinstance(result.fix, Fix), result.fix
+        assert math.dist(result.fix.position, pose[:2]) < 0.5
+
+
+def test_two_landmarks_give_no_fix_with_the_reason(rendered):
+    world, render = rendered
+    left, right, seg = render(POSES[0])
+    det = SegmentationDetector(world, keep=2)
+    det.seg = seg
+    lanbloc = LanBLoc.from_scenario(SCENARIO, rig=rig_calibration(SCENARIO), detector=det)
+    result = lanbloc(left, right, prior=POSES[0])
+    assert isinstance(result.fix, NoFix) and result.fix.code == "too_few"
+    assert "at least 3" in result.fix.reason
+    assert not result.ok and result.heading is None
