@@ -3,14 +3,23 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TRAIN_STAMP := $(VENV)/.installed-train
 GL_PKGS := libegl1 libopengl0 libgl1-mesa-dri
 export MUJOCO_GL ?= egl
 # OpenBLAS threads tiny LAPACK calls (L-BFGS-B) and stalls on a busy 2-core machine: one thread.
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup gl demo test test-all bench lint format clean
+.PHONY: setup setup-train gl demo test test-all bench lint format clean
 
 setup: $(STAMP) gl
+
+# The `train` extra (ultralytics + torch): training the detector, and the tests that check the ultralytics
+# backend against the ONNX runtime and that it predicts offline. The testbed itself runs without it.
+setup-train: $(TRAIN_STAMP)
+
+$(TRAIN_STAMP): $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[dev,train]'
+	touch $(TRAIN_STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,17 +41,22 @@ gl:
 	  fi; \
 	fi
 
+# One closed-loop episode on the shortest safe path with the real pipeline at 640x480, recorded for Rerun.
 demo: setup
-	$(BIN)/secnav render --out out/demo
+	$(BIN)/secnav run --path pc1-p1 --record out/demo/episode.rrd --out out/demo
+	$(BIN)/secnav view out/demo/episode.rrd
 
-test: setup
+test: setup setup-train
 	$(BIN)/python -m pytest -m "not slow" -q
 
-test-all: setup
+test-all: setup setup-train
 	$(BIN)/python -m pytest -q
 
 bench: setup
 	$(BIN)/python benchmarks/render.py
+	$(BIN)/python benchmarks/stereo.py
+	$(BIN)/python benchmarks/lanbloc.py
+	$(BIN)/python benchmarks/episode.py
 
 lint: setup
 	$(BIN)/ruff check .

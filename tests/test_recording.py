@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 import subprocess
 import sys
 from collections import Counter
-from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from secnav.guidance.safe_path import build_safe_path
 from secnav.perception.lanbloc import RigCalibration
 from secnav.recording import Recorder, covariance_ellipse, make_recording_id, view
 from secnav.scenario import load_scenario
@@ -24,43 +23,10 @@ CAPTURE_TICKS = (5, 15, 25)  # the third capture gets no fix
 W, H = 64, 48
 
 
-@dataclass
-class _Segment:
-    index: int
-    hull: np.ndarray
-    centroid: np.ndarray
-
-
-@dataclass
-class _Geometry:
-    path_id: str
-    reference: np.ndarray
-    margin_m: float
-    corridor: object
-    segments: list
-
-
-def _geometry(path):
-    try:
-        from secnav.guidance.safe_path import build_safe_path
-    except ImportError:  # stand-in while the real module is missing
-        from shapely.geometry import LineString
-
-        ref = np.asarray(path.points, dtype=float)
-        segments = []
-        for i, (a, b) in enumerate(itertools.pairwise(ref)):
-            poly = LineString([a, b]).buffer(path.margin_m, cap_style="flat")
-            hull = np.asarray(poly.exterior.coords)[:-1]
-            segments.append(_Segment(i, hull, hull.mean(axis=0)))
-        corridor = LineString(ref).buffer(path.margin_m)
-        return _Geometry(path.id, ref, path.margin_m, corridor, segments)
-    return build_safe_path(path)
-
-
 @pytest.fixture(scope="module")
 def setup():
     scenario = load_scenario(BATTLEFIELD)
-    geometry = _geometry(scenario.safe_paths[0])
+    geometry = build_safe_path(scenario.safe_paths[0])
     rig = RigCalibration.from_camera((W, H), 60.0, 0.3)
     return scenario, geometry, rig
 
@@ -295,3 +261,28 @@ def test_thinned_trajectory_and_depth_every(setup, tmp_path):
     last = np.asarray(last[0])
     assert len(last) <= 5
     np.testing.assert_allclose(last[-1][:2], (TICKS - 1, 0.0))
+
+
+def test_a_rendered_episode_recording_matches_the_episode(tmp_path):
+    """`secnav run --record` end to end: one row per tick, one image pair per capture, one fix log per fix."""
+    from secnav.episode import EpisodeConfig, configure_scenario, rig_calibration, run_episode
+
+    scenario = load_scenario(BATTLEFIELD)
+    cfg = EpisodeConfig(path_id="pc1-p1", resolution=(320, 240), time_limit_s=6.0)
+    configured = configure_scenario(scenario, cfg)
+    path = tmp_path / "ep.rrd"
+    rec = Recorder(
+        configured, build_safe_path(configured.path("pc1-p1")), rig_calibration(configured), record_path=path
+    )
+    s = run_episode(scenario, cfg, recorder=rec).summary
+    out = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    entities, rows = _temporal_rows(path)
+    assert {"world/rover/camera/left/detections", "world/fixes", "world/rover_to_landmarks"} <= entities
+    assert rows["world/rover", "Transform3D:translation"] == s["ticks"]
+    assert rows["world/rover/camera/left", "EncodedImage:blob"] == s["captures"]
+    assert rows["world/rover/camera/right", "EncodedImage:blob"] == s["captures"]
+    assert rows["world/fixes", "Points3D:positions"] == s["fixes"] > 0
+    assert rows["metrics/ape_m", "Scalars:scalars"] == s["ticks"]
