@@ -37,7 +37,7 @@ def test_model_perception_episode_reaches_the_goal_inside_the_corridor(model_run
     assert s["perception"] == "model" and s["approach"] == "ekf"
     assert s["fde_m"] < 1.0 and s["ade_m"] < 1.0
     assert s["ape_rmse_m"] < 0.5
-    assert s["fixes"] > 0.8 * s["captures"]
+    assert s["fixes"] > 0.6 * s["captures"]  # the first metres of pc1-p1 see only 2 landmarks
 
 
 def test_rendered_perception_episode_small_images():
@@ -114,6 +114,15 @@ def test_outputs_follow_the_contract(model_run, tmp_path):
     assert np.allclose(2 * np.arctan2(tum[:, 6], tum[:, 7]), model_run.truth[:, 2], atol=1e-6)
     est = np.loadtxt(out / "estimate.tum")
     assert np.allclose(est[:, 1:3], model_run.estimate[:, :2], atol=1e-5)
+    # evo reads the files and its APE (translation, unaligned) is ours.
+    from evo.core import metrics as evo_metrics
+    from evo.tools import file_interface
+
+    ref = file_interface.read_tum_trajectory_file(str(out / "truth.tum"))
+    got = file_interface.read_tum_trajectory_file(str(out / "estimate.tum"))
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((ref, got))
+    assert ape.get_statistic(evo_metrics.StatisticsType.rmse) == pytest.approx(summary["ape_rmse_m"], abs=1e-5)
 
 
 def test_no_fixes_means_a_safe_stop(tmp_path):
