@@ -24,6 +24,7 @@ moved to a spare geom group for the pass): landmarks whose projected extents do 
 one pass, so a typical image needs one or two passes of a few milliseconds. A candidate is skipped
 as
 
+- ``too_far``: the landmark is farther than the label range (default 1.5 x the camera's detection range);
 - ``too_small``: the visible box is under ``8 px`` on its shorter side or ``60 px`` in area at
   640x480 (both scaled with the image size: linearly and quadratically);
 - ``occluded``: visible pixels / unoccluded silhouette pixels < 0.35 (terrain, obstacles and other
@@ -103,7 +104,8 @@ MIN_BOX_SIDE_PX = 8.0
 MIN_BOX_AREA_PX = 60.0
 MIN_VISIBLE_FRACTION = 0.35
 MIN_IN_FRAME_FRACTION = 0.25
-SKIP_REASONS: tuple[str, ...] = ("too_small", "occluded", "truncated", "hidden")
+SKIP_REASONS: tuple[str, ...] = ("too_small", "occluded", "truncated", "hidden", "too_far")
+LABEL_RANGE_FACTOR = 1.5  # default label range: this times the camera's detection range (max_range_m)
 
 # Poses
 POSE_MODES: tuple[str, ...] = ("path", "free", "landmark")
@@ -510,11 +512,12 @@ class Thresholds:
     min_area_px: float
     min_visible_fraction: float = MIN_VISIBLE_FRACTION
     min_in_frame_fraction: float = MIN_IN_FRAME_FRACTION
+    max_range_m: float | None = None  # landmarks farther than this are not labelled ("too_far")
 
     @classmethod
-    def for_resolution(cls, width: int, height: int) -> Thresholds:
+    def for_resolution(cls, width: int, height: int, max_range_m: float | None = None) -> Thresholds:
         s = math.sqrt(width * height / REFERENCE_PIXELS)
-        return cls(min_side_px=MIN_BOX_SIDE_PX * s, min_area_px=MIN_BOX_AREA_PX * s * s)
+        return cls(min_side_px=MIN_BOX_SIDE_PX * s, min_area_px=MIN_BOX_AREA_PX * s * s, max_range_m=max_range_m)
 
 
 # Geom groups nothing in the model uses (and MjvOption's default does not draw): landmarks move to
@@ -530,7 +533,9 @@ class Labeller:
     open (it restores them on :meth:`close`); use its own world or one nothing else renders from.
     """
 
-    def __init__(self, world: Any, width: int | None = None, height: int | None = None) -> None:
+    def __init__(
+        self, world: Any, width: int | None = None, height: int | None = None, label_range_m: float | None = None
+    ) -> None:
         self.world = world
         self.scenario: Scenario = world.scenario
         m = self.model = world.model
@@ -538,7 +543,7 @@ class Labeller:
         res = m.cam_resolution[self.cam]
         self.width = int(width or res[0])
         self.height = int(height or res[1])
-        self.thresholds = Thresholds.for_resolution(self.width, self.height)
+        self.thresholds = Thresholds.for_resolution(self.width, self.height, label_range_m)
         self.data = mujoco.MjData(m)
         self.renderer = mujoco.Renderer(m, height=self.height, width=self.width)
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
@@ -812,7 +817,9 @@ class Labeller:
                 self.lm_ids[k], cls, LANDMARK_CLASSES.index(cls), x0, y0, x1, y1, int(counts[k]), sil, in_frame, range_m
             )
             w, h = x1 - x0, y1 - y0
-            if min(w, h) < th.min_side_px or w * h < th.min_area_px:
+            if th.max_range_m is not None and range_m > th.max_range_m:
+                skipped.append(replace(box, reason="too_far"))
+            elif min(w, h) < th.min_side_px or w * h < th.min_area_px:
                 skipped.append(replace(box, reason="too_small"))
             elif box.visible_fraction < th.min_visible_fraction:
                 skipped.append(replace(box, reason="occluded"))
@@ -1020,6 +1027,7 @@ def generate_dataset(
     progress: bool | int = True,
     overwrite: bool = False,
     pose_mix: Sequence[float] = POSE_MIX,
+    label_range_m: float | str | None = "auto",
 ) -> DatasetSummary:
     """Render ``n_images`` auto-labelled views of ``scenario`` into a YOLO dataset at ``out_dir``.
 
@@ -1038,6 +1046,12 @@ def generate_dataset(
         (width, height) of the images.
     progress
         Print a line every ``progress`` images (``True``: about every 5 %, ``False``/0: never).
+    label_range_m
+        Landmarks farther than this from the camera are not labelled (skip reason ``too_far``): the
+        detector serves LanBLoc, which uses landmarks within the camera's detection range only. ``"auto"``:
+        ``LABEL_RANGE_FACTOR`` (1.5) times ``camera.max_range_m`` (90 m on the battlefield), a margin so
+        that a landmark just beyond the detection range is still learnt; None: no limit (every landmark
+        that passes the size, occlusion and truncation filters, out to several hundred metres).
     """
     from secnav.world.build import build_world
 
@@ -1083,7 +1097,9 @@ def generate_dataset(
             (tmp / "images" / s).mkdir(parents=True)
             (tmp / "labels" / s).mkdir(parents=True)
         pending: list[Future] = []
-        with Labeller(world, width, height) as lab, ThreadPoolExecutor(max_workers=1) as pool:
+        if label_range_m == "auto":
+            label_range_m = LABEL_RANGE_FACTOR * scenario.camera.max_range_m
+        with Labeller(world, width, height, label_range_m) as lab, ThreadPoolExecutor(max_workers=1) as pool:
 
             def write(name_img: Path, name_lbl: Path, image: np.ndarray, look: Appearance, text: str) -> None:
                 final = apply_effects(image, look, noise_bank)
@@ -1313,6 +1329,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--split", type=_parse_split, default=DEFAULT_SPLIT, help="train,val,test (default 0.8,0.1,0.1)"
     )
+    parser.add_argument(
+        "--label-range",
+        type=float,
+        default=None,
+        help=f"label landmarks up to this range in m (default {LABEL_RANGE_FACTOR} x the camera's max_range_m; "
+        "0 = no limit)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing, non-empty --out folder")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -1328,6 +1351,7 @@ def run(args: argparse.Namespace) -> int:
         resolution=args.resolution,
         progress=not args.quiet,
         overwrite=args.overwrite,
+        label_range_m="auto" if args.label_range is None else (args.label_range or None),
     )
     classes = ", ".join(f"{c} {n}" for c, n in summary.per_class.items())
     skipped = ", ".join(f"{r} {n}" for r, n in summary.skipped.items())

@@ -184,6 +184,15 @@ def test_landmark_hidden_behind_another_gets_no_box(occlusion_world):
     assert hidden.reason == "hidden" and hidden.visible_px == 0
 
 
+def test_landmarks_beyond_the_label_range_are_skipped(occlusion_world):
+    # From (25, 40): the hangar is 15 m away, the tower ~54 m.
+    with dg.Labeller(occlusion_world(40.0), label_range_m=30.0) as lab:
+        view = lab.render_view(VIEW)
+    assert {b.landmark for b in view.boxes} == {"H"}
+    (far,) = [b for b in view.skipped if b.landmark == "T"]
+    assert far.reason == "too_far" and far.range_m > 30.0
+
+
 @pytest.mark.parametrize("bunker_y,expect", [(43.0, "occluded"), (45.0, "kept")])
 def test_visible_fraction_uses_the_unoccluded_silhouette(occlusion_world, bunker_y, expect):
     with dg.Labeller(occlusion_world(bunker_y)) as lab:
