@@ -1,0 +1,93 @@
+"""eval-perception and calibrate-sensor on a handful of rendered views."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from secnav.perception.sensor_model import load_sensor_model
+from secnav.perception_eval import sample_poses, summarize, survey
+from secnav.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
+
+
+def test_poses_lie_on_the_safe_paths():
+    import numpy as np
+
+    from secnav.guidance.safe_path import build_safe_path
+
+    poses = sample_poses(SCENARIO, 50, np.random.default_rng(0))
+    geos = [build_safe_path(p) for p in SCENARIO.safe_paths]
+    for x, y, _ in poses:
+        assert max(float(g.signed_distance((x, y))) for g in geos) >= 0.5 * 4.0 - 1e-6
+
+
+@pytest.fixture(scope="module")
+def surveyed():
+    return survey(SCENARIO, 6, seed=3, progress=False)
+
+
+def test_survey_compares_with_ground_truth(surveyed):
+    records, outcomes = surveyed
+    assert len(outcomes) == 6 and records
+    detected = [r for r in records if r["detected"]]
+    assert detected, "no visible landmark was ranged in 6 views"
+    for r in detected:
+        assert 0 < r["range_m"] <= 60.0
+        assert abs(r["range_error_m"]) < 0.1 * r["range_m"] + 0.5
+        assert abs(r["bearing_error_rad"]) < math.radians(3)
+    fixed = [o for o in outcomes if o.fix_xy is not None]
+    assert fixed
+    for o in fixed:
+        assert math.dist(o.fix_xy, o.pose[:2]) < 2.0
+
+
+def test_summary_has_the_contract_keys(surveyed):
+    s = summarize(*surveyed)
+    for key in ("range_error", "localization_rmse_x_m", "localization_rmse_y_m", "fix_rate", "views"):
+        assert key in s
+    assert set(s["range_error"]) == {"0-10", "10-20", "20-40", "40-60"}
+    assert s["views"] == 6 and 0 < s["fix_rate"] <= 1
+
+
+def test_cli_eval_and_calibrate(tmp_path):
+    out = tmp_path / "perc"
+    proc = subprocess.run(
+        [sys.executable, "-m", "secnav.cli", "eval-perception", "--views", "4", "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((out / "perception.json").read_text())
+    for key in ("map50", "map50_95", "range_error", "localization_rmse_x_m", "localization_rmse_y_m", "fix_rate"):
+        assert key in data
+    assert data["views"] == 4 and (out / "range_error.png").stat().st_size > 1000
+    model = tmp_path / "sensor.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "secnav.cli", "calibrate-sensor", "--views", "8", "--out", str(model), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    params = load_sensor_model(model)
+    assert params.fit_info["views"] == 8
+    assert all(0 <= p <= 1 for p in params.p_detect)
+
+
+def test_cli_rejects_zero_views(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "secnav.cli", "eval-perception", "--views", "0", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "--views" in proc.stderr
