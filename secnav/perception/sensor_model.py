@@ -70,8 +70,9 @@ DEFAULT_PATH = Path(__file__).resolve().parents[2] / "sim" / "assets" / "sensor_
 """Where ``secnav calibrate-sensor`` writes the fitted parameters and :func:`load_sensor_model` reads them."""
 
 DEFAULT_BINS_M: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, 60.0)
-DEFAULT_FOOTPRINT_IN_VIEW = 0.5  # at least half the footprint inside the field of view: the detector and stereo
-# use landmarks cut by the border (the stereo pads the left border, the training data keeps boxes >= 25 % inside)
+DEFAULT_FOOTPRINT_IN_VIEW = 0.0  # the landmark's axis inside the field of view, the battlefield's own guarantee:
+# the detector and stereo use landmarks cut by the border (the stereo pads the left border, the training data
+# keeps boxes >= 25 % inside); the fitted p_detect says how often such a landmark is in fact ranged
 DEFAULT_FOV_MARGIN_RAD = 0.01  # ~4 px at 640x480, 60 deg fovy: a box this far inside the border is not cut
 MIN_BIN_SAMPLES = 5
 RANGE_SIGMA_REL_FLOOR = 1e-4  # a fitted spread is never below this (a bin of identical errors is not exact)
