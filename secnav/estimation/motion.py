@@ -124,6 +124,15 @@ def wrap_angle(angle: ArrayLike) -> float | np.ndarray:
 
     Angles already in range are returned unchanged, bit for bit (the modulo would round tiny ones).
     """
+    if isinstance(angle, float | int) and not isinstance(angle, bool):
+        # Scalar fast path (the EKF and guidance call this per step): same rule as the array path below.
+        x = float(angle)
+        if -math.pi < x <= math.pi:
+            return x
+        if not math.isfinite(x):
+            return math.nan  # as np.mod gives for inf and nan
+        w = math.pi - (math.pi - x) % (2.0 * math.pi)
+        return w + 2.0 * math.pi if w <= -math.pi else w
     a = np.asarray(angle, dtype=float)
     w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     # mod can round up to exactly 2 pi for a tiny negative argument, which would give -pi.
