@@ -279,3 +279,9 @@ def test_same_seed_same_samples():
 
     np.testing.assert_array_equal(run(42), run(42))
     assert not np.array_equal(run(42), run(43))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-1e6, 1e6, allow_nan=False))
+def test_wrap_angle_scalar_fast_path_equals_the_array_path(x):
+    assert wrap_angle(x) == float(wrap_angle(np.array([x]))[0])
