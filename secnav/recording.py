@@ -45,7 +45,7 @@ Entity tree (world frame: x east, y north, z up, metres; ``[S]`` static, ``[T]``
     world/rover/camera/left/detections [T] Boxes2D (XYXY px), label "class 23.4 m" (or "class: no range
                                           code"), green = used in the fix, yellow = ranged but unused, grey =
                                           no range; an empty batch when nothing was detected
-    world/rover/camera/left/depth     [T] DepthImage, float32 metres (f B / disparity, 0 where no disparity),
+    world/rover/camera/left/depth     [T] DepthImage, uint16 millimetres (f B / disparity, 0 where none),
                                           meter 1.0; under the pinhole, so the 3-D view back-projects it into
                                           a point cloud; cleared when a capture has no disparity or is
                                           skipped by ``depth_every``
@@ -729,7 +729,7 @@ class Recorder:
         if self.log_depth:
             disparity = getattr(result, "disparity", None)
             if disparity is not None and first_of_depth_period:
-                stream.log(f"{left_path}/depth", rr.DepthImage(self._depth(disparity), meter=1.0))
+                stream.log(f"{left_path}/depth", rr.DepthImage(self._depth(disparity), meter=1000.0))
             else:  # no stale depth under a newer image (the 3-D view would draw it at the new pose)
                 stream.log(f"{left_path}/depth", rr.Clear(recursive=False))
 
@@ -777,11 +777,14 @@ class Recorder:
         return image.compress(jpeg_quality=self.jpeg_quality) if self.jpeg_quality else image
 
     def _depth(self, disparity: np.ndarray) -> np.ndarray:
+        """Depth in millimetres, uint16 (0 = none): half the bytes of float32 metres, and the stereo's own
+        resolution at 60 m is ~0.3 m, so nothing is lost; beyond 65.5 m (past the detection range) is 0."""
         d = np.asarray(disparity, dtype=np.float32)
         fb = np.float32(float(self.rig.K[0][0]) * float(self.rig.baseline_m))
-        depth = np.zeros_like(d)
+        depth = np.zeros(d.shape, dtype=np.uint16)
         ok = np.isfinite(d) & (d > 0)
-        depth[ok] = fb / d[ok]
+        mm = 1000.0 * fb / d[ok]
+        depth[ok] = np.where(mm < 65535.0, np.round(mm), 0).astype(np.uint16)
         return depth
 
 
