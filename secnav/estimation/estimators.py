@@ -35,13 +35,20 @@ class EstimatorConfig:
     init_sigma_xy_m: float = 0.5  # the start pose is the mission's start point, known to about this
     init_sigma_theta_rad: float = 0.05
     init_sigma_v: float = 0.05
-    process_sigma_xy: float = 0.05  # m/sqrt(s): slip and terrain beyond the model
-    process_sigma_theta: float = 0.01  # rad/sqrt(s): gyro noise and bias after integration
+    # Process noise densities, from the odometry the model is driven by: the gyro's 0.002 rad/s noise per 0.1 s
+    # sample integrates to 0.0006 rad/sqrt(s), taken x1.6; 0.01 m/sqrt(s) covers wheel slip on the flat
+    # battlefield. Measured on rendered pc2-p5: APE rmse 0.38 m with 0.05 / 0.01, 0.23 m with 0.02 / 0.002,
+    # 0.16 m with 0.01 / 0.001 (the filter then averages the fixes instead of following them).
+    process_sigma_xy: float = 0.01  # m/sqrt(s): slip and terrain beyond the model
+    process_sigma_theta: float = 0.001  # rad/sqrt(s): gyro noise after integration
     process_sigma_v: float = 0.3  # (m/s)/sqrt(s): the drive's response differs from the model's ramp
     odometry_speed_sigma: float = 0.03  # m/s, one tick's encoder speed (quantisation over 0.1 s)
     heading_sigma_floor_rad: float = 0.005
     fuse_heading: bool = True
     gate_probability: float | None = 0.997
+    # A tight filter that has drifted (unmodelled slip) would reject every fix as inconsistent and never
+    # recover: after this many consecutive gated fixes, the next one re-initialises the position.
+    max_consecutive_rejections: int = 5
 
     def noise(self) -> ProcessNoise:
         s = self.process_sigma_xy
@@ -64,6 +71,8 @@ class EkfEstimator:
         self.filter = ExtendedKalmanFilter(
             [start[0], start[1], start[2], 0.0], P0, limits, c.noise(), gate_probability=c.gate_probability
         )
+        self.rejected_in_a_row = 0
+        self.reinitialisations = 0
 
     @property
     def state(self) -> np.ndarray:
@@ -81,13 +90,33 @@ class EkfEstimator:
     def correct(
         self, xy: tuple[float, float], cov: np.ndarray, heading: float | None, heading_sigma: float | None
     ) -> UpdateResult:
-        res = self.filter.update(np.asarray(xy, dtype=float), np.asarray(cov, dtype=float))
+        z, R = np.asarray(xy, dtype=float), np.asarray(cov, dtype=float)
+        res = self.filter.update(z, R)
+        if not res.accepted:
+            self.rejected_in_a_row += 1
+            if self.rejected_in_a_row > self.config.max_consecutive_rejections:
+                self._reinitialise(z, R)
+                res = UpdateResult(accepted=True, nis=res.nis, gate=res.gate)
+        if res.accepted:
+            self.rejected_in_a_row = 0
         if res.accepted and self.config.fuse_heading and heading is not None:
             var = max(heading_sigma or 0.0, self.config.heading_sigma_floor_rad) ** 2
             self.filter.update_generic(
                 [heading], [[var]], lambda x: x[THETA : THETA + 1], _heading_jacobian, residual=_heading_residual
             )
         return res
+
+
+    def _reinitialise(self, z: np.ndarray, R: np.ndarray) -> None:
+        """Position := the fix, its covariance := the fix's; the position's correlations are dropped."""
+        f = self.filter
+        f.x[:2] = z
+        P = f.P.copy()
+        P[:2, :] = 0.0
+        P[:, :2] = 0.0
+        P[:2, :2] = R
+        f.P = P
+        self.reinitialisations += 1
 
 
 def _heading_jacobian(x: np.ndarray) -> np.ndarray:
