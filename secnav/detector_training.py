@@ -33,7 +33,11 @@ RUNS_DIR = offline.PROJECT_ROOT / "build" / "detector-runs"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", default="datasets/landmarks-v1", help="dataset folder from `secnav dataset`")
-    p.add_argument("--model", default="yolov8n.yaml", help="ultralytics architecture yaml (default yolov8n.yaml)")
+    p.add_argument(
+        "--model",
+        default="yolov8n.yaml",
+        help="ultralytics architecture yaml (default yolov8n.yaml), or a .pt checkpoint to fine-tune",
+    )
     p.add_argument("--epochs", type=int, default=300, help="epoch cap (the --hours budget usually ends first)")
     p.add_argument("--hours", type=float, default=0.8, help="training time budget in hours (default 0.8)")
     p.add_argument("--imgsz", type=int, default=320, help="training and inference image size (default 320)")
@@ -67,9 +71,12 @@ def run(args: argparse.Namespace) -> int:
     offline.configure(verbose=not args.quiet)
     import torch
     import ultralytics
+    import ultralytics.utils.torch_utils as ul_torch_utils
     from ultralytics import YOLO
 
-    torch.set_num_threads(os.cpu_count() or 1)
+    # Ultralytics sets torch's threads to cpu_count - 1 when it selects the CPU: a single thread on 2 cores,
+    # about half the speed. All cores train here (workers=0: no dataloader processes compete).
+    ul_torch_utils.NUM_THREADS = os.cpu_count() or 1
     out = Path(args.out)
     manifest = json.loads((data_yaml.parent / "manifest.json").read_text())
     started = time.perf_counter()
@@ -101,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     test_metrics = _metrics(trained.val(split="test", **common))
     exported = Path(trained.export(format="onnx", imgsz=args.imgsz, simplify=True, dynamic=False, device="cpu"))
     onnx_test = _metrics(YOLO(str(exported), task="detect").val(split="test", **common))
-    epochs_done = int(getattr(trained, "ckpt", {}).get("epoch", -1)) + 1 if getattr(trained, "ckpt", None) else None
+    results_csv = RUNS_DIR / args.name / "results.csv"
+    epochs_done = max(0, len(results_csv.read_text().splitlines()) - 1) if results_csv.is_file() else None
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".onnx.tmp")
@@ -112,13 +120,16 @@ def run(args: argparse.Namespace) -> int:
         "format": "ultralytics-yolo-onnx",
         "classes": [names[i] for i in sorted(names)],
         "imgsz": args.imgsz,
-        "architecture": args.model,
+        "architecture": str(trained.model.yaml.get("yaml_file", args.model)),
+        "initial_weights": args.model if args.model.endswith(".pt") else None,
         "command": "secnav train-detector " + shlex.join(sys.argv[2:] if sys.argv[1:2] == ["train-detector"] else []),
         "dataset": {
             "path": str(data_yaml.parent),
             "seed": manifest.get("seed"),
             "resolution": manifest.get("resolution"),
-            "counts": manifest.get("counts"),
+            "images": manifest.get("images"),
+            "boxes": manifest.get("boxes"),
+            "label_range_m": manifest.get("thresholds", {}).get("max_range_m"),
             "scenario": manifest.get("scenario"),
         },
         "training": {
@@ -136,6 +147,21 @@ def run(args: argparse.Namespace) -> int:
         "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
         "size_bytes": out.stat().st_size,
     }
+    # A fine-tune's history: the run that produced its starting checkpoint left its own record (its command and
+    # figures) in its run folder, so the exported JSON lists every stage from the architecture yaml on.
+    history = []
+    init = Path(args.model)
+    if init.suffix == ".pt":
+        for parent in init.resolve().parents[:3]:
+            record = parent / "secnav-train.json"
+            if record.is_file():
+                prev = json.loads(record.read_text())
+                history = [*prev.get("history", []), {k: prev[k] for k in ("command", "metrics", "training")}]
+                break
+        else:
+            history = [{"command": f"(initial weights {args.model}: no secnav-train.json found beside them)"}]
+    info["history"] = history
+    atomic_write_text(RUNS_DIR / args.name / "secnav-train.json", json.dumps(info, indent=2) + "\n")
     atomic_write_text(out.with_suffix(".json"), json.dumps(info, indent=2) + "\n")
     print(
         f"detector: {out} ({out.stat().st_size / 1e6:.1f} MB), test mAP50 {test_metrics['map50']:.3f}, "
