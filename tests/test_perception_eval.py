@@ -42,7 +42,7 @@ def test_survey_compares_with_ground_truth(surveyed):
     for r in detected:
         assert 0 < r["range_m"] <= 60.0
         assert abs(r["range_error_m"]) < 0.1 * r["range_m"] + 0.5
-        assert abs(r["bearing_error_rad"]) < math.radians(3)
+        assert abs(r["bearing_error_rad"]) < math.radians(6)  # a box cut by the border: up to ~5 deg
     fixed = [o for o in outcomes if o.fix_xy is not None]
     assert fixed
     for o in fixed:

@@ -326,7 +326,16 @@ class LanBLoc:
         )
         heading, heading_sigma = (None, None)
         if isinstance(fix, Fix):
-            heading, heading_sigma = _heading(fix, [(ids[i], measured[i]) for i in ranged if ids[i].id in used])
+            # A box cut by the image's side border has its bearing biased towards the image (the ray through
+            # the visible part): leave such landmarks out of the heading while any other is left.
+            w = left.shape[1]
+            pairs = [(ids[i], measured[i]) for i in ranged if ids[i].id in used]
+            inner = [
+                (ids[i], measured[i])
+                for i in ranged
+                if ids[i].id in used and detections[i].box[0] > 1.0 and detections[i].box[2] < w - 1.0
+            ]
+            heading, heading_sigma = _heading(fix, inner or pairs)
         merged = None
         for scale in sorted(maps):  # full-resolution values win where both scales computed one
             merged = maps[scale] if merged is None else np.where(np.isfinite(merged), merged, maps[scale])
