@@ -373,3 +373,20 @@ def test_invalid_arguments(kwargs):
     ms = measure((60.0, 30.0), [[0.0, 0.0], [100.0, 0.0], [50.0, 90.0]], 0.5)
     with pytest.raises(ValueError):
         trilaterate(ms, **({"bounds": MAP} | kwargs))
+
+
+def test_a_hint_resolves_the_mirror_of_a_near_collinear_layout():
+    # Landmarks almost on the x axis (spread ratio ~0.02); the rover 20 m to one side.
+    landmarks = {"a": (0.0, 0.0), "b": (30.0, 0.6), "c": (60.0, 0.0)}
+    truth = np.array([25.0, -20.0])
+    ms = [
+        RangeMeasurement(k, p, float(np.hypot(*(truth - np.array(p)))) + e, 0.3)
+        for (k, p), e in zip(landmarks.items(), (0.2, -0.25, 0.15), strict=True)
+    ]
+    assert isinstance(trilaterate(ms, (-100, -100, 100, 100)), NoFix)
+    for hint, side in (((24.0, -18.0), -1), ((24.0, 18.0), 1)):
+        fix = trilaterate(ms, (-100, -100, 100, 100), hint=hint)
+        assert isinstance(fix, Fix)
+        assert np.sign(fix.y) == side  # the minimum on the hint's side of the landmarks' line
+    fix = trilaterate(ms, (-100, -100, 100, 100), hint=(24.0, -18.0))
+    assert np.hypot(fix.x - truth[0], fix.y - truth[1]) < 1.5

@@ -60,6 +60,7 @@ Bounds = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
 NoFixCode = Literal["too_few", "collinear", "ill_conditioned", "inconsistent", "no_solution"]
 
 DEFAULT_COLLINEARITY_TOL = 0.05
+HINTED_COLLINEARITY_TOL = 0.005  # with a hint (see trilaterate): numerically degenerate layouts only
 # Only a numerical safeguard: real ambiguity is caught by the geometric test. Legitimate weightings
 # (a landmark 10x farther has ~1e-3 of the row weight, since σ grows like Z²) stay far below this.
 _MAX_CONDITION = 1e10
@@ -265,7 +266,8 @@ def trilaterate(
         A rough position from other information (LanBLoc's bearings): the refinement starts there instead of
         at the linear solution. Near-collinear landmarks give two minima mirrored across their line, of nearly
         equal cost, and ranges alone cannot tell them apart; the noisy linear solution may fall on either side,
-        a hint on the right side resolves it. ``Fix.initial`` stays the linear solution.
+        a hint on the right side resolves it, so with a hint the collinearity test only refuses layouts with a
+        spread ratio below ``HINTED_COLLINEARITY_TOL`` (0.005). ``Fix.initial`` stays the linear solution.
 
     Returns
     -------
@@ -300,7 +302,10 @@ def trilaterate(
     sigmas = np.array([m.sigma_m for m in used])
 
     spread = _spread_ratio(positions)
-    if spread < collinearity_tol:
+    # Collinear landmarks leave a reflection ambiguity, which a hint on the right side resolves (ranges still
+    # fix the distance from the landmarks' line); then only exactly degenerate layouts are refused.
+    tol = collinearity_tol if hint is None else min(collinearity_tol, HINTED_COLLINEARITY_TOL)
+    if spread < tol:
         return NoFix(
             f"landmarks are collinear (spread ratio {spread:.3g} < {collinearity_tol:g}): "
             "the position is ambiguous by reflection across their line",
