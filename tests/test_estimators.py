@@ -55,6 +55,19 @@ def test_ekf_reinitialises_after_consecutive_rejected_fixes():
     assert ekf.correct((8.05, -3.0), cov, None, None).accepted
 
 
+def test_scattered_outliers_never_reinitialise():
+    cfg = EstimatorConfig(max_consecutive_rejections=3)
+    ekf = EkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg)
+    cov = np.eye(2) * 0.05**2
+    for _ in range(20):
+        ekf.correct((0.0, 0.0), cov, None, None)
+    rng = np.random.default_rng(1)
+    for _ in range(30):  # far off and all over the place: bad fixes, not a drifted filter
+        z = tuple(rng.uniform(-20, 20, 2) + np.sign(rng.uniform(-1, 1, 2)) * 10)
+        assert not ekf.correct(z, cov, None, None).accepted
+    assert ekf.reinitialisations == 0 and np.hypot(*ekf.state[:2]) < 0.1
+
+
 def test_heading_fusion_pulls_theta():
     # 1 sigma of the start heading off: the heading measurement (sigma 0.005 rad) pulls theta to it.
     ekf = EkfEstimator((0.0, 0.0, 0.05), LIMITS, EstimatorConfig())

@@ -47,8 +47,12 @@ class EstimatorConfig:
     fuse_heading: bool = True
     gate_probability: float | None = 0.997
     # A tight filter that has drifted (unmodelled slip) would reject every fix as inconsistent and never
-    # recover: after this many consecutive gated fixes, the next one re-initialises the position.
-    max_consecutive_rejections: int = 5
+    # recover: after this many consecutive gated fixes whose innovations agree (spread below
+    # reinit_spread_m: the filter is off, not the fixes), the next one re-initialises the position. Outlier
+    # fixes scatter and never trigger it. Measured on rendered pc2-p3: re-initialising after 5 rejections of
+    # any kind took APE rmse from 0.24 m to 1.11 m (it jumped to a streak of bad fixes).
+    max_consecutive_rejections: int = 10
+    reinit_spread_m: float = 1.0
 
     def noise(self) -> ProcessNoise:
         s = self.process_sigma_xy
@@ -73,6 +77,7 @@ class EkfEstimator:
         )
         self.rejected_in_a_row = 0
         self.reinitialisations = 0
+        self._rejected_innovations: list[np.ndarray] = []
 
     @property
     def state(self) -> np.ndarray:
@@ -94,11 +99,17 @@ class EkfEstimator:
         res = self.filter.update(z, R)
         if not res.accepted:
             self.rejected_in_a_row += 1
-            if self.rejected_in_a_row > self.config.max_consecutive_rejections:
+            self._rejected_innovations.append(np.asarray(self.filter.y, dtype=float).copy())
+            recent = np.array(self._rejected_innovations[-self.config.max_consecutive_rejections :])
+            if (
+                self.rejected_in_a_row > self.config.max_consecutive_rejections
+                and float(np.sqrt(recent.var(axis=0).sum())) < self.config.reinit_spread_m
+            ):
                 self._reinitialise(z, R)
                 res = UpdateResult(accepted=True, nis=res.nis, gate=res.gate)
         if res.accepted:
             self.rejected_in_a_row = 0
+            self._rejected_innovations.clear()
         if res.accepted and self.config.fuse_heading and heading is not None:
             var = max(heading_sigma or 0.0, self.config.heading_sigma_floor_rad) ** 2
             self.filter.update_generic(
