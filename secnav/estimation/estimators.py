@@ -117,7 +117,6 @@ class EkfEstimator:
             )
         return res
 
-
     def _reinitialise(self, z: np.ndarray, R: np.ndarray) -> None:
         """Position := the fix, its covariance := the fix's; the position's correlations are dropped."""
         f = self.filter
