@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from secnav.estimation.motion import wrap_angle
 from secnav.scenario import Scenario, load_scenario
 
 RANGE_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0))
@@ -80,7 +81,7 @@ def survey(
     import mujoco  # isort: skip
     from secnav.episode import rig_calibration
     from secnav.perception.lanbloc import LanBLoc
-    from secnav.perception.sensor_model import occluders_from_scenario, visible_landmarks
+    from secnav.perception.sensor_model import horizontal_fov, occluders_from_scenario, visible_landmarks
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
@@ -90,8 +91,7 @@ def survey(
     lanbloc = LanBLoc.from_scenario(scenario, rig=rig_cal, detector=detector)
     refs = lanbloc.landmarks
     occluders = occluders_from_scenario(scenario)
-    w, h = scenario.camera.resolution
-    hfov = 2.0 * math.atan(math.tan(math.radians(scenario.camera.fovy_deg) / 2) * w / h)
+    hfov = horizontal_fov(rig_cal)
     world = build_world(scenario)
     data = mujoco.MjData(world.model)
     records: list[dict[str, Any]] = []
@@ -129,7 +129,7 @@ def survey(
                         "range_m": float(true_range),
                         "detected": bool(ranged),
                         "range_error_m": float(m.range_m - true_range) if ranged else math.nan,
-                        "bearing_error_rad": float(_wrap(m.bearing_rad - true_bearing)) if ranged else math.nan,
+                        "bearing_error_rad": float(wrap_angle(m.bearing_rad - true_bearing)) if ranged else math.nan,
                         "reported_sigma_m": float(m.sigma_m) if ranged else math.nan,
                         "confused": False,
                     }
@@ -150,10 +150,6 @@ def survey(
                 fixes = sum(o.fix_xy is not None for o in outcomes)
                 print(f"  {k + 1}/{views} views, {fixes} fixes, {rate:.1f} views/s", file=sys.stderr, flush=True)
     return records, outcomes
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dict[str, Any]:
@@ -180,7 +176,7 @@ def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dic
     fixed = [o for o in outcomes if o.fix_xy is not None]
     ex = np.array([o.fix_xy[0] - o.pose[0] for o in fixed])
     ey = np.array([o.fix_xy[1] - o.pose[1] for o in fixed])
-    eh = np.array([_wrap(o.heading - o.pose[2]) for o in fixed if o.heading is not None])
+    eh = np.array([wrap_angle(o.heading - o.pose[2]) for o in fixed if o.heading is not None])
     reasons: dict[str, int] = {}
     for o in outcomes:
         if o.no_fix_reason is not None:

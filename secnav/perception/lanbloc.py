@@ -278,11 +278,11 @@ class LanBLoc:
         """Localise from one rectified stereo pair; ``prior`` (x, y, heading) narrows the identity search."""
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        detections = self._best_per_class(self.detector(left))
+        detections = self.best_per_class(self.detector(left))
         t1 = time.perf_counter()
         timings["detect"] = t1 - t0
 
-        candidates = [self._candidates(d.cls, prior) for d in detections]
+        candidates = [self.candidates(d.cls, prior) for d in detections]
         azimuths = [self._view_azimuth(c, prior) for c in candidates]
         cfg = self.stereo_config
         boxes = [tuple(float(v) for v in d.box) for d in detections]
@@ -397,20 +397,14 @@ class LanBLoc:
 
     def best_per_class(self, detections: Sequence[Detection]) -> list[Detection]:
         """One detection per class, the highest-scoring above ``min_score``, left to right."""
-        return self._best_per_class(detections)
-
-    def candidates(self, cls: str, prior: tuple[float, float, float] | None) -> list[LandmarkRef]:
-        """The database landmarks a detection of ``cls`` may be (near ``prior`` when given)."""
-        return self._candidates(cls, prior)
-
-    def _best_per_class(self, detections: Sequence[Detection]) -> list[Detection]:
         best: dict[str, Detection] = {}
         for d in detections:
             if d.score >= self.config.min_score and (d.cls not in best or d.score > best[d.cls].score):
                 best[d.cls] = d
         return sorted(best.values(), key=lambda d: d.box[0])
 
-    def _candidates(self, cls: str, prior: tuple[float, float, float] | None) -> list[LandmarkRef]:
+    def candidates(self, cls: str, prior: tuple[float, float, float] | None) -> list[LandmarkRef]:
+        """The database landmarks a detection of ``cls`` may be (near ``prior`` when given)."""
         cands = self._by_class.get(cls, [])
         if prior is None:
             return list(cands)
