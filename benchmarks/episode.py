@@ -29,7 +29,7 @@ from secnav.cli import DEFAULT_SCENARIO, parse_resolution
 from secnav.episode import EpisodeConfig, configure_scenario, rig_calibration, run_episode
 from secnav.guidance.safe_path import build_safe_path
 from secnav.perception.detector import OnnxDetector
-from secnav.scenario import load_scenario
+from secnav.description.scenario import load_scenario
 
 STAGES = (
     "physics",

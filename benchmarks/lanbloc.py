@@ -26,7 +26,7 @@ from secnav.cli import DEFAULT_SCENARIO, parse_resolution
 from secnav.perception.detector import OnnxDetector
 from secnav.perception.stereo import set_opencv_threads
 from secnav.perception_eval import survey
-from secnav.scenario import load_scenario
+from secnav.description.scenario import load_scenario
 
 STAGES = ("render_pair", "detect", "disparity", "ranges", "trilateration")
 

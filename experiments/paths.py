@@ -29,7 +29,7 @@ from joblib import Parallel, delayed
 
 from secnav.cli import DEFAULT_SCENARIO, parse_resolution
 from secnav.files import atomic_write_text
-from secnav.scenario import load_scenario
+from secnav.description.scenario import load_scenario
 
 FIELDS = (
     "path",

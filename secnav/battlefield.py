@@ -60,8 +60,8 @@ from typing import Any
 
 import numpy as np
 
-from secnav.files import atomic_write_text
-from secnav.scenario import (
+from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.scenario import (
     HAZARD_KINDS,
     Camera,
     Circle,
@@ -75,7 +75,7 @@ from secnav.scenario import (
     Terrain,
     Timing,
 )
-from secnav.world.assets import LANDMARK_CLASSES
+from secnav.files import atomic_write_text
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "battlefield.yaml"
 GENERATOR_VERSION = 1
@@ -431,7 +431,7 @@ def visibility_report(
     ----------
     footprint_radius
         Landmark footprint radius: one number for all, a function of the landmark, or None for the
-        asset manifest's (:func:`secnav.scenario.landmark_footprint_radius`).
+        asset manifest's (:func:`secnav.description.scenario.landmark_footprint_radius`).
 
     Returns
     -------
@@ -441,7 +441,7 @@ def visibility_report(
         ``min_visible`` landmarks in range or in view.
     """
     if footprint_radius is None:
-        from secnav.scenario import landmark_footprint_radius
+        from secnav.description.scenario import landmark_footprint_radius
 
         footprint_radius = landmark_footprint_radius
     if callable(footprint_radius):

@@ -26,7 +26,7 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from secnav.scenario import ScenarioError, load_scenario
+    from secnav.description.scenario import ScenarioError, load_scenario
 
     try:
         s = load_scenario(args.file)
@@ -47,8 +47,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     import mujoco
     import numpy as np
 
+    from secnav.description.scenario import load_scenario
     from secnav.files import write_png
-    from secnav.scenario import load_scenario
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
@@ -82,8 +82,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from secnav.description.scenario import load_scenario
     from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
-    from secnav.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.path is not None:
@@ -208,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # and the Makefile); values the user set are kept.
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from secnav.scenario import ScenarioError
+    from secnav.description.scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
     try:

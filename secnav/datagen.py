@@ -81,10 +81,10 @@ from typing import Any
 import numpy as np
 
 from secnav.cli import parse_resolution
+from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.scenario import Scenario, landmark_footprint_radius, load_scenario
 from secnav.files import atomic_write_bytes, atomic_write_text
-from secnav.scenario import Scenario, landmark_footprint_radius, load_scenario
 from secnav.world import rover as rover_parts  # also sets MUJOCO_GL before mujoco is imported
-from secnav.world.assets import LANDMARK_CLASSES
 
 # isort: off
 import mujoco  # after secnav.world, which sets MUJOCO_GL before mujoco reads it
@@ -1034,7 +1034,7 @@ def generate_dataset(
     Parameters
     ----------
     scenario
-        A :class:`~secnav.scenario.Scenario` or the path of a scenario file.
+        A :class:`~secnav.description.scenario.Scenario` or the path of a scenario file.
     out_dir
         The dataset folder; it is written as a whole into a temporary sibling and renamed at the end,
         so an interrupted run leaves nothing. An existing non-empty folder needs ``overwrite``.
@@ -1367,7 +1367,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from secnav.scenario import ScenarioError
+    from secnav.description.scenario import ScenarioError
 
     parser = argparse.ArgumentParser(prog="secnav dataset", description="rendered, auto-labelled YOLO dataset")
     add_arguments(parser)

@@ -19,7 +19,7 @@ from dm_control.mujoco import wrapper as dm_wrapper
 from dm_control.rl import control
 from dm_env import specs
 
-from secnav.scenario import Scenario
+from secnav.description.scenario import Scenario
 from secnav.world import rover as rover_parts
 from secnav.world.build import World, build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig

@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from secnav.description.rover_geometry import left_camera_xy
+from secnav.description.scenario import Scenario
 from secnav.files import atomic_write_text
 from secnav.guidance.safe_path import build_safe_path
 from secnav.metrics import path_metrics
 from secnav.navigator import Navigator, NavigatorConfig
-from secnav.scenario import Scenario
-from secnav.world import rover as rover_parts  # sets MUJOCO_GL before mujoco is imported
 
 PERCEPTIONS = ("rendered", "model")
 APPROACHES = ("ekf", "lanbloc")
@@ -97,7 +97,7 @@ def rig_calibration(scenario: Scenario):
     from secnav.perception.lanbloc import RigCalibration
 
     cam = scenario.camera
-    xy = (rover_parts.CAMERA_X, rover_parts.LEFT_CAMERA_Y)
+    xy = left_camera_xy()
     return RigCalibration.from_camera(cam.resolution, cam.fovy_deg, cam.baseline_m, xy)
 
 

@@ -26,8 +26,8 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike
 
+from secnav.description.scenario import Hazard
 from secnav.guidance.safe_path import SafePathGeometry
-from secnav.scenario import Hazard
 
 __all__ = [
     "ApeStats",

@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from secnav.description.scenario import Scenario
 from secnav.estimation.estimators import EstimatorConfig, make_estimator
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
 from secnav.guidance.safe_path import SafePathGeometry
 from secnav.perception.lanbloc import LanBLoc, LanBLocResult
 from secnav.perception.trilateration import Fix
-from secnav.scenario import Scenario
 
 Status = str  # "running" | "goal" | "no_fix"
 

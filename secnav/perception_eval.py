@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from secnav.description.scenario import Scenario, load_scenario
 from secnav.estimation.motion import wrap_angle
-from secnav.scenario import Scenario, load_scenario
 
 RANGE_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0))
 

@@ -99,8 +99,8 @@ import numpy as np
 if TYPE_CHECKING:
     import rerun
 
+    from secnav.description.scenario import Scenario
     from secnav.perception.lanbloc import RigCalibration
-    from secnav.scenario import Scenario
 
 __all__ = [
     "APPLICATION_ID",
@@ -247,7 +247,7 @@ class Recorder:
     Parameters
     ----------
     scenario
-        The :class:`~secnav.scenario.Scenario` (map, landmarks, hazards, obstacles, camera).
+        The :class:`~secnav.description.scenario.Scenario` (map, landmarks, hazards, obstacles, camera).
     geometry
         The safe path's geometry (``path_id``, ``reference``, ``margin_m``, ``corridor``, ``segments`` with
         ``index``, ``hull``, ``centroid``), e.g. from :func:`secnav.guidance.safe_path.build_safe_path`.
@@ -471,7 +471,7 @@ class Recorder:
         if not lms:
             return
         try:
-            from secnav.world.assets import load_manifest
+            from secnav.description.catalog import load_manifest
 
             manifest = load_manifest()
         except (FileNotFoundError, ValueError) as err:

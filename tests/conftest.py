@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see Makefile
 
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: see Makefile
+# secnav sets MUJOCO_GL (secnav/__init__.py); importing it here, before any test module imports mujoco, puts the
+# default in place for the whole session.
+from secnav.description.resources import DEFAULT_SCENARIO, PROJECT_ROOT, SCENES_DIR
 
-REPO = Path(__file__).resolve().parents[1]
-SCENES = REPO / "sim" / "scenes"
-BATTLEFIELD = SCENES / "battlefield.yaml"
+REPO = PROJECT_ROOT
+SCENES = SCENES_DIR
+BATTLEFIELD = DEFAULT_SCENARIO
 PROVING_GROUND = SCENES / "proving_ground.yaml"
 
 
@@ -23,7 +25,7 @@ def with_camera(scenario, **changes):
 
 @pytest.fixture(scope="session")
 def proving_ground():
-    from secnav.scenario import load_scenario
+    from secnav.description.scenario import load_scenario
 
     return load_scenario(PROVING_GROUND)
 

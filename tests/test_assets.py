@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
+import trimesh
 from PIL import Image
 from scipy import ndimage
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # the project's convention; these tests do not render
-
-import mujoco
-import trimesh
-
+from secnav.description.catalog import LANDMARK_CLASSES, MANIFEST_RELPATH, load_manifest
+from secnav.description.resources import ASSETS_DIR
 from secnav.world import assets
 
 EXPECTED_CLASSES = (
@@ -33,8 +31,8 @@ EXPECTED_CLASSES = (
     "windmill",
     "hangar",
 )
-MANIFEST = assets.ASSETS_DIR / assets.MANIFEST_RELPATH
-TEXTURES = sorted((assets.ASSETS_DIR / "textures").glob("*.png"))
+MANIFEST = ASSETS_DIR / MANIFEST_RELPATH
+TEXTURES = sorted((ASSETS_DIR / "textures").glob("*.png"))
 
 
 @pytest.fixture(scope="module")
@@ -50,27 +48,26 @@ def regenerated(tmp_path_factory: pytest.TempPathFactory, manifest: dict) -> Pat
 
 
 def test_class_order_is_the_contract(manifest: dict) -> None:
-    assert assets.LANDMARK_CLASSES == EXPECTED_CLASSES
+    assert LANDMARK_CLASSES == EXPECTED_CLASSES
     assert [e["class"] for e in manifest["landmarks"]] == list(EXPECTED_CLASSES)
     assert [e["index"] for e in manifest["landmarks"]] == list(range(12))
-    assert manifest["generator"] == "python -m secnav.world.assets"
     assert isinstance(manifest["seed"], int)
     for e in manifest["landmarks"]:
         for key in ("mesh", "texture", "height_m", "footprint_radius_m", "bbox_min", "bbox_max", "faces"):
             assert key in e, (e["class"], key)
-        assert (assets.ASSETS_DIR / e["mesh"]).is_file()
-        assert (assets.ASSETS_DIR / e["texture"]).is_file()
+        assert (ASSETS_DIR / e["mesh"]).is_file()
+        assert (ASSETS_DIR / e["texture"]).is_file()
 
 
 def test_load_manifest_matches_file(manifest: dict) -> None:
-    loaded = assets.load_manifest()
+    loaded = load_manifest()
     assert tuple(loaded) == EXPECTED_CLASSES
     for e in manifest["landmarks"]:
         a = loaded[e["class"]]
         assert isinstance(a, assets.LandmarkAsset)
         assert a.index == e["index"]
-        assert a.mesh_path == assets.ASSETS_DIR / e["mesh"]
-        assert a.texture_path == assets.ASSETS_DIR / e["texture"]
+        assert a.mesh_path == ASSETS_DIR / e["mesh"]
+        assert a.texture_path == ASSETS_DIR / e["texture"]
         assert a.height_m == e["height_m"]
         assert a.footprint_radius_m == e["footprint_radius_m"]
 
@@ -94,10 +91,10 @@ def test_meshes_load_in_mujoco_with_texcoords(manifest: dict) -> None:
     spec = mujoco.MjSpec()
     for e in manifest["landmarks"]:
         name = e["class"]
-        spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(assets.ASSETS_DIR / e["texture"]))
+        spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(ASSETS_DIR / e["texture"]))
         mat = spec.add_material(name=name, texrepeat=[1, 1], texuniform=False)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
-        spec.add_mesh(name=name, file=str(assets.ASSETS_DIR / e["mesh"]))
+        spec.add_mesh(name=name, file=str(ASSETS_DIR / e["mesh"]))
         spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, material=name)
     model = spec.compile()
     data = mujoco.MjData(model)
@@ -174,10 +171,7 @@ def test_detail_check_rejects_flat_textures() -> None:
 
 def test_landmark_palettes_are_distinct() -> None:
     means = np.array(
-        [
-            np.asarray(Image.open(assets.ASSETS_DIR / f"textures/{n}.png"), float).mean(axis=(0, 1))
-            for n in EXPECTED_CLASSES
-        ]
+        [np.asarray(Image.open(ASSETS_DIR / f"textures/{n}.png"), float).mean(axis=(0, 1)) for n in EXPECTED_CLASSES]
     )
     d = np.linalg.norm(means[:, None] - means[None], axis=-1)
     np.fill_diagonal(d, np.inf)
@@ -186,7 +180,7 @@ def test_landmark_palettes_are_distinct() -> None:
 
 @pytest.mark.parametrize("name", ["ground", "hazard"])
 def test_ground_and_hazard_tile_seamlessly(name: str) -> None:
-    img = np.asarray(Image.open(assets.ASSETS_DIR / f"textures/{name}.png"), dtype=float)
+    img = np.asarray(Image.open(ASSETS_DIR / f"textures/{name}.png"), dtype=float)
     for a in (img, img.transpose(1, 0, 2)):
         seam = np.abs(a[0] - a[-1]).mean()
         inside = np.abs(a[1:] - a[:-1]).mean()
@@ -194,15 +188,15 @@ def test_ground_and_hazard_tile_seamlessly(name: str) -> None:
 
 
 def test_regeneration_is_byte_identical(regenerated: Path) -> None:
-    committed = sorted(p.relative_to(assets.ASSETS_DIR) for p in (assets.ASSETS_DIR / "landmarks").iterdir())
-    committed += sorted(p.relative_to(assets.ASSETS_DIR) for p in (assets.ASSETS_DIR / "textures").iterdir())
+    committed = sorted(p.relative_to(ASSETS_DIR) for p in (ASSETS_DIR / "landmarks").iterdir())
+    committed += sorted(p.relative_to(ASSETS_DIR) for p in (ASSETS_DIR / "textures").iterdir())
     fresh = sorted(p.relative_to(regenerated) for p in regenerated.rglob("*") if p.is_file())
     assert sorted(committed) == fresh
     for rel in fresh:
-        new, old = (regenerated / rel).read_bytes(), (assets.ASSETS_DIR / rel).read_bytes()
+        new, old = (regenerated / rel).read_bytes(), (ASSETS_DIR / rel).read_bytes()
         if rel.suffix == ".png" and new != old:
             same_pixels = np.array_equal(
-                np.asarray(Image.open(regenerated / rel)), np.asarray(Image.open(assets.ASSETS_DIR / rel))
+                np.asarray(Image.open(regenerated / rel)), np.asarray(Image.open(ASSETS_DIR / rel))
             )
             pytest.fail(
                 f"{rel} differs from a regeneration (pixels equal: {same_pixels}); run python -m secnav.world.assets"
@@ -211,7 +205,7 @@ def test_regeneration_is_byte_identical(regenerated: Path) -> None:
 
 
 def test_generate_returns_assets_in_out_dir(regenerated: Path) -> None:
-    loaded = assets.load_manifest(regenerated)
+    loaded = load_manifest(regenerated)
     assert tuple(loaded) == EXPECTED_CLASSES
     assert all(a.mesh_path.is_file() and a.mesh_path.is_relative_to(regenerated) for a in loaded.values())
     assert not list(regenerated.rglob("*.tmp")), "atomic writes left temporary files"
@@ -226,12 +220,12 @@ def test_different_seed_changes_textures_not_meshes() -> None:
 
 def test_load_manifest_errors_name_the_file(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match=r"manifest\.json"):
-        assets.load_manifest(tmp_path)
-    bad = tmp_path / assets.MANIFEST_RELPATH
+        load_manifest(tmp_path)
+    bad = tmp_path / MANIFEST_RELPATH
     bad.parent.mkdir(parents=True)
     bad.write_text("{not json", encoding="utf-8")
     with pytest.raises(ValueError, match=re.escape(str(bad))):
-        assets.load_manifest(tmp_path)
+        load_manifest(tmp_path)
     bad.write_text(json.dumps({"landmarks": [{"class": "tower"}]}), encoding="utf-8")
     with pytest.raises(ValueError, match="manifest"):
-        assets.load_manifest(tmp_path)
+        load_manifest(tmp_path)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon, box
 
 from secnav import battlefield as bf
-from secnav.scenario import Scenario, landmark_footprint_radius, load_scenario, scenario_from_dict
+from secnav.description.scenario import Scenario, landmark_footprint_radius, load_scenario, scenario_from_dict
 
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "sim" / "scenes" / "battlefield.yaml"
@@ -283,7 +283,7 @@ def test_visibility_report_flags_short_points(committed):
     # One straight path east, three landmarks beside its middle: in view from the start, behind at the end.
     from dataclasses import replace
 
-    from secnav.scenario import Landmark, SafePath
+    from secnav.description.scenario import Landmark, SafePath
 
     path = SafePath("p", 1, ((10.0, 100.0), (100.0, 100.0)), 2.0, 10.0)
     spots = [("tower", (60.0, 112.0)), ("mast", (60.0, 88.0)), ("radar", (65.0, 120.0))]
@@ -297,7 +297,7 @@ def test_visibility_report_flags_short_points(committed):
 
 
 def test_footprint_bound_covers_the_assets():
-    from secnav.world.assets import LANDMARK_CLASSES, load_manifest
+    from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
 
     assert bf.LANDMARK_CLASSES == LANDMARK_CLASSES
     bound = bf.BattlefieldParams().landmark_footprint_bound_m

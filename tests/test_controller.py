@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import shapely
 
+from secnav.description.scenario import load_scenario
 from secnav.estimation import motion
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceConfig, WheelController
 from secnav.guidance.safe_path import build_safe_path
-from secnav.scenario import load_scenario
 
 SCENARIO = load_scenario("sim/scenes/battlefield.yaml")
 LIMITS = MotionLimits.from_limits(SCENARIO.rover.limits)

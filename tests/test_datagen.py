@@ -16,8 +16,8 @@ import yaml
 from conftest import PROVING_GROUND
 
 from secnav import datagen as dg
-from secnav.scenario import Landmark
-from secnav.world.assets import LANDMARK_CLASSES
+from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.scenario import Landmark
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
 
@@ -100,7 +100,7 @@ def test_every_label_line_is_a_valid_yolo_box(dataset):
 def test_boxes_tightly_bound_an_independent_segmentation(dataset):
     """Re-render each recorded pose with StereoRig and check every box against the landmark's pixels."""
     out = dataset.out_dir
-    from secnav.scenario import load_scenario
+    from secnav.description.scenario import load_scenario
 
     scenario = load_scenario(PROVING_GROUND)
     scenario = dataclasses.replace(scenario, camera=dataclasses.replace(scenario.camera, resolution=RES))

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.scenario import load_scenario
 from secnav.perception.detector import DEFAULT_WEIGHTS, DetectorInfo, OnnxDetector, decode, letterbox
-from secnav.scenario import load_scenario
-from secnav.world.assets import LANDMARK_CLASSES
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
 

@@ -9,8 +9,8 @@ import pytest
 from conftest import PROVING_GROUND, with_camera
 from dm_env import test_utils
 
+from secnav.description.scenario import load_scenario
 from secnav.env import EnvConfig, make_env, true_pose
-from secnav.scenario import load_scenario
 
 
 def _scenario():

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from secnav.description.scenario import load_scenario
 from secnav.episode import EpisodeConfig, run_episode, write_outputs
-from secnav.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")

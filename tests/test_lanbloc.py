@@ -10,12 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.scenario import load_scenario
 from secnav.episode import rig_calibration
 from secnav.perception.detector import Detection
 from secnav.perception.lanbloc import LanBLoc, LandmarkRef, assign_identities, rigid_fit_rms, robust_assignment
 from secnav.perception.trilateration import Fix, NoFix
-from secnav.scenario import load_scenario
-from secnav.world.assets import LANDMARK_CLASSES
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
 

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon
 
 from secnav import metrics
+from secnav.description.scenario import Circle, Hazard, SafePath, load_scenario
 from secnav.guidance.safe_path import build_safe_path
 from secnav.metrics import (
     ApeStats,
@@ -32,7 +33,6 @@ from secnav.metrics import (
     resample_by_arc_length,
     trajectory_length,
 )
-from secnav.scenario import Circle, Hazard, SafePath, load_scenario
 
 FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from secnav.description.scenario import load_scenario
 from secnav.perception.sensor_model import load_sensor_model
 from secnav.perception_eval import sample_poses, summarize, survey
-from secnav.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")

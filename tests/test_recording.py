@@ -12,10 +12,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from secnav.description.scenario import load_scenario
 from secnav.guidance.safe_path import build_safe_path
 from secnav.perception.lanbloc import RigCalibration
 from secnav.recording import Recorder, covariance_ellipse, make_recording_id, view
-from secnav.scenario import load_scenario
 
 BATTLEFIELD = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "battlefield.yaml"
 TICKS = 30

@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 from shapely.geometry import LineString, MultiLineString, MultiPoint, Point, Polygon
 
+from secnav.description.scenario import SafePath, load_scenario
 from secnav.guidance.hull import point_in_convex_polygon, polygon_area
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path, segment_region_points
-from secnav.scenario import SafePath, load_scenario
 
 FAST = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 TOL = 1e-9

@@ -11,7 +11,7 @@ import yaml
 from conftest import PROVING_GROUND, SCENES
 
 from secnav.cli import main as cli_main
-from secnav.scenario import ScenarioError, load_scenario, scenario_from_dict
+from secnav.description.scenario import ScenarioError, load_scenario, scenario_from_dict
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,7 @@ EXACT = dataclasses.replace(
 
 @pytest.fixture(scope="module")
 def battlefield():
-    from secnav.scenario import load_scenario
+    from secnav.description.scenario import load_scenario
 
     return load_scenario(BATTLEFIELD)
 
@@ -259,7 +259,7 @@ def test_no_mujoco_or_world_import():
 
 
 def test_footprints_match_the_asset_manifest(battlefield):
-    from secnav.scenario import landmark_footprint_radius
+    from secnav.description.scenario import landmark_footprint_radius
 
     occ = occluders_from_scenario(battlefield)
     for lm in battlefield.landmarks:
@@ -271,7 +271,7 @@ def test_footprints_match_the_asset_manifest(battlefield):
 
 def shapely_visible(scenario, pose, margin=DEFAULT_FOV_MARGIN_RAD) -> tuple[set[str], int]:
     """Visible landmark ids computed independently with shapely; also how many in-view ones were occluded."""
-    from secnav.scenario import landmark_footprint_radius
+    from secnav.description.scenario import landmark_footprint_radius
 
     cam = scenario.camera
     w, h = cam.resolution
@@ -478,7 +478,7 @@ def test_too_few_or_collinear_landmarks_give_no_fix(battlefield, rig, exact_mode
     for pose in few:
         res = exact_model.observe(pose, np.random.default_rng(1), prior=pose)
         assert isinstance(res.fix, NoFix) and res.fix.code == "too_few"
-    from secnav.scenario import Landmark
+    from secnav.description.scenario import Landmark
 
     def scene(*landmarks):
         return dataclasses.replace(battlefield, landmarks=tuple(landmarks), obstacles=())

@@ -70,7 +70,7 @@ def views(proving_ground) -> dict[str, View]:
     """One render per entry of VIEWS: three landmarks 150 m apart, the rover looking at one at a time."""
     import mujoco
 
-    from secnav.scenario import Landmark
+    from secnav.description.scenario import Landmark
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
@@ -328,7 +328,7 @@ def test_config_rejects_bad_values():
 
 
 def test_committed_parameters_cover_every_landmark_class(params):
-    from secnav.world.assets import load_manifest
+    from secnav.description.catalog import load_manifest
 
     manifest = load_manifest()
     assert set(params.landmark_sizes) == set(manifest)

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from conftest import SCENES, with_camera
 
+from secnav.description.camera import intrinsics
+from secnav.description.scenario import load_scenario
 from secnav.env import EnvConfig, make_env, true_pose
-from secnav.scenario import load_scenario
 from secnav.world import rover as rover_parts
 from secnav.world.build import build_world, start_qpos
-from secnav.world.stereo_rig import StereoRig, intrinsics
+from secnav.world.stereo_rig import StereoRig
 
 SCENE_FILES = sorted(SCENES.glob("*.yaml"))
 

@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from secnav.description.geometry import wrap_angle
+
 X, Y, THETA, V = 0, 1, 2, 3  # state indices
 V_DES, DTHETA = 0, 1  # control indices
 
@@ -117,28 +119,6 @@ class ProcessNoise:
     def Q(self, dt: float) -> np.ndarray:
         """Per-step process covariance, the EKF's Q: ``diag(sigma^2) * dt``."""
         return np.diag(self.std(dt) ** 2)
-
-
-def wrap_angle(angle: ArrayLike) -> float | np.ndarray:
-    """Wrap angles to (-pi, pi]; a float for a scalar input, an array otherwise.
-
-    Angles already in range are returned unchanged, bit for bit (the modulo would round tiny ones).
-    """
-    if isinstance(angle, float | int) and not isinstance(angle, bool):
-        # Scalar fast path (the EKF and guidance call this per step): same rule as the array path below.
-        x = float(angle)
-        if -math.pi < x <= math.pi:
-            return x
-        if not math.isfinite(x):
-            return math.nan  # as np.mod gives for inf and nan
-        w = math.pi - (math.pi - x) % (2.0 * math.pi)
-        return w + 2.0 * math.pi if w <= -math.pi else w
-    a = np.asarray(angle, dtype=float)
-    w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-    # mod can round up to exactly 2 pi for a tiny negative argument, which would give -pi.
-    w = np.where(w <= -np.pi, w + 2.0 * np.pi, w)
-    w = np.where((a > -np.pi) & (a <= np.pi), a, w)
-    return float(w) if w.ndim == 0 else w
 
 
 def _check_dt(dt: float) -> None:

@@ -34,8 +34,8 @@ import shapely
 from numpy.typing import ArrayLike
 from shapely.geometry import LineString, Polygon
 
+from secnav.description.scenario import SafePath
 from secnav.guidance.hull import chan, point_in_convex_polygon, polygon_area
-from secnav.scenario import SafePath
 
 __all__ = ["SafePathGeometry", "Segment", "build_safe_path", "segment_region_points"]
 

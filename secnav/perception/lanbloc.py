@@ -39,7 +39,7 @@ from secnav.perception.stereo import LandmarkSize, NoRange, RangeBearing, Stereo
 from secnav.perception.trilateration import Bounds, Fix, NoFix, RangeMeasurement, trilaterate
 
 if TYPE_CHECKING:
-    from secnav.scenario import Scenario
+    from secnav.description.scenario import Scenario
 
 DEFAULT_CAMERA_XY_BODY = (0.12, 0.15)  # the default rig's left camera in the rover's body frame (x fwd, y left)
 
@@ -259,7 +259,7 @@ class LanBLoc:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, rig: RigCalibration | None = None, **kwargs) -> LanBLoc:
-        """LanBLoc on a :class:`secnav.scenario.Scenario`'s landmark database, bounds and camera."""
+        """LanBLoc on a :class:`secnav.description.scenario.Scenario`'s landmark database, bounds and camera."""
         cam = scenario.camera
         rig = rig or RigCalibration.from_camera(cam.resolution, cam.fovy_deg, cam.baseline_m)
         refs = [LandmarkRef(lm.id, lm.cls, tuple(lm.position), lm.yaw) for lm in scenario.landmarks]

@@ -64,7 +64,7 @@ from secnav.perception.stereo import LandmarkSize, RangeBearing, StereoConfig, l
 from secnav.perception.trilateration import Fix
 
 if TYPE_CHECKING:
-    from secnav.scenario import Scenario
+    from secnav.description.scenario import Scenario
 
 DEFAULT_PATH = Path(__file__).resolve().parents[2] / "sim" / "assets" / "sensor_model.json"
 """Where ``secnav calibrate-sensor`` writes the fitted parameters and :func:`load_sensor_model` reads them."""
@@ -480,7 +480,7 @@ def scaled_sizes(scenario: Scenario, landmark_sizes: Mapping[str, LandmarkSize] 
 
     ``landmark_sizes`` defaults to the fitted ``sim/assets/stereo_params.json`` for the scenario's camera
     resolution, whose heights and footprints are the asset manifest's (the same numbers as
-    :func:`secnav.scenario.landmark_footprint_radius`, read without importing :mod:`secnav.world`).
+    :func:`secnav.description.scenario.landmark_footprint_radius`, read without importing :mod:`secnav.world`).
     """
     if landmark_sizes is None:
         landmark_sizes = load_stereo_params(resolution=tuple(scenario.camera.resolution)).landmark_sizes

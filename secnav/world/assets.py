@@ -1,6 +1,6 @@
 """Procedural landmark meshes and textures for the battlefield.
 
-``python -m secnav.world.assets`` regenerates, deterministically from a seed, everything under
+``secnav assets`` regenerates, deterministically from a seed, everything under
 ``sim/assets/`` that describes how the world *looks*:
 
 - ``landmarks/<class>.obj``: one mesh per landmark class, built from trimesh primitives, with
@@ -23,52 +23,31 @@ the seed drives the textures. The same seed gives byte-identical files.
 
 from __future__ import annotations
 
-import argparse
 import io
 import itertools
 import json
 import math
-import os
-import sys
-import tempfile
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
 from PIL import Image
 
-LANDMARK_CLASSES: tuple[str, ...] = (
-    "tower",
-    "tank",
-    "silo",
-    "mast",
-    "bunker",
-    "monument",
-    "water_tower",
-    "lighthouse",
-    "chimney",
-    "radar",
-    "windmill",
-    "hangar",
+from secnav.description.catalog import (
+    GENERATOR,
+    LANDMARK_CLASSES,
+    MANIFEST_RELPATH,
+    MAX_FOOTPRINT_RADIUS_M,
+    LandmarkAsset,
+    clear_manifest_cache,
 )
-"""Landmark class names; the position in this tuple is the detector's class index (a contract)."""
-
-ASSETS_DIR: Path = Path(__file__).resolve().parents[2] / "sim" / "assets"
-"""The repository's committed asset folder."""
-
-MANIFEST_RELPATH = "landmarks/manifest.json"
-GENERATOR = "python -m secnav.world.assets"
+from secnav.files import atomic_write_bytes
 
 LANDMARK_TEXTURE_SIZE = 512
 GROUND_TEXTURE_SIZE = 1024
 HAZARD_TEXTURE_SIZE = 512
 MAX_FACES = 6000
-# The battlefield generator spaces landmarks and corridors for footprints up to this radius
-# (secnav.battlefield's landmark_footprint_bound_m); generation fails rather than exceed it.
-MAX_FOOTPRINT_RADIUS_M = 4.0
 
 # Metres of surface covered by one texture repeat. Most classes use 2 m (about 4 mm per texel);
 # banded classes use more so that their colour bands have a plausible height.
@@ -86,18 +65,6 @@ _OBJ_DECIMALS = 4
 # Seed-stream keys, so that each texture's random numbers do not depend on generation order.
 _GROUND_STREAM = 1000
 _HAZARD_STREAM = 1001
-
-
-@dataclass(frozen=True)
-class LandmarkAsset:
-    """One landmark class's files and sizes, as listed in the manifest."""
-
-    name: str
-    index: int
-    mesh_path: Path
-    texture_path: Path
-    height_m: float
-    footprint_radius_m: float
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1066,20 +1033,6 @@ def hazard_texture(seed: int = 0, size: int = HAZARD_TEXTURE_SIZE) -> np.ndarray
 # ---------------------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write bytes via a temporary file in the same folder and ``os.replace`` (never half-written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _png_bytes(rgb: np.ndarray) -> bytes:
     # Pillow writes no time chunk unless asked, so equal pixels give equal bytes.
     buf = io.BytesIO()
@@ -1116,8 +1069,8 @@ def generate_assets(out_dir: Path, seed: int = 0) -> dict[str, LandmarkAsset]:
             raise RuntimeError(
                 f"{name}: footprint radius {stats['footprint_radius_m']} m exceeds {MAX_FOOTPRINT_RADIUS_M} m"
             )
-        _atomic_write(out_dir / mesh_rel, text.encode("ascii"))
-        _atomic_write(out_dir / tex_rel, _png_bytes(landmark_texture(name, seed)))
+        atomic_write_bytes(out_dir / mesh_rel, text.encode("ascii"))
+        atomic_write_bytes(out_dir / tex_rel, _png_bytes(landmark_texture(name, seed)))
         entries.append(
             {
                 "class": name,
@@ -1136,8 +1089,8 @@ def generate_assets(out_dir: Path, seed: int = 0) -> dict[str, LandmarkAsset]:
             height_m=stats["height_m"],
             footprint_radius_m=stats["footprint_radius_m"],
         )
-    _atomic_write(out_dir / "textures/ground.png", _png_bytes(ground_texture(seed)))
-    _atomic_write(out_dir / "textures/hazard.png", _png_bytes(hazard_texture(seed)))
+    atomic_write_bytes(out_dir / "textures/ground.png", _png_bytes(ground_texture(seed)))
+    atomic_write_bytes(out_dir / "textures/hazard.png", _png_bytes(hazard_texture(seed)))
     manifest = {
         "generator": GENERATOR,
         "seed": int(seed),
@@ -1146,73 +1099,6 @@ def generate_assets(out_dir: Path, seed: int = 0) -> dict[str, LandmarkAsset]:
         "landmarks": entries,
     }
     text = json.dumps(manifest, indent=2) + "\n"
-    _atomic_write(out_dir / MANIFEST_RELPATH, text.encode("utf-8"))
+    atomic_write_bytes(out_dir / MANIFEST_RELPATH, text.encode("utf-8"))
+    clear_manifest_cache()
     return assets
-
-
-def load_manifest(assets_dir: Path = ASSETS_DIR) -> dict[str, LandmarkAsset]:
-    """Read ``landmarks/manifest.json`` under ``assets_dir``.
-
-    Returns
-    -------
-    dict
-        Class name -> :class:`LandmarkAsset` with absolute paths, in class-index order.
-
-    Raises
-    ------
-    FileNotFoundError
-        If the manifest does not exist.
-    ValueError
-        If it is not valid JSON, lacks a field, or its classes differ from :data:`LANDMARK_CLASSES`.
-    """
-    path = Path(assets_dir) / MANIFEST_RELPATH
-    hint = f"regenerate it with `{GENERATOR}`"
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"landmark manifest not found: {path} ({hint})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"corrupt landmark manifest {path}: {exc} ({hint})") from None
-    try:
-        entries = data["landmarks"]
-        assets = {
-            e["class"]: LandmarkAsset(
-                name=str(e["class"]),
-                index=int(e["index"]),
-                mesh_path=Path(assets_dir) / e["mesh"],
-                texture_path=Path(assets_dir) / e["texture"],
-                height_m=float(e["height_m"]),
-                footprint_radius_m=float(e["footprint_radius_m"]),
-            )
-            for e in entries
-        }
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"corrupt landmark manifest {path}: bad or missing field {exc} ({hint})") from None
-    order = tuple(a.name for a in sorted(assets.values(), key=lambda a: a.index))
-    if order != LANDMARK_CLASSES or [a.index for a in assets.values()] != list(range(len(order))):
-        raise ValueError(f"landmark manifest {path} lists classes {order}, expected {LANDMARK_CLASSES} ({hint})")
-    return assets
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: regenerate the assets and print a table of the landmarks."""
-    parser = argparse.ArgumentParser(
-        prog=GENERATOR, description="Regenerate the landmark meshes, textures and manifest."
-    )
-    parser.add_argument("--out", type=Path, default=ASSETS_DIR, help="asset root (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0, help="texture seed (default: %(default)s)")
-    args = parser.parse_args(argv)
-    start = time.perf_counter()
-    assets = generate_assets(args.out, args.seed)
-    elapsed = time.perf_counter() - start
-    manifest = json.loads((args.out / MANIFEST_RELPATH).read_text(encoding="utf-8"))
-    faces = {e["class"]: e["faces"] for e in manifest["landmarks"]}
-    print(f"{'class':<12} {'faces':>6} {'height_m':>9} {'footprint_m':>12}")
-    for name, a in assets.items():
-        print(f"{name:<12} {faces[name]:>6} {a.height_m:>9.2f} {a.footprint_radius_m:>12.2f}")
-    print(f"wrote {len(assets)} landmarks + ground + hazard to {args.out} in {elapsed:.1f} s")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

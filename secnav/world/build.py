@@ -15,10 +15,11 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from secnav.scenario import Scenario
+from secnav.description.catalog import load_manifest
+from secnav.description.resources import ASSETS_DIR
+from secnav.description.scenario import Scenario
 from secnav.world import rover as rover_parts
 from secnav.world import terrain
-from secnav.world.assets import ASSETS_DIR, load_manifest
 
 GROUND = "ground"
 GROUND_BORDER_M = 40.0

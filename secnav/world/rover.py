@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from secnav.scenario import Camera, Rover
+from secnav.description.rover_geometry import CAMERA_X, CHASSIS_HALF, CHASSIS_OFFSET, LEFT_CAMERA_Y, right_camera_y
+from secnav.description.scenario import Camera, Rover
 
 ROVER = "rover"
 LEFT_WHEEL = "rover/left_wheel"
@@ -27,7 +28,6 @@ GYRO = "rover/gyro"
 LEFT_ENCODER = "rover/left_encoder"
 RIGHT_ENCODER = "rover/right_encoder"
 
-CHASSIS_HALF = (0.45, 0.22, 0.09)  # m; the wheels sit outside the chassis
 WHEEL_HALF_WIDTH = 0.04
 CASTER_X = 0.36  # casters fore and aft of the axle
 CASTER_GAP = 0.004  # the front caster floats this far above flat ground: weight stays on the wheels
@@ -35,11 +35,6 @@ WHEEL_FRICTION = (1.2, 0.02, 0.002)
 # Torque headroom over m * max(a, d): enough to climb gentle slopes and overcome rolling loss.
 TORQUE_HEADROOM = 3.0
 VELOCITY_GAIN = 25.0  # N m per rad/s of wheel-speed error: tracks within 0.2 %, stable at 2 ms
-# The left camera is the fixed reference of the rig (the depth map is registered to it); the
-# right one slides on the bar, as in the paper's adjustable rig. The default baseline is
-# symmetric about the mast: the left camera is mounted at +DEFAULT_BASELINE/2.
-LEFT_CAMERA_Y = 0.15
-CAMERA_X = 0.12  # cameras sit slightly ahead of the mast
 
 # MuJoCo cameras look along their -z with +y up; ours look along the body's +x with +z up.
 _CAM_XYAXES = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -52,10 +47,6 @@ def camera_quat() -> np.ndarray:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, mat.flatten())
     return quat
-
-
-def right_camera_y(baseline_m: float) -> float:
-    return LEFT_CAMERA_Y - baseline_m
 
 
 @dataclass(frozen=True)
@@ -95,7 +86,7 @@ def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometr
         name="rover/chassis",
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=list(CHASSIS_HALF),
-        pos=[-0.04, 0.0, 0.02],
+        pos=list(CHASSIS_OFFSET),
         mass=chassis_mass,
         material="rover/paint",
     )

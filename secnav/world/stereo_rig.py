@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from secnav.description.camera import intrinsics
 from secnav.world import rover as rover_parts
 
 # OpenCV/pinhole convention from MuJoCo's camera frame: flip y and z.
@@ -42,12 +43,6 @@ class CameraPose:
         z = cam[:, 2]
         uv = (cam[:, :2] / z[:, None]) @ K[:2, :2].T + K[:2, 2]
         return uv, z
-
-
-def intrinsics(width: int, height: int, fovy_deg: float) -> np.ndarray:
-    """3x3 camera matrix of a MuJoCo camera rendered at width x height."""
-    f = (height / 2) / math.tan(math.radians(fovy_deg) / 2)
-    return np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
 
 
 class StereoRig:

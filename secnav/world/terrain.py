@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from secnav.scenario import Scenario
+from secnav.description.scenario import Scenario
 
 _N_WAVES = 6
 

@@ -14,6 +14,9 @@ from typing import Any
 
 import yaml
 
+from secnav.description.catalog import LANDMARK_CLASSES, scaled_footprint_radius_m
+from secnav.description.geometry import rectangle, regular_polygon
+
 Point = tuple[float, float]
 
 HAZARD_KINDS = ("minefield", "fire", "contamination", "ambush", "crater", "flood")
@@ -59,11 +62,7 @@ class Hazard:
         if self.polygon is not None:
             return self.polygon
         assert self.circle is not None
-        (cx, cy), r = self.circle.center, self.circle.radius
-        return tuple(
-            (cx + r * math.cos(2 * math.pi * k / segments), cy + r * math.sin(2 * math.pi * k / segments))
-            for k in range(segments)
-        )
+        return regular_polygon(self.circle.center, self.circle.radius, segments)
 
 
 @dataclass(frozen=True)
@@ -81,16 +80,9 @@ class Obstacle:
         return self.size[-1]
 
     def outline(self, segments: int = 24) -> tuple[Point, ...]:
-        x, y = self.position
         if self.shape == "cylinder":
-            r = self.size[0]
-            return tuple(
-                (x + r * math.cos(2 * math.pi * k / segments), y + r * math.sin(2 * math.pi * k / segments))
-                for k in range(segments)
-            )
-        hl, hw = self.size[0] / 2, self.size[1] / 2
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return tuple((x + c * u - s * v, y + s * u + c * v) for u, v in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw)))
+            return regular_polygon(self.position, self.size[0], segments)
+        return rectangle(self.position, self.size[0], self.size[1], self.yaw)
 
 
 @dataclass(frozen=True)
@@ -374,8 +366,6 @@ def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
 
 
 def _landmark(r: _Reader, item: Any, path: str, point) -> Landmark:
-    from secnav.world.assets import LANDMARK_CLASSES
-
     m = r.mapping(item, path, required=("id", "class", "position"), optional=("yaw", "size"))
     size = m.get("size")
     return Landmark(
@@ -550,12 +540,8 @@ def _check_ids(r: _Reader, s: Scenario) -> None:
 
 
 def landmark_footprint_radius(lm: Landmark) -> float:
-    """Radius of the landmark's footprint in metres, from the asset manifest, scaled by ``size``."""
-    from secnav.world.assets import load_manifest
-
-    asset = load_manifest()[lm.cls]
-    scale = 1.0 if lm.size is None else lm.size / asset.height_m
-    return asset.footprint_radius_m * scale
+    """Radius of the landmark's footprint in metres, from the landmark catalogue, scaled by ``size``."""
+    return scaled_footprint_radius_m(lm.cls, lm.size)
 
 
 def _check_geometry(r: _Reader, s: Scenario) -> None:
