@@ -25,11 +25,12 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from secnav.cli import DEFAULT_SCENARIO, parse_resolution
+from secnav.cli.common import parse_resolution
+from secnav.description.resources import DEFAULT_SCENARIO
+from secnav.description.scenario import load_scenario
 from secnav.episode import EpisodeConfig, configure_scenario, rig_calibration, run_episode
 from secnav.guidance.safe_path import build_safe_path
 from secnav.perception.detector import OnnxDetector
-from secnav.description.scenario import load_scenario
 
 STAGES = (
     "physics",

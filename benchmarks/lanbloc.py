@@ -22,11 +22,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from secnav.cli import DEFAULT_SCENARIO, parse_resolution
+from secnav.cli.common import parse_resolution
+from secnav.description.resources import DEFAULT_SCENARIO
+from secnav.description.scenario import load_scenario
 from secnav.perception.detector import OnnxDetector
 from secnav.perception.stereo import set_opencv_threads
 from secnav.perception_eval import survey
-from secnav.description.scenario import load_scenario
 
 STAGES = ("render_pair", "detect", "disparity", "ranges", "trilateration")
 

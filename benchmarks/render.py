@@ -22,8 +22,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from secnav.env import EnvConfig, make_env  # noqa: E402
 from secnav.description.scenario import load_scenario  # noqa: E402
+from secnav.env import EnvConfig, make_env  # noqa: E402
 from secnav.world.build import build_world, start_qpos  # noqa: E402
 from secnav.world.stereo_rig import StereoRig  # noqa: E402
 

@@ -44,9 +44,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from secnav.perception import stereo  # noqa: E402
-from secnav.description.scenario import Landmark, load_scenario  # noqa: E402
 from secnav.description.catalog import LANDMARK_CLASSES, load_manifest  # noqa: E402
+from secnav.description.scenario import Landmark, load_scenario  # noqa: E402
+from secnav.perception import stereo  # noqa: E402
 from secnav.world.build import build_world, start_qpos  # noqa: E402
 from secnav.world.stereo_rig import StereoRig  # noqa: E402
 

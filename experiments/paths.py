@@ -27,9 +27,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 from joblib import Parallel, delayed
 
-from secnav.cli import DEFAULT_SCENARIO, parse_resolution
-from secnav.files import atomic_write_text
+from secnav.cli.common import parse_resolution
+from secnav.description.resources import DEFAULT_SCENARIO
 from secnav.description.scenario import load_scenario
+from secnav.files import atomic_write_text
 
 FIELDS = (
     "path",

@@ -80,7 +80,7 @@ from typing import Any
 
 import numpy as np
 
-from secnav.cli import parse_resolution
+from secnav.cli.common import parse_resolution
 from secnav.description.catalog import LANDMARK_CLASSES
 from secnav.description.scenario import Scenario, landmark_footprint_radius, load_scenario
 from secnav.files import atomic_write_bytes, atomic_write_text

@@ -248,7 +248,8 @@ def plot_range_error(records: list[dict[str, Any]], path: Path) -> None:
 
 
 def _common_args(p: argparse.ArgumentParser, default_views: int) -> None:
-    from secnav.cli import DEFAULT_SCENARIO, parse_resolution
+    from secnav.cli.common import parse_resolution
+    from secnav.description.resources import DEFAULT_SCENARIO
 
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     p.add_argument("--views", type=int, default=default_views, help=f"rendered views (default {default_views})")

@@ -1,0 +1,47 @@
+"""The ``secnav`` command: all argument parsing lives in this package, one module per group of commands.
+
+Each module has ``register(subparsers)``, which adds its commands and sets ``func`` (parsed namespace ->
+exit status) on each; the functions turn options into plain, typed calls of the domain modules, which
+never import this package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from secnav.cli import assets, dataset, perception, scenes, train
+from secnav.cli import run as run_cmd
+from secnav.cli.common import CliError
+
+COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="secnav", description="Physics-simulated UGV testbed for GPS-denied, landmark-based navigation."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    for module in COMMAND_MODULES:
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    # One BLAS thread: threaded OpenBLAS stalls the tiny LAPACK calls of L-BFGS-B on a busy 2-core machine. Set
+    # before the commands import numpy; a value the user set is kept.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from secnav.description.scenario import ScenarioError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ScenarioError, CliError, ValueError) as err:
+        print(f"secnav {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""``secnav run`` (one closed-loop episode) and ``secnav view`` (open a recording)."""
+
+from __future__ import annotations
+
+import argparse
+
+from secnav.cli.common import add_scenario_argument, parse_resolution
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from secnav.description.scenario import load_scenario
+    from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
+
+    scenario = load_scenario(args.scenario)
+    if args.path is not None:
+        scenario.path(args.path)  # a clear error for an unknown id, before anything is built
+    config = EpisodeConfig(
+        path_id=args.path,
+        approach=args.approach,
+        perception=args.perception,
+        seed=args.seed,
+        resolution=args.resolution,
+        baseline_m=args.baseline,
+        time_limit_s=args.time_limit,
+    )
+    recorder = None
+    if args.record or args.connect:
+        from secnav.episode import configure_scenario, rig_calibration
+        from secnav.guidance.safe_path import build_safe_path
+        from secnav.recording import Recorder
+
+        configured = configure_scenario(scenario, config)
+        path = configured.path(args.path) if args.path else configured.safe_paths[0]
+        recorder = Recorder(
+            configured,
+            build_safe_path(path),
+            rig_calibration(configured),
+            record_path=args.record,
+            connect=args.connect,
+            recording_id=f"{configured.name}/{path.id}/{args.approach}/{args.perception}/seed{args.seed}",
+        )
+    result = run_episode(
+        scenario,
+        config,
+        scenario_file=args.scenario,
+        recorder=recorder,
+        progress=None if args.quiet else print_progress,
+    )
+    out = write_outputs(result, args.out)
+    s = result.summary
+    print(
+        f"{s['path']} ({s['approach']}, {s['perception']}, seed {s['seed']}): {s['status']}, "
+        f"reached_goal {s['reached_goal']}, inside {s['inside_fraction']:.3f}, min margin {s['min_margin_m']:.2f} m, "
+        f"hazard intrusions {s['hazard_intrusions']}"
+    )
+    print(
+        f"  ADE {s['ade_m']:.3f} m, FDE {s['fde_m']:.3f} m, length error {s['length_error_pct']:.2f} %, "
+        f"APE rmse {s['ape_rmse_m']:.3f} m, fixes {s['fixes']}/{s['captures']}, "
+        f"{s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.1f}x)"
+    )
+    print(f"  {out / 'summary.json'}")
+    if args.record:
+        print(f"  {args.record}")
+    return 0 if s["status"] in ("goal",) else 1
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from secnav.recording import view
+
+    return view(args.file)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="drive one closed-loop episode along a safe path")
+    add_scenario_argument(p)
+    p.add_argument("--path", default=None, help="safe path id (default: the first)")
+    p.add_argument("--approach", choices=["ekf", "lanbloc"], default="ekf")
+    p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
+    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
+    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds (default: from the path)")
+    p.add_argument("--record", default=None, help="write a Rerun recording (.rrd)")
+    p.add_argument("--connect", nargs="?", const=True, default=None, help="stream to a running Rerun viewer [URL]")
+    p.add_argument("--out", default="out/run")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
+    p.add_argument("file")
+    p.set_defaults(func=_cmd_view)

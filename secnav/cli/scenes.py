@@ -1,0 +1,78 @@
+"""``secnav check`` (validate a scenario) and ``secnav render`` (the stereo pair at a path's start)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from secnav.cli.common import add_scenario_argument, parse_resolution
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from secnav.description.scenario import ScenarioError, load_scenario
+
+    try:
+        s = load_scenario(args.file)
+    except ScenarioError as err:
+        print(f"invalid: {err}")
+        return 1
+    classes = sorted({p.path_class for p in s.safe_paths})
+    print(
+        f"valid: {args.file}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
+        f"{len(s.obstacles)} obstacles, {len(s.safe_paths)} safe paths in classes {classes}"
+    )
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import mujoco
+    import numpy as np
+
+    from secnav.description.scenario import load_scenario
+    from secnav.files import write_png
+    from secnav.world.build import build_world, start_qpos
+    from secnav.world.stereo_rig import StereoRig
+
+    scenario = load_scenario(args.scenario)
+    camera = scenario.camera
+    if args.resolution:
+        camera = dataclasses.replace(camera, resolution=args.resolution)
+    if args.baseline is not None:
+        camera = dataclasses.replace(camera, baseline_m=args.baseline)
+    scenario = dataclasses.replace(scenario, camera=camera)
+    path = scenario.path(args.path) if args.path else scenario.safe_paths[0]
+    world = build_world(scenario)
+    data = mujoco.MjData(world.model)
+    data.qpos[:] = start_qpos(world.model, scenario, path.start_pose)
+    mujoco.mj_forward(world.model, data)
+    out = Path(args.out)
+    with StereoRig(world.model) as rig:
+        left, right = rig.render(data)
+        depth = rig.render_depth(data)
+    finite = np.clip(depth, 0.0, scenario.camera.max_range_m)
+    depth_img = (255 * (1.0 - finite / scenario.camera.max_range_m)).astype(np.uint8)
+    for name, img in (("left.png", left), ("right.png", right), ("depth.png", depth_img)):
+        write_png(out / name, img)
+    print(
+        f"rendered {scenario.name!r} from the start of path {path.id!r} "
+        f"at {rig.width}x{rig.height}, baseline {camera.baseline_m} m"
+    )
+    for name in ("left.png", "right.png", "depth.png"):
+        print(f"  {out / name}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="validate a scenario file and print a verdict")
+    p.add_argument("file")
+    p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser("render", help="render the stereo pair at the start of a safe path")
+    add_scenario_argument(p)
+    p.add_argument("--path", default=None, help="safe path id (default: the first)")
+    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
+    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
+    p.add_argument("--out", default="out/render")
+    p.set_defaults(func=_cmd_render)
