@@ -1,6 +1,7 @@
 """Train the landmark detector on a ``secnav dataset`` folder and export it to ONNX.
 
-``secnav train-detector --data datasets/landmarks-v1 --out sim/assets/detector/landmarks.onnx``
+``secnav train-detector --data datasets/landmarks-v1 --out sim/assets/detector/landmarks.onnx`` runs
+:func:`train_detector`.
 
 An ultralytics YOLO model is built from its architecture yaml (``yolov8n.yaml``: no pretrained
 weights can be downloaded here), trained on CPU fully offline (see :mod:`secnav.perception.offline`),
@@ -13,116 +14,140 @@ Needs the ``train`` extra: ``pip install -e .[train]``.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
-import shlex
 import shutil
-import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from secnav.description.resources import BUILD_DIR, DETECTOR_WEIGHTS
 from secnav.files import atomic_write_text
 from secnav.perception import offline
 
-DEFAULT_OUT = offline.PROJECT_ROOT / "sim" / "assets" / "detector" / "landmarks.onnx"
-RUNS_DIR = offline.PROJECT_ROOT / "build" / "detector-runs"
+RUNS_DIR = BUILD_DIR / "detector-runs"
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", default="datasets/landmarks-v1", help="dataset folder from `secnav dataset`")
-    p.add_argument(
-        "--model",
-        default="yolov8n.yaml",
-        help="ultralytics architecture yaml (default yolov8n.yaml), or a .pt checkpoint to fine-tune",
-    )
-    p.add_argument("--epochs", type=int, default=300, help="epoch cap (the --hours budget usually ends first)")
-    p.add_argument("--hours", type=float, default=0.8, help="training time budget in hours (default 0.8)")
-    p.add_argument("--imgsz", type=int, default=320, help="training and inference image size (default 320)")
-    p.add_argument("--batch", type=int, default=16)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="ONNX file to write (a .json is written beside it)")
-    p.add_argument("--name", default="landmarks", help="run name under build/detector-runs/")
-    p.add_argument("--quiet", action="store_true", help="no per-epoch progress from ultralytics")
+@dataclass(frozen=True)
+class TrainingConfig:
+    """One training run: the dataset, the architecture or checkpoint, the budget and where the ONNX goes.
 
+    ``hours`` is ultralytics' ``time`` budget (it plans the learning-rate decay and the final no-mosaic epochs
+    to fit); ``epochs`` only caps it. ``name`` is the run folder under ``build/detector-runs/``.
+    """
 
-def _check_args(args: argparse.Namespace) -> Path:
-    data = Path(args.data)
-    yaml_path = data / "data.yaml"
-    if not yaml_path.is_file():
-        raise ValueError(f"{yaml_path}: not found; make a dataset first with `secnav dataset --out {data}`")
-    if not 32 <= args.imgsz <= 1280 or args.imgsz % 32:
-        raise ValueError(f"--imgsz: {args.imgsz} must be a multiple of 32 in [32, 1280]")
-    if not 0.01 <= args.hours <= 48:
-        raise ValueError(f"--hours: {args.hours} is outside [0.01, 48]")
-    if args.epochs < 1 or args.batch < 1:
-        raise ValueError("--epochs and --batch must be >= 1")
-    return yaml_path
+    data: Path = Path("datasets/landmarks-v1")
+    model: str = "yolov8n.yaml"
+    epochs: int = 300
+    hours: float = 0.8
+    imgsz: int = 320
+    batch: int = 16
+    seed: int = 0
+    out: Path = DETECTOR_WEIGHTS
+    name: str = "landmarks"
+    verbose: bool = True
+
+    def __post_init__(self) -> None:
+        if not 32 <= self.imgsz <= 1280 or self.imgsz % 32:
+            raise ValueError(f"imgsz: {self.imgsz} must be a multiple of 32 in [32, 1280]")
+        if not 0.01 <= self.hours <= 48:
+            raise ValueError(f"hours: {self.hours} is outside [0.01, 48]")
+        if self.epochs < 1 or self.batch < 1:
+            raise ValueError("epochs and batch must be >= 1")
+
+    @property
+    def data_yaml(self) -> Path:
+        path = Path(self.data) / "data.yaml"
+        if not path.is_file():
+            raise ValueError(f"{path}: not found; make a dataset first with `secnav dataset --out {self.data}`")
+        return path
 
 
 def _metrics(result: Any) -> dict[str, float]:
     return {"map50": round(float(result.box.map50), 4), "map50_95": round(float(result.box.map), 4)}
 
 
-def run(args: argparse.Namespace) -> int:
-    data_yaml = _check_args(args)
-    offline.configure(verbose=not args.quiet)
-    import torch
-    import ultralytics
+def train_detector(config: TrainingConfig, command: str) -> dict[str, Any]:
+    """Train, evaluate and export the detector; write the ONNX file and its JSON beside it; return the JSON.
+
+    ``command`` is recorded in the JSON (how to rerun this stage).
+    """
+    data_yaml = config.data_yaml
+    offline.configure(verbose=config.verbose)
+    started = time.perf_counter()
+    trained = _train(config, data_yaml)
+    train_s = time.perf_counter() - started
+    common = dict(data=str(data_yaml.resolve()), imgsz=config.imgsz, batch=config.batch, plots=False, device="cpu")
+    metrics = {
+        "val": _metrics(trained.val(split="val", **common)),
+        "test": _metrics(trained.val(split="test", **common)),
+    }
+    exported = Path(trained.export(format="onnx", imgsz=config.imgsz, simplify=True, dynamic=False, device="cpu"))
+    from ultralytics import YOLO
+
+    metrics["test_onnx"] = _metrics(YOLO(str(exported), task="detect").val(split="test", **common))
+    out = Path(config.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".onnx.tmp")
+    shutil.copyfile(exported, tmp)
+    os.replace(tmp, out)
+    info = _record(config, command, trained, data_yaml, metrics, train_s)
+    atomic_write_text(RUNS_DIR / config.name / "secnav-train.json", json.dumps(info, indent=2) + "\n")
+    atomic_write_text(out.with_suffix(".json"), json.dumps(info, indent=2) + "\n")
+    return info
+
+
+def _train(config: TrainingConfig, data_yaml: Path) -> Any:
+    """Train from the architecture yaml (or fine-tune a checkpoint); the best checkpoint as a YOLO model."""
     import ultralytics.utils.torch_utils as ul_torch_utils
     from ultralytics import YOLO
 
     # Ultralytics sets torch's threads to cpu_count - 1 when it selects the CPU: a single thread on 2 cores,
     # about half the speed. All cores train here (workers=0: no dataloader processes compete).
     ul_torch_utils.NUM_THREADS = os.cpu_count() or 1
-    out = Path(args.out)
-    manifest = json.loads((data_yaml.parent / "manifest.json").read_text())
-    started = time.perf_counter()
-    model = YOLO(args.model)
-    model.train(
+    YOLO(config.model).train(
         data=str(data_yaml.resolve()),
-        epochs=args.epochs,
-        time=args.hours,
-        imgsz=args.imgsz,
-        batch=args.batch,
-        nbs=args.batch,
+        epochs=config.epochs,
+        time=config.hours,
+        imgsz=config.imgsz,
+        batch=config.batch,
+        nbs=config.batch,
         cache="ram",
         workers=0,
         amp=False,
         plots=False,
         device="cpu",
-        seed=args.seed,
+        seed=config.seed,
         deterministic=True,
         project=str(RUNS_DIR),
-        name=args.name,
+        name=config.name,
         exist_ok=True,
-        verbose=not args.quiet,
+        verbose=config.verbose,
     )
-    train_s = time.perf_counter() - started
-    best = RUNS_DIR / args.name / "weights" / "best.pt"
-    trained = YOLO(str(best))
-    common = dict(data=str(data_yaml.resolve()), imgsz=args.imgsz, batch=args.batch, plots=False, device="cpu")
-    val_metrics = _metrics(trained.val(split="val", **common))
-    test_metrics = _metrics(trained.val(split="test", **common))
-    exported = Path(trained.export(format="onnx", imgsz=args.imgsz, simplify=True, dynamic=False, device="cpu"))
-    onnx_test = _metrics(YOLO(str(exported), task="detect").val(split="test", **common))
-    results_csv = RUNS_DIR / args.name / "results.csv"
-    epochs_done = max(0, len(results_csv.read_text().splitlines()) - 1) if results_csv.is_file() else None
+    return YOLO(str(RUNS_DIR / config.name / "weights" / "best.pt"))
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".onnx.tmp")
-    shutil.copyfile(exported, tmp)
-    os.replace(tmp, out)
+
+def _record(
+    config: TrainingConfig, command: str, trained: Any, data_yaml: Path, metrics: dict, train_s: float
+) -> dict[str, Any]:
+    """The JSON written beside the weights: classes, image size, command, dataset, training, metrics, history."""
+    import torch
+    import ultralytics
+
+    out = Path(config.out)
+    manifest = json.loads((data_yaml.parent / "manifest.json").read_text())
+    results_csv = RUNS_DIR / config.name / "results.csv"
+    epochs_done = max(0, len(results_csv.read_text().splitlines()) - 1) if results_csv.is_file() else None
     names = trained.names
-    info = {
+    return {
         "format": "ultralytics-yolo-onnx",
         "classes": [names[i] for i in sorted(names)],
-        "imgsz": args.imgsz,
-        "architecture": str(trained.model.yaml.get("yaml_file", args.model)),
-        "initial_weights": args.model if args.model.endswith(".pt") else None,
-        "command": "secnav train-detector " + shlex.join(sys.argv[2:] if sys.argv[1:2] == ["train-detector"] else []),
+        "imgsz": config.imgsz,
+        "architecture": str(trained.model.yaml.get("yaml_file", config.model)),
+        "initial_weights": config.model if config.model.endswith(".pt") else None,
+        "command": command,
         "dataset": {
             "path": str(data_yaml.parent),
             "seed": manifest.get("seed"),
@@ -133,39 +158,32 @@ def run(args: argparse.Namespace) -> int:
             "scenario": manifest.get("scenario"),
         },
         "training": {
-            "hours_budget": args.hours,
-            "epochs_cap": args.epochs,
+            "hours_budget": config.hours,
+            "epochs_cap": config.epochs,
             "epochs_done": epochs_done,
-            "batch": args.batch,
-            "seed": args.seed,
+            "batch": config.batch,
+            "seed": config.seed,
             "wall_time_s": round(train_s, 1),
             "cpu_threads": torch.get_num_threads(),
             "ultralytics": ultralytics.__version__,
             "torch": torch.__version__,
         },
-        "metrics": {"val": val_metrics, "test": test_metrics, "test_onnx": onnx_test},
+        "metrics": metrics,
         "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
         "size_bytes": out.stat().st_size,
+        "history": _history(config.model),
     }
-    # A fine-tune's history: the run that produced its starting checkpoint left its own record (its command and
-    # figures) in its run folder, so the exported JSON lists every stage from the architecture yaml on.
-    history = []
-    init = Path(args.model)
-    if init.suffix == ".pt":
-        for parent in init.resolve().parents[:3]:
-            record = parent / "secnav-train.json"
-            if record.is_file():
-                prev = json.loads(record.read_text())
-                history = [*prev.get("history", []), {k: prev[k] for k in ("command", "metrics", "training")}]
-                break
-        else:
-            history = [{"command": f"(initial weights {args.model}: no secnav-train.json found beside them)"}]
-    info["history"] = history
-    atomic_write_text(RUNS_DIR / args.name / "secnav-train.json", json.dumps(info, indent=2) + "\n")
-    atomic_write_text(out.with_suffix(".json"), json.dumps(info, indent=2) + "\n")
-    print(
-        f"detector: {out} ({out.stat().st_size / 1e6:.1f} MB), test mAP50 {test_metrics['map50']:.3f}, "
-        f"mAP50-95 {test_metrics['map50_95']:.3f} (ONNX {onnx_test['map50']:.3f} / {onnx_test['map50_95']:.3f}), "
-        f"trained {train_s / 60:.1f} min"
-    )
-    return 0
+
+
+def _history(model: str) -> list[dict[str, Any]]:
+    """A fine-tune's history: the run that produced its starting checkpoint left its own record (its command and
+    figures) in its run folder, so the exported JSON lists every stage from the architecture yaml on."""
+    init = Path(model)
+    if init.suffix != ".pt":
+        return []
+    for parent in init.resolve().parents[:3]:
+        record = parent / "secnav-train.json"
+        if record.is_file():
+            prev = json.loads(record.read_text())
+            return [*prev.get("history", []), {k: prev[k] for k in ("command", "metrics", "training")}]
+    return [{"command": f"(initial weights {model}: no secnav-train.json found beside them)"}]
