@@ -2,7 +2,7 @@
 
 Pure functions in the manner of MichaelGrupp/evo: numpy arrays in, floats or small frozen dataclasses out, no
 state and no MuJoCo, so that a run's log can be scored again offline and the numbers compared across runs.
-Definitions follow DESIGN.md ("Metrics"):
+Definitions follow docs/design.md ("Output contract"):
 
 * R, the reference: the safe path's reference polyline; T, the true trajectory: the rover's physics position at
   the control ticks; E, the estimate: the navigation estimate at the same ticks.

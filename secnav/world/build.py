@@ -104,7 +104,7 @@ def start_qpos(model: mujoco.MjModel, scenario: Scenario, pose: tuple[float, flo
 
 
 def _visual(spec: mujoco.MjSpec, scenario: Scenario) -> None:
-    # Shadows and MSAA cost ~13x the render time of a stereo pair on a CPU (FINDINGS.md).
+    # Shadows and MSAA cost ~13x the render time of a stereo pair on a CPU (docs/world.md).
     spec.visual.quality.shadowsize = 0
     spec.visual.quality.offsamples = 0
     w, h = scenario.camera.resolution
