@@ -17,7 +17,6 @@ import dataclasses
 import os
 import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np

@@ -12,25 +12,21 @@ import dataclasses
 import os
 import sys
 import time
-from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from secnav.description.scenario import load_scenario  # noqa: E402
-from secnav.env import EnvConfig, make_env  # noqa: E402
-from secnav.world.build import build_world, start_qpos  # noqa: E402
-from secnav.world.stereo_rig import StereoRig  # noqa: E402
+from secnav.description.resources import DEFAULT_SCENARIO
+from secnav.description.scenario import load_scenario
+from secnav.env import EnvConfig, make_env
+from secnav.world.build import build_world, start_qpos
+from secnav.world.stereo_rig import StereoRig
 
 RESOLUTIONS = ((320, 240), (640, 480), (1280, 720))
 
 
 def bench_physics(scenario, seconds: float) -> dict:
+    import mujoco  # after secnav: secnav/__init__.py sets MUJOCO_GL
+
     world = build_world(scenario)
     model, data = world.model, mujoco.MjData(world.model)
     path = scenario.safe_paths[0]
@@ -61,6 +57,8 @@ def bench_env(scenario, seconds: float) -> dict:
 
 
 def bench_render(scenario, resolution: tuple[int, int], pairs: int) -> dict:
+    import mujoco  # after secnav: secnav/__init__.py sets MUJOCO_GL
+
     sc = dataclasses.replace(scenario, camera=dataclasses.replace(scenario.camera, resolution=resolution))
     world = build_world(sc)
     model, data = world.model, mujoco.MjData(world.model)
@@ -95,7 +93,7 @@ def bench_render(scenario, resolution: tuple[int, int], pairs: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default=str(REPO / "sim" / "scenes" / "battlefield.yaml"))
+    ap.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     ap.add_argument("--pairs", type=int, default=60)
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds for the physics benchmark")
     args = ap.parse_args(argv)

@@ -34,21 +34,17 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import cv2
-import mujoco
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from secnav.description.catalog import LANDMARK_CLASSES, load_manifest  # noqa: E402
-from secnav.description.scenario import Landmark, load_scenario  # noqa: E402
-from secnav.perception import stereo  # noqa: E402
-from secnav.world.build import build_world, start_qpos  # noqa: E402
-from secnav.world.stereo_rig import StereoRig  # noqa: E402
+from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
+from secnav.description.resources import PROJECT_ROOT, SCENES_DIR
+from secnav.description.scenario import Landmark, load_scenario
+from secnav.perception import stereo
+from secnav.world.build import build_world, start_qpos
+from secnav.world.stereo_rig import StereoRig
 
 RANGES_M = (5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0)
 BINS_M = ((3.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0))  # [3, 10], (10, 20], (20, 40), [40, 60]
@@ -78,7 +74,7 @@ class Sample:
 
 
 def _scene(cls: str, resolution: tuple[int, int], baseline: float):
-    sc = load_scenario(REPO / "sim" / "scenes" / "proving_ground.yaml")
+    sc = load_scenario(SCENES_DIR / "proving_ground.yaml")
     return dataclasses.replace(
         sc,
         bounds=(-100.0, -100.0, 100.0, 100.0),
@@ -99,6 +95,8 @@ def render_samples(
     band_margin: int = 24,
 ) -> tuple[list[Sample], np.ndarray, float]:
     """Render every (class, range, view) of one set; views draw azimuth and image bearing from ``seed``."""
+    import mujoco  # after secnav: secnav/__init__.py sets MUJOCO_GL
+
     rng = np.random.default_rng(seed)
     manifest = load_manifest()
     samples = []
@@ -559,7 +557,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"no {w}x{h} calibration in {args.params}: using the {params.resolution} one")
         config = params.apply(config)
         sizes = params.landmark_sizes
-        source = str(args.params.relative_to(REPO) if args.params.is_relative_to(REPO) else args.params)
+        source = str(args.params.relative_to(PROJECT_ROOT) if args.params.is_relative_to(PROJECT_ROOT) else args.params)
     else:
         print(f"no fitted parameters at {args.params}: manifest sizes, default offsets")
         sizes = {c: stereo.LandmarkSize(a.height_m, a.footprint_radius_m) for c, a in load_manifest().items()}

@@ -21,7 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
@@ -59,7 +58,6 @@ FIELDS = (
 
 
 def one(scenario_file: str, path_id: str, approach: str, perception: str, seed: int, resolution) -> dict:
-    os.environ.setdefault("MUJOCO_GL", "egl")
     from secnav.episode import EpisodeConfig, run_episode
     from secnav.perception.stereo import set_opencv_threads
 
