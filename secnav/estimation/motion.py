@@ -35,7 +35,7 @@ gives standard deviations per square-root second (random-walk densities), so a s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -81,10 +81,7 @@ class MotionLimits:
     m: float
 
     def __post_init__(self) -> None:
-        for name in ("v_max", "a", "d", "m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"MotionLimits.{name} must be finite and > 0, got {value!r}")
+        _check_fields(self, strictly_positive=True)
 
     @classmethod
     def from_limits(cls, limits: Any) -> MotionLimits:
@@ -106,10 +103,7 @@ class ProcessNoise:
     sigma_v: float
 
     def __post_init__(self) -> None:
-        for name in ("sigma_x", "sigma_y", "sigma_theta", "sigma_v"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"ProcessNoise.{name} must be finite and >= 0, got {value!r}")
+        _check_fields(self, strictly_positive=False)
 
     def std(self, dt: float) -> np.ndarray:
         """Per-step standard deviations ``[sx, sy, stheta, sv] * sqrt(dt)``."""
@@ -119,6 +113,15 @@ class ProcessNoise:
     def Q(self, dt: float) -> np.ndarray:
         """Per-step process covariance, the EKF's Q: ``diag(sigma^2) * dt``."""
         return np.diag(self.std(dt) ** 2)
+
+
+def _check_fields(obj: Any, strictly_positive: bool) -> None:
+    """Every field of the dataclass ``obj`` finite and > 0 (or >= 0); the error names class and field."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if not (math.isfinite(value) and (value > 0 if strictly_positive else value >= 0)):
+            bound = "> 0" if strictly_positive else ">= 0"
+            raise ValueError(f"{type(obj).__name__}.{f.name} must be finite and {bound}, got {value!r}")
 
 
 def _check_dt(dt: float) -> None:
