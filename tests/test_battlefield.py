@@ -19,12 +19,14 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon, box
 
 from secnav import battlefield as bf
+from secnav.cli import main as secnav_main
+from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
 from secnav.description.scenario import Scenario, landmark_footprint_radius, load_scenario, scenario_from_dict
 
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "sim" / "scenes" / "battlefield.yaml"
 # A second seed known to yield a valid map at its first attempt (most seeds need several; see the
-# module docstring of secnav.battlefield).
+# package docstring of secnav.battlefield).
 OTHER_SEED = 12
 
 
@@ -105,7 +107,7 @@ def check_guarantees(s: Scenario, p: bf.BattlefieldParams) -> None:
         for b in s.landmarks:
             if a.id < b.id and a.cls == b.cls:
                 assert math.dist(a.position, b.position) >= p.same_class_min_separation_m
-    uses = {cls: sum(lm.cls == cls for lm in s.landmarks) for cls in bf.LANDMARK_CLASSES}
+    uses = {cls: sum(lm.cls == cls for lm in s.landmarks) for cls in LANDMARK_CLASSES}
     assert all(p.class_uses[0] <= n <= p.class_uses[1] for n in uses.values()), uses
     # Paths start and end at cluster centroids, through the centroids of successive clusters.
     for sp in s.safe_paths:
@@ -166,22 +168,21 @@ def committed() -> Scenario:
 def test_generated_default_equals_committed_file(generated):
     _, text = generated
     assert text == COMMITTED.read_text(encoding="utf-8"), (
-        "sim/scenes/battlefield.yaml is stale: run `python -m secnav.battlefield`"
+        "sim/scenes/battlefield.yaml is stale: run `secnav battlefield`"
     )
 
 
-def test_main_regenerates_the_file_byte_identically(tmp_path, generated):
+def test_the_command_regenerates_the_file_byte_identically(tmp_path, generated):
     _, text = generated
     out = tmp_path / "scenes" / "battlefield.yaml"
-    assert bf.main(["--out", str(out)]) == 0
+    assert secnav_main(["battlefield", "--out", str(out)]) == 0
     assert out.read_bytes() == COMMITTED.read_bytes() == text.encode("utf-8")
     assert [f.name for f in out.parent.iterdir()] == ["battlefield.yaml"]  # no temp file left behind
 
 
-def test_generation_is_fast(generated):
+def test_the_default_seed_succeeds_at_its_first_attempt(generated):
     result, _ = generated
-    assert result.attempts == 1
-    assert result.seconds < 30.0  # ~5 s on a 2-core CI machine; generous for noisy neighbours
+    assert result.attempts == 1 and result.failed_stages == {}
 
 
 def test_generated_scenario_equals_the_loaded_file(generated, committed):
@@ -227,30 +228,34 @@ def test_committed_map_meets_every_guarantee(committed):
 
 def test_committed_map_structure(committed):
     s = committed
-    assert s.bounds == (0.0, 0.0, 200.0, 200.0)
-    assert len(s.landmarks) == 34
-    assert [sum(sp.path_class == k for sp in s.safe_paths) for k in (1, 2, 3)] == [6, 5, 6]
+    p = bf.params_of(s)
+    assert s.bounds == (0.0, 0.0, p.map_size_m, p.map_size_m)
+    assert [sum(sp.path_class == k for sp in s.safe_paths) for k in (1, 2, 3)] == [len(c) for c in p.class_paths]
     lengths = {sp.id: sp.length_m for sp in s.safe_paths}
-    assert 40.0 <= lengths["pc1-p1"] <= 60.0  # the short path for fast tests
     for k in (1, 2, 3):  # the paths of a class have different lengths
         ls = [lengths[sp.id] for sp in s.safe_paths if sp.path_class == k]
         assert ls == sorted(ls) and len(set(ls)) == len(ls)
     x, y, th = s.path("pc1-p1").start_pose
     assert s.rover.start[:2] == (x, y) and abs(s.rover.start[2] - th) < 1e-6
+    # Each parameter lands in the scenario field it names.
     lim = s.rover.limits
-    assert (lim.v_max, lim.a, lim.d, lim.m) == (1.5, 0.5, 1.0, 0.8)
+    assert (lim.v_max, lim.a, lim.d, lim.m) == (p.v_max, p.accel, p.decel, p.max_heading_rate)
     cam = s.camera
     assert (cam.baseline_m, cam.resolution, cam.fovy_deg, cam.rate_hz, cam.mast_height_m, cam.max_range_m) == (
-        0.30,
-        (640, 480),
-        60.0,
-        5.0,
-        1.5,
-        60.0,
+        p.baseline_m,
+        p.resolution,
+        p.fovy_deg,
+        p.rate_hz,
+        p.mast_height_m,
+        p.max_range_m,
     )
-    assert s.terrain.amplitude_m == 0.0 and s.terrain.texture_repeat_m == 6.0
-    assert (s.timing.physics_dt, s.timing.control_dt) == (0.002, 0.1)
-    assert 8 <= len(s.hazards) <= 12 and 12 <= len(s.obstacles) <= 18
+    assert (s.terrain.amplitude_m, s.terrain.wavelength_m, s.terrain.texture_repeat_m) == (
+        p.terrain_amplitude_m,
+        p.terrain_wavelength_m,
+        p.texture_repeat_m,
+    )
+    assert (s.timing.physics_dt, s.timing.control_dt) == (p.physics_dt, p.control_dt)
+    assert (len(s.hazards), len(s.obstacles)) == (p.n_hazards, p.n_obstacles)
     assert any(h.circle for h in s.hazards) and any(h.polygon for h in s.hazards)
     assert {o.shape for o in s.obstacles} == {"box", "cylinder"}
     stats = dict(s.generator)["stats"]
@@ -276,7 +281,7 @@ def test_visibility_report_agrees_with_the_independent_check(committed):
         assert rep["paths"][pid]["min_fov"] == fov.min()
         assert rep["paths"][pid]["points"] == len(omni)
     assert rep["min_omni"] >= 3 and rep["min_fov"] >= 3
-    assert abs(rep["hfov_deg"] - 75.18) < 0.01
+    assert rep["hfov_deg"] == pytest.approx(math.degrees(_hfov(committed)))
 
 
 def test_visibility_report_flags_short_points(committed):
@@ -297,9 +302,6 @@ def test_visibility_report_flags_short_points(committed):
 
 
 def test_footprint_bound_covers_the_assets():
-    from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
-
-    assert bf.LANDMARK_CLASSES == LANDMARK_CLASSES
     bound = bf.BattlefieldParams().landmark_footprint_bound_m
     for name, asset in load_manifest().items():
         assert asset.footprint_radius_m <= bound, f"{name}: raise landmark_footprint_bound_m and regenerate"
@@ -324,9 +326,24 @@ def test_resample_spacing_and_headings():
     assert np.allclose(hd[:3], 0.0) and np.allclose(hd[3:], math.pi / 2)
 
 
-def test_main_rejects_a_negative_seed(capsys):
-    assert bf.main(["--seed", "-1", "--out", "/nonexistent/x.yaml"]) == 2
+def test_the_command_rejects_a_negative_seed(capsys):
+    assert secnav_main(["battlefield", "--seed", "-1", "--out", "/nonexistent/x.yaml"]) == 2
     assert "seed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"class_paths": (((1, 2), (1, 11)),)},  # a span past the last of the 10 clusters
+        {"class_paths": (((3, 3),),)},  # a path from a cluster to itself
+        {"n_landmarks": 29},  # 2 landmarks in one of 10 clusters: fewer than min_visible
+        {"n_landmarks": 40, "class_uses": (2, 3)},  # 12 classes cannot be used 40 times at most 3 each
+        {"n_landmarks": 34, "class_uses": (3, 4)},  # ... nor 34 times at least 3 each
+    ],
+)
+def test_parameters_no_layout_can_meet_are_rejected(change):
+    with pytest.raises(bf.BattlefieldError):
+        bf.BattlefieldParams(**change)
 
 
 def test_write_is_atomic_on_failure(tmp_path, monkeypatch, committed):

@@ -12,11 +12,11 @@ import os
 import sys
 from collections.abc import Sequence
 
-from secnav.cli import assets, dataset, perception, scenes, train
+from secnav.cli import assets, battlefield, dataset, perception, scenes, train
 from secnav.cli import run as run_cmd
 from secnav.cli.common import CliError
 
-COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets)
+COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets, battlefield)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""``secnav assets`` (landmark meshes and textures) and ``secnav battlefield`` (the paper-style scene)."""
+"""``secnav assets``: the landmark meshes, textures and manifest."""
 
 from __future__ import annotations
 

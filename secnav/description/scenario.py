@@ -163,7 +163,7 @@ class Scenario:
     camera: Camera = field(default_factory=Camera)
     terrain: Terrain = field(default_factory=Terrain)
     timing: Timing = field(default_factory=Timing)
-    # Provenance: the generator's parameters (battlefield.py validates them when regenerating).
+    # Provenance: the generator's parameters (secnav.battlefield validates them when regenerating).
     generator: tuple[tuple[str, Any], ...] = ()
     source: str = "<memory>"  # the file this came from, for messages
 
