@@ -1,10 +1,10 @@
 """What each path point sees: the visibility guarantee, measured on a scenario and kept up while placing.
 
-The guarantee (``docs/design.md``): from every point every ``visibility_step_m`` along every path, at least
-``min_visible`` landmarks within ``max_range_m`` with a clear 2-D sight line, and at least ``min_visible`` of
-them inside the camera's horizontal field of view looking along the path. Sight lines follow
-:mod:`secnav.description.geometry`: landmark footprint discs and obstacle footprints block, a landmark's own
-disc does not.
+The guarantee, as the package docstring states it: from every point every ``visibility_step_m`` along
+every path, at least ``min_visible`` landmarks within ``max_range_m`` with a clear 2-D sight line, and at
+least ``min_visible`` of them inside the camera's horizontal field of view looking along the path. Sight
+lines follow :mod:`secnav.description.geometry`: landmark footprint discs and obstacle footprints block, a
+landmark's own disc does not.
 
 :func:`visible_counts` counts it from scratch (the final check, the report, each obstacle placed);
 :class:`Coverage` (greedy placement) and :class:`Sights` (one-landmark moves) keep it up incrementally
