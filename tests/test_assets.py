@@ -199,9 +199,9 @@ def test_regeneration_is_byte_identical(regenerated: Path) -> None:
                 np.asarray(Image.open(regenerated / rel)), np.asarray(Image.open(ASSETS_DIR / rel))
             )
             pytest.fail(
-                f"{rel} differs from a regeneration (pixels equal: {same_pixels}); run python -m secnav.world.assets"
+                f"{rel} differs from a regeneration (pixels equal: {same_pixels}); run secnav assets"
             )
-        assert new == old, f"{rel} differs from a regeneration; run python -m secnav.world.assets"
+        assert new == old, f"{rel} differs from a regeneration; run secnav assets"
 
 
 def test_generate_returns_assets_in_out_dir(regenerated: Path) -> None:

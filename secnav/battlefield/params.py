@@ -57,7 +57,7 @@ class BattlefieldParams:
     )
     landmark_footprint_bound_m: float = _p(
         MAX_FOOTPRINT_RADIUS_M,
-        "upper bound of the landmark assets' footprint radii (secnav.world.assets.MAX_FOOTPRINT_RADIUS_M;"
+        "upper bound of the landmark assets' footprint radii (secnav.description.catalog.MAX_FOOTPRINT_RADIUS_M;"
         " a test checks the manifest); every clearance and sight line uses it",
     )
     landmark_corridor_clearance_m: float = _p(

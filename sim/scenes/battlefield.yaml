@@ -329,8 +329,8 @@ generator:
     # other): room to clear the corridors through the centroid and still stand in the view of the paths
     # arriving at and leaving it; 22 m was too tight for the in-view guarantee
     ring_radius_m: [10.0, 28.0]
-    # upper bound of the landmark assets' footprint radii (secnav.world.assets.MAX_FOOTPRINT_RADIUS_M; a test
-    # checks the manifest); every clearance and sight line uses it
+    # upper bound of the landmark assets' footprint radii (secnav.description.catalog.MAX_FOOTPRINT_RADIUS_M;
+    # a test checks the manifest); every clearance and sight line uses it
     landmark_footprint_bound_m: 4.0
     # gap between a landmark's footprint and the corridor edge: landmarks are solid bodies
     landmark_corridor_clearance_m: 1.5
