@@ -22,13 +22,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from secnav.cli.common import parse_resolution
 from secnav.description.resources import DEFAULT_SCENARIO
 from secnav.description.scenario import load_scenario
-from secnav.episode import EpisodeConfig, configure_scenario, rig_calibration, run_episode
+from secnav.episode import EpisodeConfig, EpisodeSummary, configure_scenario, rig_calibration, run_episode
 from secnav.guidance.safe_path import build_safe_path
 from secnav.perception.detector import OnnxDetector
 
@@ -46,14 +45,19 @@ STAGES = (
 )
 
 
-def report(name: str, summary: dict) -> None:
-    t = summary["timings_s"]
-    wall = summary["wall_time_s"] - t.get("setup", 0.0)
+def loop_wall_s(summary: EpisodeSummary) -> float:
+    """Wall seconds of the closed loop itself: the episode's wall time without the set-up."""
+    return summary.wall_time_s - summary.timings_s.get("setup", 0.0)
+
+
+def report(name: str, summary: EpisodeSummary) -> None:
+    t = summary.timings_s
+    wall = loop_wall_s(summary)
     known = sum(t.get(k, 0.0) for k in STAGES)
     print(
-        f"\n{name}: {summary['status']}, {summary['sim_time_s']:.1f} s simulated in {wall:.2f} s "
-        f"(+{t.get('setup', 0):.1f} s set-up): {summary['sim_time_s'] / wall:.1f}x real time; "
-        f"fixes {summary['fixes']}/{summary['captures']}, APE rmse {summary['ape_rmse_m']:.3f} m"
+        f"\n{name}: {summary.status}, {summary.sim_time_s:.1f} s simulated in {wall:.2f} s "
+        f"(+{t.get('setup', 0):.1f} s set-up): {summary.sim_time_s / wall:.1f}x real time; "
+        f"fixes {summary.fixes}/{summary.captures}, APE rmse {summary.metrics.ape_rmse_m:.3f} m"
     )
     for k in (*STAGES, "other"):
         v = t.get(k, 0.0) if k != "other" else max(wall - known, 0.0)
@@ -73,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     rendered = EpisodeConfig(path_id=args.path, resolution=args.resolution, time_limit_s=args.sim_seconds)
     res = run_episode(scenario, rendered, detector=detector)
     report(f"rendered {args.resolution[0]}x{args.resolution[1]}, {args.path}", res.summary)
-    plain_wall = res.summary["wall_time_s"] - res.summary["timings_s"]["setup"]
+    plain_wall = loop_wall_s(res.summary)
 
     from secnav.recording import Recorder
 
@@ -88,11 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         rec = run_episode(scenario, rendered, detector=detector, recorder=recorder)
         report("same, recorded", rec.summary)
-        rec_wall = rec.summary["wall_time_s"] - rec.summary["timings_s"]["setup"]
+        rec_wall = loop_wall_s(rec.summary)
         size_mb = rrd.stat().st_size / 1e6
-        minutes = rec.summary["sim_time_s"] / 60.0
+        minutes = rec.summary.sim_time_s / 60.0
         print(
-            f"  recording: {rec.summary['timings_s']['recording']:.2f} s logging, wall {rec_wall:.2f} s vs "
+            f"  recording: {rec.summary.timings_s['recording']:.2f} s logging, wall {rec_wall:.2f} s vs "
             f"{plain_wall:.2f} s unrecorded ({100 * (rec_wall / plain_wall - 1):+.1f} %); file {size_mb:.1f} MB "
             f"= {size_mb / minutes:.1f} MB per simulated minute"
         )

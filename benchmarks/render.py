@@ -49,7 +49,7 @@ def bench_physics(scenario, seconds: float) -> dict:
 
 
 def bench_env(scenario, seconds: float) -> dict:
-    env = make_env(scenario, EnvConfig(path_id=scenario.safe_paths[0].id, render_images=False))
+    env = make_env(scenario, EnvConfig(path_id=scenario.safe_paths[0].id))
     env.reset()
     ticks = round(seconds / scenario.timing.control_dt)
     t0 = time.perf_counter()

@@ -3,7 +3,7 @@
     .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|both] [--perception rendered|model]
         [--seeds 1] [--workers 2] [--resolution 640x480] [--paths ID,ID,...] [--out out/paths]
 
-Writes ``OUT/results.csv`` (one row per episode: DESIGN.md's summary fields) and ``OUT/tables.md``
+Writes ``OUT/results.csv`` (one row per episode: the episode summary's fields) and ``OUT/tables.md``
 (per path class and approach: mean ADE, FDE, length error and APE RMSE, the worst inside fraction and
 margin, hazard intrusions, goals reached), and prints the table. Episodes run in parallel processes
 (joblib/loky); each worker seeds its episode from (scenario seed, episode seed) as every episode does, so
@@ -21,7 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
@@ -59,14 +58,13 @@ FIELDS = (
 
 
 def one(scenario_file: str, path_id: str, approach: str, perception: str, seed: int, resolution) -> dict:
-    os.environ.setdefault("MUJOCO_GL", "egl")
     from secnav.episode import EpisodeConfig, run_episode
     from secnav.perception.stereo import set_opencv_threads
 
     set_opencv_threads(1)  # one core per worker
     scenario = load_scenario(scenario_file)
     cfg = EpisodeConfig(path_id=path_id, approach=approach, perception=perception, seed=seed, resolution=resolution)
-    s = run_episode(scenario, cfg, scenario_file=scenario_file).summary
+    s = run_episode(scenario, cfg, scenario_file=scenario_file).summary.to_dict()
     return {k: s[k] for k in FIELDS}
 
 

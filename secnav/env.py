@@ -1,17 +1,18 @@
-"""The world as a dm_control environment: wheel velocities in, stereo pairs and odometry out.
+"""The world as a dm_control environment: wheel velocities in, the rover's sensor readings out.
 
-The Task is the rover's body and drive electronics, nothing more: it applies the commanded wheel
-speeds through the rover's limits, renders the stereo pair on capture ticks and reads the
-wheel encoders and gyro. Ground truth stays in ``physics``; the navigator only sees observations.
+The Task is the rover's body and drive electronics, nothing more: it applies the commanded wheel speeds
+through the rover's limits and reads the wheel encoders and gyro; a :class:`Sensor` it is given (the rendered
+stereo pair or the statistical LanBLoc model, :mod:`secnav.sensors`) adds its readings on capture ticks.
+Ground truth stays in ``physics``; the navigator only sees observations.
 """
 
 from __future__ import annotations
 
 import collections
 import math
-import time
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from dm_control import mujoco as dm_mujoco
@@ -22,7 +23,9 @@ from dm_env import specs
 from secnav.description.scenario import Scenario
 from secnav.world import rover as rover_parts
 from secnav.world.build import World, build_world, start_qpos
-from secnav.world.stereo_rig import StereoRig
+
+if TYPE_CHECKING:
+    from secnav.perception.lanbloc import LanBLocResult
 
 DEFAULT_TIME_LIMIT_S = 1800.0
 GYRO_NOISE_STD = 0.002  # rad/s, a MEMS gyro after bias calibration
@@ -31,9 +34,36 @@ GYRO_NOISE_STD = 0.002  # rad/s, a MEMS gyro after bias calibration
 @dataclass(frozen=True)
 class EnvConfig:
     path_id: str | None = None  # start at this safe path's first point; None = scenario.rover.start
-    render_images: bool = True  # False for `--perception model`: no rendering, no image observations
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
     gyro_noise_std: float = GYRO_NOISE_STD
+
+
+class Sensor(Protocol):
+    """A perception sensor on the rover: the observation entries it adds to the odometry.
+
+    The task calls :meth:`reset` at the start of every episode, :meth:`observe` on every tick (``capture``
+    says whether the rig captures on this tick) and :meth:`close` once. Implementations:
+    :class:`secnav.sensors.RenderedStereo` and :class:`secnav.sensors.ModelSensor`.
+    """
+
+    @property
+    def timings(self) -> Mapping[str, float]:
+        """Wall seconds spent in the sensor since it was built, per stage (``render``, ``sensor_model``)."""
+        ...
+
+    @property
+    def last_result(self) -> LanBLocResult | None:
+        """The localisation the sensor itself computed on the latest tick, or None (for the recording only:
+        it is not part of the observation, so the navigator never sees it)."""
+        ...
+
+    def observation_spec(self) -> Mapping[str, specs.Array]: ...
+
+    def reset(self, physics: dm_mujoco.Physics) -> None: ...
+
+    def observe(self, physics: dm_mujoco.Physics, capture: bool) -> Mapping[str, np.ndarray]: ...
+
+    def close(self) -> None: ...
 
 
 class DriveLimiter:
@@ -68,33 +98,24 @@ class DriveLimiter:
 
 
 class RoverTask(control.Task):
-    """Applies wheel commands, returns the rover's sensors. Not an RL task: the reward is 0."""
+    """Applies wheel commands, returns the rover's sensors. Not an RL task: the reward is 0.
 
-    def __init__(
-        self, world: World, config: EnvConfig, rng: np.random.Generator, sensor_model: Any | None = None
-    ) -> None:
-        # control.Task keeps no random state of its own: every draw comes from rng.
+    Observation: ``capture`` (whether the rig captured this tick), the sensor's entries (none without a
+    sensor), ``wheel_angles`` (encoder readings, whole ticks), ``gyro_z`` (noisy yaw rate) and ``time``.
+    """
+
+    def __init__(self, world: World, config: EnvConfig, rng: np.random.Generator, sensor: Sensor | None = None) -> None:
+        # control.Task keeps no random state of its own: the gyro noise draws from rng, a sensor from its own.
         super().__init__()
-        # `--perception model`: the statistical LanBLoc model is a sensor here, fed with the true pose, so the
-        # navigator still sees only its output (secnav.perception.sensor_model).
-        self.sensor_model = sensor_model
-        self._model_rng = rng.spawn(1)[0] if sensor_model is not None else None
-        self.last_model_result = None
-        self.render_time_s = 0.0
-        self.model_time_s = 0.0
         self.world = world
         self.scenario = world.scenario
         self.config = config
         self.rng = rng
+        self.sensor = sensor
         self.limiter = DriveLimiter(self.scenario)
-        self.rig: StereoRig | None = None
-        if config.render_images:
-            self.rig = StereoRig(world.model)
         self.tick = 0
-        self._images: tuple[np.ndarray, np.ndarray] | None = None
         self._ticks_per_rev = self.scenario.rover.encoder_ticks_per_rev
-        geo = world.rover
-        self._wheel_max = geo.max_wheel_speed
+        self._wheel_max = world.rover.max_wheel_speed
         self._start_pose = (
             self.scenario.path(config.path_id).start_pose if config.path_id is not None else self.scenario.rover.start
         )
@@ -106,8 +127,8 @@ class RoverTask(control.Task):
         physics.data.qvel[:] = 0.0
         self.limiter.reset()
         self.tick = 0
-        self._images = None
-        self.last_model_result = None
+        if self.sensor is not None:
+            self.sensor.reset(physics)
 
     def before_step(self, action: np.ndarray, physics: dm_mujoco.Physics) -> None:
         action = np.asarray(action, dtype=float)
@@ -129,17 +150,9 @@ class RoverTask(control.Task):
 
     def observation_spec(self, physics: dm_mujoco.Physics) -> collections.OrderedDict:
         obs = collections.OrderedDict()
-        if self.rig is not None:
-            shape = (self.rig.height, self.rig.width, 3)
-            obs["left"] = specs.Array(shape, np.uint8, "left")
-            obs["right"] = specs.Array(shape, np.uint8, "right")
         obs["capture"] = specs.Array((), np.bool_, "capture")
-        if self.sensor_model is not None:
-            obs["fix_ok"] = specs.Array((), np.bool_, "fix_ok")
-            obs["fix_xy"] = specs.Array((2,), np.float64, "fix_xy")
-            obs["fix_cov"] = specs.Array((2, 2), np.float64, "fix_cov")
-            obs["fix_heading"] = specs.Array((), np.float64, "fix_heading")
-            obs["fix_heading_sigma"] = specs.Array((), np.float64, "fix_heading_sigma")
+        if self.sensor is not None:
+            obs.update(self.sensor.observation_spec())
         obs["wheel_angles"] = specs.Array((2,), np.float64, "wheel_angles")
         obs["gyro_z"] = specs.Array((), np.float64, "gyro_z")
         obs["time"] = specs.Array((), np.float64, "time")
@@ -148,15 +161,9 @@ class RoverTask(control.Task):
     def get_observation(self, physics: dm_mujoco.Physics) -> collections.OrderedDict:
         capture = self.tick % self.scenario.capture_every == 0
         obs = collections.OrderedDict()
-        if self.rig is not None:
-            if capture or self._images is None:
-                t0 = time.perf_counter()
-                self._images = self.rig.render(physics.data.ptr)
-                self.render_time_s += time.perf_counter() - t0
-            obs["left"], obs["right"] = self._images
         obs["capture"] = np.bool_(capture)
-        if self.sensor_model is not None:
-            self._model_observation(physics, capture, obs)
+        if self.sensor is not None:
+            obs.update(self.sensor.observe(physics, capture))
         angles = np.array(
             [
                 physics.named.data.sensordata[rover_parts.LEFT_ENCODER][0],
@@ -170,26 +177,6 @@ class RoverTask(control.Task):
         obs["gyro_z"] = np.float64(gyro + self.rng.normal(0.0, self.config.gyro_noise_std))
         obs["time"] = np.float64(physics.data.time)
         return obs
-
-    def _model_observation(self, physics: dm_mujoco.Physics, capture: bool, obs: collections.OrderedDict) -> None:
-        ok, xy, cov, heading, heading_sigma = False, np.full(2, np.nan), np.full((2, 2), np.nan), np.nan, np.nan
-        self.last_model_result = None
-        if capture:
-            t0 = time.perf_counter()
-            pose = true_pose(physics)
-            # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
-            result = self.sensor_model.observe(pose, self._model_rng, prior=pose)
-            self.model_time_s += time.perf_counter() - t0
-            self.last_model_result = result
-            if result.ok:
-                ok, xy, cov = True, np.array(result.fix.position), np.array(result.fix.covariance)
-                if result.heading is not None:
-                    heading, heading_sigma = result.heading, result.heading_sigma
-        obs["fix_ok"] = np.bool_(ok)
-        obs["fix_xy"] = xy
-        obs["fix_cov"] = cov
-        obs["fix_heading"] = np.float64(heading)
-        obs["fix_heading_sigma"] = np.float64(heading_sigma)
 
     def get_reward(self, physics: dm_mujoco.Physics) -> float:
         return 0.0
@@ -208,13 +195,12 @@ class RoverTask(control.Task):
         ]
 
     def close(self) -> None:
-        if self.rig is not None:
-            self.rig.close()
-            self.rig = None
+        if self.sensor is not None:
+            self.sensor.close()
 
 
 class RoverEnvironment(control.Environment):
-    """``control.Environment`` that also closes the task's renderer."""
+    """``control.Environment`` that also closes the task's sensor (a renderer holds a GL context)."""
 
     def close(self) -> None:
         self.task.close()
@@ -226,20 +212,20 @@ def make_env(
     config: EnvConfig | None = None,
     rng: np.random.Generator | None = None,
     world: World | None = None,
-    sensor_model: Any | None = None,
+    sensor: Sensor | None = None,
 ) -> RoverEnvironment:
     """Build the dm_control environment for ``scenario``.
 
-    ``rng`` is the episode's generator (see DESIGN.md: one Generator per episode); by default it is
-    derived from the scenario seed. ``sensor_model`` (a :class:`secnav.perception.sensor_model.SensorModel`)
-    adds the model perception's fix to the observation on capture ticks (``fix_ok``, ``fix_xy``,
-    ``fix_cov``, ``fix_heading``, ``fix_heading_sigma``; NaN and False on other ticks).
+    ``rng`` is the episode's generator (docs/design.md: one Generator per episode); by default it is derived
+    from the scenario seed. ``sensor`` adds its observation entries (:mod:`secnav.sensors`); a sensor that
+    renders must be built on ``world``'s model, so pass that ``world`` too. Without a sensor the rover has
+    odometry only.
     """
     config = config or EnvConfig()
     world = world or build_world(scenario)
     rng = rng or np.random.default_rng(scenario.seed)
     physics = dm_mujoco.Physics.from_model(dm_wrapper.MjModel(world.model))  # shares world.model
-    task = RoverTask(world, config, rng, sensor_model)
+    task = RoverTask(world, config, rng, sensor)
     return RoverEnvironment(
         physics,
         task,

@@ -5,12 +5,16 @@
 reached and stopped, or stopped safely for lack of fixes), the time limit, or the rover tipping over. Ground
 truth is read from the physics here, for the metrics and the recording only; the navigator never sees it.
 
+The perception decides the rover's sensor (:mod:`secnav.sensors`): ``rendered`` gives the env a
+:class:`~secnav.sensors.RenderedStereo` and the navigator a LanBLoc; ``model`` gives the env a
+:class:`~secnav.sensors.ModelSensor` and the navigator none (the observation carries the fix).
+
 Randomness: one ``numpy.random.Generator`` per episode from ``SeedSequence([scenario.seed, seed])``; the
-environment (gyro noise) and the sensor model (``model`` perception) draw from it in a fixed order, and the
+gyro noise draws from it, the sensor model (``model`` perception) from its first spawned child, and the
 rendered pipeline is deterministic, so the same inputs give the same trajectory and summary (wall times
 aside).
 
-:func:`write_outputs` writes DESIGN.md's files: ``summary.json``, ``trajectory.csv``, ``truth.tum`` and
+:func:`write_outputs` writes docs/design.md's files: ``summary.json``, ``trajectory.csv``, ``truth.tum`` and
 ``estimate.tum`` (TUM: ``t x y z qx qy qz qw``, so ``evo_ape tum truth.tum estimate.tum`` works).
 """
 
@@ -23,19 +27,29 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from secnav.description.resources import SENSOR_MODEL
 from secnav.description.rover_geometry import left_camera_xy
-from secnav.description.scenario import Scenario
+from secnav.description.scenario import SafePath, Scenario
+from secnav.env import EnvConfig, RoverEnvironment, Sensor, make_env, true_pose
 from secnav.files import atomic_write_text
-from secnav.guidance.safe_path import build_safe_path
-from secnav.metrics import path_metrics
+from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
+from secnav.metrics import PathMetrics, path_metrics
 from secnav.navigator import Navigator, NavigatorConfig
+from secnav.perception.lanbloc import LanBLoc, RigCalibration
+from secnav.perception.sensor_model import SensorModel, load_sensor_model
+from secnav.sensors import ModelSensor, RenderedStereo
+from secnav.world.build import World, build_world
+
+if TYPE_CHECKING:
+    from secnav.perception.detector import Detector
+    from secnav.recording import Recorder
 
 PERCEPTIONS = ("rendered", "model")
 APPROACHES = ("ekf", "lanbloc")
@@ -69,17 +83,88 @@ class EpisodeConfig:
             raise ValueError(f"goal_radius_m must be > 0, got {self.goal_radius_m}")
 
 
+@dataclass(frozen=True)
+class EpisodeSummary:
+    """What an episode achieved, as ``summary.json`` holds it (docs/design.md's fields).
+
+    The values are unrounded; :meth:`to_dict` rounds them as the file has them. ``wall_time_s`` and
+    ``timings_s`` (set-up and per-stage wall seconds) are the only fields a rerun does not reproduce.
+    """
+
+    scenario: str  # the scenario file as given, or the scenario's name
+    path: str
+    path_class: int
+    approach: str
+    perception: str
+    seed: int
+    status: str  # "goal", "no_fix", "timeout" or "tipped"
+    metrics: PathMetrics
+    fixes: int
+    captures: int
+    ticks: int
+    sim_time_s: float
+    path_length_m: float
+    wall_time_s: float
+    timings_s: Mapping[str, float]
+    config: Mapping[str, Any]  # EpisodeConfig as JSON gives it back, with the scenario's camera and timing
+
+    @property
+    def fix_rate(self) -> float:
+        return self.fixes / self.captures if self.captures else 0.0
+
+    @property
+    def real_time_factor(self) -> float | None:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``summary.json`` object: plain JSON values, in the file's key order and rounding."""
+        rtf = self.real_time_factor
+        return {
+            "scenario": self.scenario,
+            "path": self.path,
+            "path_class": self.path_class,
+            "approach": self.approach,
+            "perception": self.perception,
+            "seed": self.seed,
+            "status": self.status,
+            **self.metrics.to_dict(),
+            "fixes": self.fixes,
+            "captures": self.captures,
+            "fix_rate": round(self.fix_rate, 6),
+            "ticks": self.ticks,
+            "sim_time_s": round(self.sim_time_s, 6),
+            "path_length_m": round(self.path_length_m, 6),
+            "wall_time_s": round(self.wall_time_s, 3),
+            "real_time_factor": round(rtf, 3) if rtf is not None else None,
+            "timings_s": {k: round(v, 4) for k, v in self.timings_s.items()},
+            "config": self.config,
+        }
+
+
 @dataclass
 class EpisodeResult:
-    """Everything an episode produced: the summary (DESIGN.md's fields), per-tick arrays and stage timings."""
+    """Everything an episode produced: its summary and the per-tick arrays."""
 
-    summary: dict[str, Any]
+    summary: EpisodeSummary
     t: np.ndarray  # (n,) s
     truth: np.ndarray  # (n, 3) x, y, theta
     estimate: np.ndarray  # (n, 3)
     fix: np.ndarray  # (n, 2), NaN where no fix arrived that tick
     inside: np.ndarray  # (n,) bool
-    timings: dict[str, float]
+
+
+@dataclass
+class _Trace:
+    """The loop's per-tick records and stage wall times."""
+
+    t: list[float] = field(default_factory=list)
+    truth: list[tuple[float, float, float]] = field(default_factory=list)
+    estimate: list[tuple[float, float, float]] = field(default_factory=list)
+    fix: list[tuple[float, float]] = field(default_factory=list)
+    stage: dict[str, float] = field(
+        default_factory=lambda: {"physics": 0.0, "render": 0.0, "sensor_model": 0.0, "recording": 0.0}
+    )
+    status: str = "timeout"
 
 
 def configure_scenario(scenario: Scenario, config: EpisodeConfig) -> Scenario:
@@ -92,13 +177,10 @@ def configure_scenario(scenario: Scenario, config: EpisodeConfig) -> Scenario:
     return dataclasses.replace(scenario, camera=cam)
 
 
-def rig_calibration(scenario: Scenario):
+def rig_calibration(scenario: Scenario) -> RigCalibration:
     """The rover's own stereo calibration for ``scenario``'s camera (intrinsics from the model's fovy)."""
-    from secnav.perception.lanbloc import RigCalibration
-
     cam = scenario.camera
-    xy = left_camera_xy()
-    return RigCalibration.from_camera(cam.resolution, cam.fovy_deg, cam.baseline_m, xy)
+    return RigCalibration.from_camera(cam.resolution, cam.fovy_deg, cam.baseline_m, left_camera_xy())
 
 
 def run_episode(
@@ -106,134 +188,171 @@ def run_episode(
     config: EpisodeConfig | None = None,
     *,
     scenario_file: str | None = None,
-    recorder: Any | None = None,
-    detector: Any | None = None,
+    recorder: Recorder | None = None,
+    detector: Detector | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> EpisodeResult:
     """Run one closed-loop episode and return its :class:`EpisodeResult`.
 
-    ``recorder``: a :class:`secnav.recording.Recorder` (or None); ``detector``: a detector to share between
-    episodes (default: the committed ONNX weights); ``progress``: called with one line every 10 simulated
-    seconds.
+    ``recorder``: a :class:`secnav.recording.Recorder` (or None), closed at the end; ``detector``: a detector
+    to share between episodes (default: the committed ONNX weights); ``progress``: called with one line
+    every 10 simulated seconds.
     """
-    from secnav.env import EnvConfig, make_env, true_pose
-    from secnav.world.build import build_world
-
     config = config or EpisodeConfig()
     wall0 = time.perf_counter()
     scenario = configure_scenario(scenario, config)
     path = scenario.path(config.path_id) if config.path_id is not None else scenario.safe_paths[0]
     geometry = build_safe_path(path)
-    limits = scenario.rover.limits
-    cruise = config.navigator.guidance.cruise_fraction * limits.v_max
+    cruise = config.navigator.guidance.cruise_fraction * scenario.rover.limits.v_max
     time_limit = config.time_limit_s or 2.0 * path.length_m / cruise + 60.0
     rng = np.random.default_rng(np.random.SeedSequence([scenario.seed, config.seed]))
-    rig = rig_calibration(scenario)
-
-    localizer, sensor_model = None, None
-    if config.perception == "rendered":
-        from secnav.perception.lanbloc import LanBLoc
-
-        localizer = LanBLoc.from_scenario(scenario, rig=rig, detector=detector)
-    else:
-        from secnav.perception.sensor_model import DEFAULT_PATH, SensorModel, load_sensor_model
-
-        params = load_sensor_model(config.sensor_model or DEFAULT_PATH)
-        sensor_model = SensorModel(scenario, params, rig)
-
     world = build_world(scenario)
-    env = make_env(
-        scenario,
-        EnvConfig(path_id=path.id, render_images=config.perception == "rendered", time_limit_s=time_limit),
-        rng,
-        world,
-        sensor_model,
-    )
+    localizer, sensor = _perception(scenario, config, world, rng, detector)
+    env = make_env(scenario, EnvConfig(path_id=path.id, time_limit_s=time_limit), rng, world, sensor)
     navigator = Navigator(scenario, geometry, path.start_pose, localizer, config.navigator)
     setup_s = time.perf_counter() - wall0
-
-    ts_list, truths, ests, fixes = [], [], [], []
-    stage = {"physics": 0.0, "render": 0.0, "sensor_model": 0.0, "recording": 0.0}
-    status = "timeout"
     try:
-        if recorder is not None:
-            t0 = time.perf_counter()
-            recorder.log_static()
-            stage["recording"] += time.perf_counter() - t0
-        timestep = env.reset()
-        next_report = 10.0
-        tick = 0
-        while True:
-            obs = timestep.observation
-            t = float(obs["time"])
-            truth = true_pose(env.physics)
-            action = navigator.act(obs)
-            log = navigator.last
-            for k, v in log.timings.items():
-                stage[k] = stage.get(k, 0.0) + v
-            est = navigator.estimate
-            ts_list.append(t)
-            truths.append(truth)
-            ests.append((est[0], est[1], est[2]))
-            fixes.append(log.fix_xy if log.fix_xy is not None else (math.nan, math.nan))
-            if recorder is not None:
-                t0 = time.perf_counter()
-                _record(recorder, tick, t, truth, navigator, log, obs, env.task, geometry)
-                stage["recording"] += time.perf_counter() - t0
-            if progress is not None and t >= next_report:
-                s = log.command.s if log.command is not None else 0.0
-                progress(f"t {t:6.1f} s  s {s:6.1f}/{path.length_m:.1f} m  fixes {navigator.fixes}")
-                next_report += 10.0
-            if navigator.done:
-                status = navigator.status
-                break
-            if timestep.last():
-                status = "tipped" if timestep.discount == 0.0 else "timeout"
-                break
-            t0 = time.perf_counter()
-            r0, m0 = env.task.render_time_s, env.task.model_time_s
-            timestep = env.step(action)
-            dt_step = time.perf_counter() - t0
-            d_render, d_model = env.task.render_time_s - r0, env.task.model_time_s - m0
-            stage["render"] += d_render
-            stage["sensor_model"] += d_model
-            stage["physics"] += dt_step - d_render - d_model
-            tick += 1
+        trace = _drive(env, sensor, navigator, geometry, recorder, progress)
     finally:
         env.close()
         if recorder is not None:
             recorder.close()
+    return _result(trace, scenario, config, path, geometry, navigator.fixes, scenario_file, setup_s, wall0)
 
-    t_arr = np.asarray(ts_list)
-    truth_arr = np.asarray(truths, dtype=float).reshape(-1, 3)
-    est_arr = np.asarray(ests, dtype=float).reshape(-1, 3)
-    fix_arr = np.asarray(fixes, dtype=float).reshape(-1, 2)
+
+def _perception(
+    scenario: Scenario, config: EpisodeConfig, world: World, rng: np.random.Generator, detector: Detector | None
+) -> tuple[LanBLoc | None, Sensor]:
+    """The navigator's localizer (None: the sensor delivers fixes) and the rover's sensor for the perception."""
+    rig = rig_calibration(scenario)
+    if config.perception == "rendered":
+        return LanBLoc.from_scenario(scenario, rig=rig, detector=detector), RenderedStereo(world.model)
+    params = load_sensor_model(config.sensor_model or SENSOR_MODEL)
+    return None, ModelSensor(SensorModel(scenario, params, rig), rng)
+
+
+def _drive(
+    env: RoverEnvironment,
+    sensor: Sensor,
+    navigator: Navigator,
+    geometry: SafePathGeometry,
+    recorder: Recorder | None,
+    progress: Callable[[str], None] | None,
+) -> _Trace:
+    """``timestep = env.step(navigator.act(timestep.observation))`` until the navigator or the env ends it."""
+    trace = _Trace()
+    stage = trace.stage
+    if recorder is not None:
+        t0 = time.perf_counter()
+        recorder.log_static()
+        stage["recording"] += time.perf_counter() - t0
+    timestep = env.reset()
+    sensor_at_start = dict(sensor.timings)  # what the reset's observation cost is not the loop's
+    step_s = 0.0
+    tick = 0
+    next_report = 10.0
+    while True:
+        obs = timestep.observation
+        t = float(obs["time"])
+        truth = true_pose(env.physics)
+        action = navigator.act(obs)
+        log = navigator.last
+        for k, v in log.timings.items():
+            stage[k] = stage.get(k, 0.0) + v
+        est = navigator.estimate
+        trace.t.append(t)
+        trace.truth.append(truth)
+        trace.estimate.append((est[0], est[1], est[2]))
+        trace.fix.append(log.fix_xy if log.fix_xy is not None else (math.nan, math.nan))
+        if recorder is not None:
+            t0 = time.perf_counter()
+            _record_tick(recorder, tick, t, truth, navigator, obs, sensor, geometry)
+            stage["recording"] += time.perf_counter() - t0
+        if progress is not None and t >= next_report:
+            s = log.command.s if log.command is not None else 0.0
+            progress(f"t {t:6.1f} s  s {s:6.1f}/{geometry.length_m:.1f} m  fixes {navigator.fixes}")
+            next_report += 10.0
+        if navigator.done:
+            trace.status = navigator.status
+            break
+        if timestep.last():
+            trace.status = "tipped" if timestep.discount == 0.0 else "timeout"
+            break
+        t0 = time.perf_counter()
+        timestep = env.step(action)
+        step_s += time.perf_counter() - t0
+        tick += 1
+    sensor_s = {k: v - sensor_at_start[k] for k, v in sensor.timings.items()}
+    stage.update(sensor_s)
+    stage["physics"] = step_s - sum(sensor_s.values())  # the rest of env.step: mj_step and the env's own work
+    return trace
+
+
+def _record_tick(
+    recorder: Recorder,
+    tick: int,
+    t: float,
+    truth: tuple[float, float, float],
+    navigator: Navigator,
+    obs: Mapping[str, Any],
+    sensor: Sensor,
+    geometry: SafePathGeometry,
+) -> None:
+    est = navigator.estimate
+    log = navigator.last
+    recorder.log_tick(
+        tick,
+        t,
+        truth,
+        est,
+        estimate_cov=navigator.estimator.covariance,
+        command=log.command,
+        wheel_speeds=log.wheel_speeds,
+        ape_m=float(np.hypot(est[0] - truth[0], est[1] - truth[1])),
+        margin_m=float(geometry.signed_distance(np.array(truth[:2]))),
+    )
+    if bool(obs["capture"]):
+        # Rendered perception: the navigator's own LanBLoc result; model perception: the sensor's.
+        result = log.result if log.result is not None else sensor.last_result
+        recorder.log_capture(tick, t, obs.get("left"), obs.get("right"), result=result, truth=truth)
+
+
+def _result(
+    trace: _Trace,
+    scenario: Scenario,
+    config: EpisodeConfig,
+    path: SafePath,
+    geometry: SafePathGeometry,
+    fixes: int,
+    scenario_file: str | None,
+    setup_s: float,
+    wall0: float,
+) -> EpisodeResult:
+    t_arr = np.asarray(trace.t)
+    truth_arr = np.asarray(trace.truth, dtype=float).reshape(-1, 3)
+    est_arr = np.asarray(trace.estimate, dtype=float).reshape(-1, 3)
+    fix_arr = np.asarray(trace.fix, dtype=float).reshape(-1, 2)
     metrics = path_metrics(truth_arr[:, :2], est_arr[:, :2], geometry, scenario.hazards, config.goal_radius_m)
     inside = np.asarray(geometry.contains(truth_arr[:, :2]), dtype=bool)
-    wall = time.perf_counter() - wall0
-    sim_time = float(t_arr[-1]) if len(t_arr) else 0.0
-    n_captures = int(sum(1 for i in range(len(t_arr)) if i % scenario.capture_every == 0))
-    summary: dict[str, Any] = {
-        "scenario": scenario_file if scenario_file is not None else scenario.name,
-        "path": path.id,
-        "path_class": path.path_class,
-        "approach": config.approach,
-        "perception": config.perception,
-        "seed": config.seed,
-        "status": status,
-        **metrics.to_dict(),
-        "fixes": navigator.fixes,
-        "captures": n_captures,
-        "fix_rate": round(navigator.fixes / n_captures, 6) if n_captures else 0.0,
-        "ticks": len(t_arr),
-        "sim_time_s": round(sim_time, 6),
-        "path_length_m": round(path.length_m, 6),
-        "wall_time_s": round(wall, 3),
-        "real_time_factor": round(sim_time / wall, 3) if wall > 0 else None,
-        "timings_s": {k: round(v, 4) for k, v in {"setup": setup_s, **stage}.items()},
-        "config": _config_dict(config, scenario),
-    }
-    return EpisodeResult(summary, t_arr, truth_arr, est_arr, fix_arr, inside, {"setup": setup_s, **stage})
+    summary = EpisodeSummary(
+        scenario=scenario_file if scenario_file is not None else scenario.name,
+        path=path.id,
+        path_class=path.path_class,
+        approach=config.approach,
+        perception=config.perception,
+        seed=config.seed,
+        status=trace.status,
+        metrics=metrics,
+        fixes=fixes,
+        captures=len(range(0, len(t_arr), scenario.capture_every)),  # the ticks the env captured on
+        ticks=len(t_arr),
+        sim_time_s=float(t_arr[-1]) if len(t_arr) else 0.0,
+        path_length_m=path.length_m,
+        wall_time_s=time.perf_counter() - wall0,
+        timings_s={"setup": setup_s, **trace.stage},
+        config=_config_dict(config, scenario),
+    )
+    return EpisodeResult(summary, t_arr, truth_arr, est_arr, fix_arr, inside)
 
 
 def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
@@ -245,33 +364,11 @@ def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
     return json.loads(json.dumps(d))  # tuples -> lists: what a reader gets back
 
 
-def _record(recorder: Any, tick: int, t: float, truth, navigator: Navigator, log, obs, task, geometry) -> None:
-    est = navigator.estimate
-    cov = navigator.estimator.covariance[:2, :2]
-    cmd = log.command
-    xy = np.array(truth[:2])
-    recorder.log_tick(
-        tick,
-        t,
-        truth,
-        (float(est[0]), float(est[1]), float(est[2])),
-        estimate_cov=cov,
-        segment_index=cmd.segment if cmd is not None else None,
-        command=(cmd.v_desired, cmd.dtheta) if cmd is not None else None,
-        wheel_speeds=tuple(log.wheel_speeds) if log.wheel_speeds is not None else None,
-        ape_m=float(np.hypot(est[0] - truth[0], est[1] - truth[1])),
-        margin_m=float(geometry.signed_distance(xy)),
-    )
-    if bool(obs["capture"]):
-        result = log.result if log.result is not None else getattr(task, "last_model_result", None)
-        recorder.log_capture(tick, t, obs.get("left"), obs.get("right"), result=result, truth=truth)
-
-
 def write_outputs(result: EpisodeResult, out_dir: str | Path) -> Path:
     """Write ``summary.json``, ``trajectory.csv``, ``truth.tum``, ``estimate.tum`` into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "summary.json", json.dumps(result.summary, indent=2) + "\n")
+    atomic_write_text(out / "summary.json", json.dumps(result.summary.to_dict(), indent=2) + "\n")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["t", "x_true", "y_true", "theta_true", "x_est", "y_est", "theta_est", "x_fix", "y_fix", "inside"])

@@ -57,7 +57,7 @@ Entity tree (world frame: x east, y north, z up, metres; ``[S]`` static, ``[T]``
                                           ``trajectory_every`` ticks and at close, thinned to at most
                                           ``trajectory_max_points`` points)
     world/trajectory/estimate         [T] LineStrips3D: the estimated track so far (same schedule)
-    world/guidance/predicted          [T] Points3D: guidance's predicted position (when the command has one)
+    world/guidance/predicted          [T] Points3D: guidance's predicted position, per tick with a command
     world/fixes                       [T] Points3D: every LanBLoc fix so far (logged on each fix)
     world/fix                         [T] Points3D: the latest fix (cleared, recursively, on a failed capture)
     world/fix/covariance              [T] LineStrips3D: its 2-sigma ellipse
@@ -96,11 +96,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from secnav.description.catalog import load_manifest, scaled_footprint_radius_m
+from secnav.description.rover_geometry import BODY_FROM_CAMERA, CHASSIS_HALF
+from secnav.perception.trilateration import Fix
+
 if TYPE_CHECKING:
     import rerun
 
     from secnav.description.scenario import Scenario
-    from secnav.perception.lanbloc import RigCalibration
+    from secnav.guidance.controller import GuidanceCommand
+    from secnav.guidance.safe_path import SafePathGeometry
+    from secnav.perception.lanbloc import LanBLocResult, RigCalibration
 
 __all__ = [
     "APPLICATION_ID",
@@ -115,14 +121,6 @@ APPLICATION_ID = "secnav"
 DEFAULT_GRPC_URL = "rerun+http://127.0.0.1:9876/proxy"
 _RECORDING_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "https://github.com/secnav/recording")
 
-# Body frame (x forward, y left, z up) from the OpenCV camera frame (x right, y down, z forward):
-# the columns are the camera axes in body coordinates (cam_x = -body_y, cam_y = -body_z, cam_z = body_x).
-BODY_FROM_CAMERA = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-
-CHASSIS_HALF_M = (0.45, 0.22, 0.09)  # secnav.world.rover.CHASSIS_HALF (not imported: that module needs MuJoCo)
-DEFAULT_LANDMARK_HEIGHT_M = 10.0  # used when the asset manifest cannot be read
-DEFAULT_LANDMARK_RADIUS_M = 2.0
-
 # Colours (RGB).
 TRUTH_COLOUR = (40, 200, 70)
 ESTIMATE_COLOUR = (60, 140, 255)
@@ -134,6 +132,7 @@ REFERENCE_COLOUR = (255, 255, 255)
 CORRIDOR_COLOUR = (0, 200, 200)
 HULL_COLOUR = (0, 120, 140)
 ACTIVE_HULL_COLOUR = (255, 230, 0)
+PREDICTED_COLOUR = (255, 0, 255)
 USED_COLOUR = (40, 220, 70)
 UNUSED_COLOUR = (240, 220, 0)
 NO_RANGE_COLOUR = (160, 160, 160)
@@ -249,8 +248,7 @@ class Recorder:
     scenario
         The :class:`~secnav.description.scenario.Scenario` (map, landmarks, hazards, obstacles, camera).
     geometry
-        The safe path's geometry (``path_id``, ``reference``, ``margin_m``, ``corridor``, ``segments`` with
-        ``index``, ``hull``, ``centroid``), e.g. from :func:`secnav.guidance.safe_path.build_safe_path`.
+        The safe path's geometry, from :func:`secnav.guidance.safe_path.build_safe_path`.
     rig
         The :class:`~secnav.perception.lanbloc.RigCalibration` (K, baseline, left camera on the body, image
         size); the camera height is ``scenario.camera.mast_height_m``.
@@ -277,7 +275,7 @@ class Recorder:
     def __init__(
         self,
         scenario: Scenario,
-        geometry: Any,
+        geometry: SafePathGeometry,
         rig: RigCalibration,
         *,
         record_path: str | Path | None = None,
@@ -470,26 +468,15 @@ class Recorder:
         lms = self.scenario.landmarks
         if not lms:
             return
-        try:
-            from secnav.description.catalog import load_manifest
-
-            manifest = load_manifest()
-        except (FileNotFoundError, ValueError) as err:
-            print(f"secnav recording: landmark sizes unknown ({err}); drawing default cylinders", file=sys.stderr)
-            manifest = {}
-        classes = sorted({lm.cls for lm in lms})
+        manifest = load_manifest()
         lengths, radii, centers, colours = [], [], [], []
         for lm in lms:
-            asset = manifest.get(lm.cls)
-            h0 = asset.height_m if asset is not None else DEFAULT_LANDMARK_HEIGHT_M
-            r0 = asset.footprint_radius_m if asset is not None else DEFAULT_LANDMARK_RADIUS_M
-            h = h0 if lm.size is None else float(lm.size)
-            r = r0 * h / h0  # the world builder scales the asset uniformly to the landmark's size
+            asset = manifest[lm.cls]
+            h = asset.height_m if lm.size is None else float(lm.size)
             lengths.append(h)
-            radii.append(r)
+            radii.append(scaled_footprint_radius_m(lm.cls, lm.size))
             centers.append((lm.position[0], lm.position[1], h / 2))
-            idx = asset.index if asset is not None else classes.index(lm.cls)
-            colours.append(LANDMARK_PALETTE[idx % len(LANDMARK_PALETTE)])
+            colours.append(LANDMARK_PALETTE[asset.index % len(LANDMARK_PALETTE)])
         self.stream.log(
             "world/landmarks",
             rr.Cylinders3D(
@@ -541,7 +528,7 @@ class Recorder:
         rr = self._rr
         rig = self.rig
         log = self.stream.log
-        hx, hy, hz = CHASSIS_HALF_M
+        hx, hy, hz = CHASSIS_HALF
         z0 = self.scenario.rover.wheel_radius_m
         log(
             "world/rover/body",
@@ -571,18 +558,18 @@ class Recorder:
         tick: int,
         t: float,
         truth: Pose,
-        estimate: Pose,
-        estimate_cov: Any = None,
-        segment_index: int | None = None,
-        command: Any = None,
+        estimate: Sequence[float],
+        estimate_cov: np.ndarray | None = None,
+        command: GuidanceCommand | None = None,
         wheel_speeds: Sequence[float] | None = None,
         ape_m: float | None = None,
         margin_m: float | None = None,
     ) -> None:
         """One control tick: true pose, estimate (+ covariance), active hull, command, wheels, errors.
 
-        ``command`` is a :class:`~secnav.guidance.controller.GuidanceCommand` (``v_desired``, ``dtheta`` and,
-        if present, ``predicted``) or a pair ``(v_desired, dtheta)``; ``wheel_speeds`` is ``(left, right)``.
+        ``estimate`` is the estimator's state (x, y, theta, ...) and ``estimate_cov`` its covariance (the
+        (x, y) block is drawn); ``command`` guidance's decision (its segment is the active hull, its
+        ``predicted`` position is drawn); ``wheel_speeds`` the ``(left, right)`` set-points.
         """
         stream = self.stream
         if stream is None:
@@ -618,12 +605,13 @@ class Recorder:
             self._log_trajectory()
         self._ticks += 1
 
+        segment_index = command.segment if command is not None else None
         if segment_index != self._active_segment:
             self._active_segment = segment_index
             if segment_index is None:
                 stream.log("world/safe_path/active_hull", rr.Clear(recursive=False))
             else:
-                hull = self.geometry.segments[int(segment_index)].hull
+                hull = self.geometry.segments[segment_index].hull
                 stream.log(
                     "world/safe_path/active_hull",
                     rr.LineStrips3D(
@@ -632,19 +620,10 @@ class Recorder:
                 )
 
         if command is not None:
-            if hasattr(command, "v_desired"):
-                v, dth = float(command.v_desired), float(command.dtheta)
-                predicted = getattr(command, "predicted", None)
-            else:
-                v, dth = (float(c) for c in command[:2])
-                predicted = None
-            stream.log("control/v_desired", rr.Scalars(v))
-            stream.log("control/dtheta", rr.Scalars(dth))
-            if predicted is not None:
-                stream.log(
-                    "world/guidance/predicted",
-                    rr.Points3D([(float(predicted[0]), float(predicted[1]), 0.1)], colors=[(255, 0, 255)], radii=[0.1]),
-                )
+            stream.log("control/v_desired", rr.Scalars(float(command.v_desired)))
+            stream.log("control/dtheta", rr.Scalars(float(command.dtheta)))
+            px, py = (float(v) for v in command.predicted)
+            stream.log("world/guidance/predicted", rr.Points3D([(px, py, 0.1)], colors=[PREDICTED_COLOUR], radii=[0.1]))
         if wheel_speeds is not None:
             stream.log("control/wheel_left", rr.Scalars(float(wheel_speeds[0])))
             stream.log("control/wheel_right", rr.Scalars(float(wheel_speeds[1])))
@@ -679,7 +658,7 @@ class Recorder:
         t: float,
         left: np.ndarray | None,
         right: np.ndarray | None,
-        result: Any = None,
+        result: LanBLocResult | None = None,
         truth: Pose | None = None,
     ) -> None:
         """One stereo capture: both images (JPEG), and with a LanBLoc ``result`` its detections, depth, fix.
@@ -705,12 +684,12 @@ class Recorder:
         for obs in result.observations:
             det = obs.detection
             meas = obs.measurement
-            range_m = getattr(meas, "range_m", None)
+            range_m = getattr(meas, "range_m", None)  # of RangeBearing | NoRange, only a RangeBearing has one
             if range_m is not None:
                 labels.append(f"{det.cls} {range_m:.1f} m")
                 colours.append(USED_COLOUR if obs.used else UNUSED_COLOUR)
             else:
-                labels.append(f"{det.cls}: {getattr(meas, 'code', '') or 'no range'}")
+                labels.append(f"{det.cls}: {meas.code or 'no range'}")
                 colours.append(NO_RANGE_COLOUR)
             boxes.append(tuple(float(b) for b in det.box))
             if obs.used and obs.landmark_id is not None:
@@ -727,20 +706,19 @@ class Recorder:
         )
 
         if self.log_depth:
-            disparity = getattr(result, "disparity", None)
-            if disparity is not None and first_of_depth_period:
-                stream.log(f"{left_path}/depth", rr.DepthImage(self._depth(disparity), meter=1000.0))
+            if result.disparity is not None and first_of_depth_period:
+                stream.log(f"{left_path}/depth", rr.DepthImage(self._depth(result.disparity), meter=1000.0))
             else:  # no stale depth under a newer image (the 3-D view would draw it at the new pose)
                 stream.log(f"{left_path}/depth", rr.Clear(recursive=False))
 
-        mode = getattr(result, "mode", "")
-        if result.ok:
+        mode = result.mode
+        if isinstance(result.fix, Fix):
             fix = result.fix
             fx, fy = float(fix.x), float(fix.y)
             self._fixes.append((fx, fy))
             stream.log("world/fixes", rr.Points3D(_lift(self._fixes, 0.15), colors=[FIX_COLOUR], radii=[0.1]))
             stream.log("world/fix", rr.Points3D([(fx, fy, 0.15)], colors=[FIX_COLOUR], radii=[0.25]))
-            ellipse = covariance_ellipse((fx, fy), getattr(fix, "covariance", None))
+            ellipse = covariance_ellipse((fx, fy), fix.covariance)
             if ellipse is not None:
                 stream.log(
                     "world/fix/covariance", rr.LineStrips3D([_lift(ellipse, 0.15)], colors=[FIX_COLOUR], radii=[0.04])
@@ -749,7 +727,7 @@ class Recorder:
             stream.log("log/lanbloc", rr.TextLog(f"fix ({fx:.2f}, {fy:.2f}) from {ids} [{mode}]", level="INFO"))
         else:
             stream.log("world/fix", rr.Clear(recursive=True))
-            reason = getattr(result.fix, "reason", "") or "no fix"
+            reason = result.fix.reason or "no fix"
             stream.log("log/lanbloc", rr.TextLog(f"no fix: {reason} [{mode}]", level="WARN"))
 
         pose = tuple(float(v) for v in truth[:3]) if truth is not None else self._last_truth

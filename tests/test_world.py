@@ -53,7 +53,7 @@ def _drive(env, action, seconds):
 
 @pytest.fixture()
 def blind_env(flat_ground):
-    env = make_env(flat_ground, EnvConfig(render_images=False, time_limit_s=60.0))
+    env = make_env(flat_ground, EnvConfig(time_limit_s=60.0))
     env.reset()
     yield env
     env.close()

@@ -47,21 +47,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
         progress=None if args.quiet else print_progress,
     )
     out = write_outputs(result, args.out)
-    s = result.summary
+    s, m = result.summary, result.summary.metrics
+    rtf = f"{s.real_time_factor:.1f}x" if s.real_time_factor is not None else "-"
     print(
-        f"{s['path']} ({s['approach']}, {s['perception']}, seed {s['seed']}): {s['status']}, "
-        f"reached_goal {s['reached_goal']}, inside {s['inside_fraction']:.3f}, min margin {s['min_margin_m']:.2f} m, "
-        f"hazard intrusions {s['hazard_intrusions']}"
+        f"{s.path} ({s.approach}, {s.perception}, seed {s.seed}): {s.status}, "
+        f"reached_goal {m.reached_goal}, inside {m.inside_fraction:.3f}, min margin {m.min_margin_m:.2f} m, "
+        f"hazard intrusions {m.hazard_intrusions}"
     )
     print(
-        f"  ADE {s['ade_m']:.3f} m, FDE {s['fde_m']:.3f} m, length error {s['length_error_pct']:.2f} %, "
-        f"APE rmse {s['ape_rmse_m']:.3f} m, fixes {s['fixes']}/{s['captures']}, "
-        f"{s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.1f}x)"
+        f"  ADE {m.ade_m:.3f} m, FDE {m.fde_m:.3f} m, length error {m.length_error_pct:.2f} %, "
+        f"APE rmse {m.ape_rmse_m:.3f} m, fixes {s.fixes}/{s.captures}, "
+        f"{s.sim_time_s:.1f} s simulated in {s.wall_time_s:.1f} s ({rtf})"
     )
     print(f"  {out / 'summary.json'}")
     if args.record:
         print(f"  {args.record}")
-    return 0 if s["status"] in ("goal",) else 1
+    return 0 if s.status == "goal" else 1
 
 
 def _cmd_view(args: argparse.Namespace) -> int:

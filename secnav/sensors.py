@@ -1,0 +1,125 @@
+"""The rover's perception sensors, one per perception mode: what :class:`secnav.env.RoverTask` is given.
+
+- :class:`RenderedStereo` (``rendered``): the MuJoCo stereo rig; observation ``left`` and ``right``, the
+  (H, W, 3) uint8 pair rendered on capture ticks (and held in between). The navigator runs LanBLoc on it.
+- :class:`ModelSensor` (``model``): the statistical LanBLoc model fed with the true pose, standing in for
+  rendering and the real pipeline; observation ``fix_ok``, ``fix_xy``, ``fix_cov``, ``fix_heading``,
+  ``fix_heading_sigma`` (False and NaN on ticks without a fix, and on every non-capture tick).
+
+Both satisfy the :class:`secnav.env.Sensor` protocol: an observation spec, observation entries per tick, the
+wall time they spend (``timings``) and a ``close``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_env import specs
+
+from secnav.env import true_pose
+from secnav.perception.lanbloc import LanBLocResult
+from secnav.perception.sensor_model import SensorModel
+from secnav.world.stereo_rig import StereoRig
+
+
+class RenderedStereo:
+    """The rover's stereo pair, rendered from the physics on capture ticks (a renderer: call :meth:`close`).
+
+    ``model`` must be the model the environment's physics runs on (``world.model``).
+    """
+
+    last_result: LanBLocResult | None = None  # the pair is localised by the navigator, not here
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self._rig = StereoRig(model)
+        self._images: tuple[np.ndarray, np.ndarray] | None = None
+        self._render_s = 0.0
+
+    @property
+    def timings(self) -> Mapping[str, float]:
+        return {"render": self._render_s}
+
+    def observation_spec(self) -> Mapping[str, specs.Array]:
+        shape = (self._rig.height, self._rig.width, 3)
+        return {"left": specs.Array(shape, np.uint8, "left"), "right": specs.Array(shape, np.uint8, "right")}
+
+    def reset(self, physics: dm_mujoco.Physics) -> None:
+        if physics.model.ptr is not self._rig.model:
+            raise ValueError("RenderedStereo was built on another model than the environment's physics runs on")
+        self._images = None
+
+    def observe(self, physics: dm_mujoco.Physics, capture: bool) -> Mapping[str, np.ndarray]:
+        # Between captures the observation holds the last pair: the spec asks for images on every tick.
+        if capture or self._images is None:
+            t0 = time.perf_counter()
+            self._images = self._rig.render(physics.data.ptr)
+            self._render_s += time.perf_counter() - t0
+        left, right = self._images
+        return {"left": left, "right": right}
+
+    def close(self) -> None:
+        self._rig.close()
+
+
+class ModelSensor:
+    """The sensor model (:class:`~secnav.perception.sensor_model.SensorModel`) as a sensor: a fix per capture.
+
+    It reads the true pose from the physics, as a real sensor "reads" the world; the navigator sees only the
+    fix fields. ``rng`` is the episode's generator: the sensor draws from its own child,
+    ``rng.spawn(1)[0]``, taken here, so its draws and the gyro's never interleave. The episode builds it
+    before anything else spawns from ``rng`` (the seeding of docs/design.md depends on it).
+    """
+
+    def __init__(self, sensor_model: SensorModel, rng: np.random.Generator) -> None:
+        self.sensor_model = sensor_model
+        self._rng = rng.spawn(1)[0]
+        self._model_s = 0.0
+        self.last_result: LanBLocResult | None = None
+
+    @property
+    def timings(self) -> Mapping[str, float]:
+        return {"sensor_model": self._model_s}
+
+    def observation_spec(self) -> Mapping[str, specs.Array]:
+        return {
+            "fix_ok": specs.Array((), np.bool_, "fix_ok"),
+            "fix_xy": specs.Array((2,), np.float64, "fix_xy"),
+            "fix_cov": specs.Array((2, 2), np.float64, "fix_cov"),
+            "fix_heading": specs.Array((), np.float64, "fix_heading"),
+            "fix_heading_sigma": specs.Array((), np.float64, "fix_heading_sigma"),
+        }
+
+    def reset(self, physics: dm_mujoco.Physics) -> None:
+        self.last_result = None
+
+    def observe(self, physics: dm_mujoco.Physics, capture: bool) -> Mapping[str, np.ndarray]:
+        self.last_result = None
+        if capture:
+            t0 = time.perf_counter()
+            pose = true_pose(physics)
+            # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
+            self.last_result = self.sensor_model.observe(pose, self._rng, prior=pose)
+            self._model_s += time.perf_counter() - t0
+        return _fix_entries(self.last_result)
+
+    def close(self) -> None:
+        pass
+
+
+def _fix_entries(result: LanBLocResult | None) -> dict[str, np.ndarray]:
+    ok, xy, cov, heading, heading_sigma = False, np.full(2, np.nan), np.full((2, 2), np.nan), np.nan, np.nan
+    if result is not None and result.ok:
+        ok, xy, cov = True, np.array(result.fix.position), np.array(result.fix.covariance)
+        if result.heading is not None:
+            heading, heading_sigma = result.heading, result.heading_sigma
+    return {
+        "fix_ok": np.bool_(ok),
+        "fix_xy": xy,
+        "fix_cov": cov,
+        "fix_heading": np.float64(heading),
+        "fix_heading_sigma": np.float64(heading_sigma),
+    }
