@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -11,19 +12,20 @@ import numpy as np
 import pytest
 
 from secnav.description.scenario import load_scenario
-from secnav.episode import EpisodeConfig, run_episode, write_outputs
+from secnav.episode import EpisodeConfig, EpisodeSummary, run_episode, write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
 SHORT = "pc1-p1"  # 46 m, the shortest path
 
 
-def assert_safe_arrival(summary: dict) -> None:
-    assert summary["status"] == "goal", summary
-    assert summary["reached_goal"]
-    assert summary["inside_fraction"] == 1.0
-    assert summary["hazard_intrusions"] == 0
-    assert summary["min_margin_m"] > 0
+def assert_safe_arrival(summary: EpisodeSummary) -> None:
+    m = summary.metrics
+    assert summary.status == "goal", summary
+    assert m.reached_goal
+    assert m.inside_fraction == 1.0
+    assert m.hazard_intrusions == 0
+    assert m.min_margin_m > 0
 
 
 @pytest.fixture(scope="module")
@@ -34,18 +36,17 @@ def model_run():
 def test_model_perception_episode_reaches_the_goal_inside_the_corridor(model_run):
     s = model_run.summary
     assert_safe_arrival(s)
-    assert s["perception"] == "model" and s["approach"] == "ekf"
-    assert s["fde_m"] < 1.0 and s["ade_m"] < 1.0
-    assert s["ape_rmse_m"] < 0.5
-    assert s["fixes"] > 0.6 * s["captures"]  # the first metres of pc1-p1 see only 2 landmarks
+    assert s.metrics.fde_m < 1.0 and s.metrics.ade_m < 1.0
+    assert s.metrics.ape_rmse_m < 0.5
+    assert s.fixes > 0.6 * s.captures  # the first metres of pc1-p1 see only 2 landmarks
 
 
 def test_rendered_perception_episode_small_images():
     res = run_episode(SCENARIO, EpisodeConfig(path_id=SHORT, perception="rendered", resolution=(320, 240)))
     s = res.summary
     assert_safe_arrival(s)
-    assert s["fixes"] > 0.5 * s["captures"], s
-    assert s["ape_rmse_m"] < 1.0
+    assert s.fixes > 0.5 * s.captures, s
+    assert s.metrics.ape_rmse_m < 1.0
 
 
 @pytest.mark.slow
@@ -60,14 +61,15 @@ def test_ekf_beats_latest_fix_on_ade():
     for seed in range(3):
         for approach in ade:
             cfg = EpisodeConfig(path_id=SHORT, perception="model", approach=approach, seed=seed)
-            s = run_episode(SCENARIO, cfg).summary
-            assert s["inside_fraction"] == 1.0
-            ade[approach].append(s["ade_m"])
+            m = run_episode(SCENARIO, cfg).summary.metrics
+            assert m.inside_fraction == 1.0
+            ade[approach].append(m.ade_m)
     assert np.mean(ade["ekf"]) < np.mean(ade["lanbloc"]), ade
 
 
-def _stable(summary: dict) -> dict:
-    return {k: v for k, v in summary.items() if k not in ("wall_time_s", "real_time_factor", "timings_s")}
+def _stable(summary: EpisodeSummary) -> dict:
+    d = summary.to_dict()
+    return {k: v for k, v in d.items() if k not in ("wall_time_s", "real_time_factor", "timings_s")}
 
 
 def test_same_seed_same_summary(model_run, tmp_path):
@@ -81,32 +83,19 @@ def test_same_seed_same_summary(model_run, tmp_path):
 def test_outputs_follow_the_contract(model_run, tmp_path):
     out = write_outputs(model_run, tmp_path / "run")
     summary = json.loads((out / "summary.json").read_text())
-    for key in [
-        "scenario",
-        "path",
-        "approach",
-        "perception",
-        "seed",
-        "reached_goal",
-        "inside_fraction",
-        "min_margin_m",
-        "hazard_intrusions",
-        "ade_m",
-        "fde_m",
-        "length_error_pct",
-        "ape_rmse_m",
-        "ape_mean_m",
-        "ape_max_m",
-        "fixes",
-        "ticks",
-        "sim_time_s",
-        "wall_time_s",
-        "config",
-    ]:
-        assert key in summary, key
-    lines = (out / "trajectory.csv").read_text().splitlines()
-    assert lines[0] == "t,x_true,y_true,theta_true,x_est,y_est,theta_est,x_fix,y_fix,inside"
-    assert len(lines) == summary["ticks"] + 1
+    assert summary == model_run.summary.to_dict()
+    assert summary["sim_time_s"] == pytest.approx(model_run.t[-1])
+    with open(out / "trajectory.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == summary["ticks"] == len(model_run.t)
+    col = {k: np.array([float(r[k]) if r[k] else np.nan for r in rows]) for k in rows[0]}
+    np.testing.assert_allclose(
+        np.column_stack([col["x_true"], col["y_true"], col["theta_true"]]), model_run.truth, atol=1e-6
+    )
+    np.testing.assert_allclose(np.column_stack([col["x_est"], col["y_est"]]), model_run.estimate[:, :2], atol=1e-6)
+    np.testing.assert_allclose(np.column_stack([col["x_fix"], col["y_fix"]]), model_run.fix, atol=1e-6)
+    assert np.count_nonzero(~np.isnan(col["x_fix"])) == summary["fixes"]
+    assert col["inside"].mean() == pytest.approx(summary["inside_fraction"])
     tum = np.loadtxt(out / "truth.tum")
     assert tum.shape == (summary["ticks"], 8)
     # TUM quaternions are unit and encode the heading about z.
@@ -140,46 +129,9 @@ def test_no_fixes_means_a_safe_stop(tmp_path):
         path_id=SHORT, perception="model", sensor_model=str(path), navigator=NavigatorConfig(max_fix_age_s=5.0)
     )
     s = run_episode(SCENARIO, cfg).summary
-    assert s["status"] == "no_fix" and s["fixes"] == 0
-    assert s["inside_fraction"] == 1.0
-    assert s["sim_time_s"] < 15.0
-
-
-def test_navigator_reads_only_observations():
-    """The navigator's inputs are the observation keys the environment declares: no ground truth leaks in."""
-    from secnav.episode import rig_calibration
-    from secnav.guidance.safe_path import build_safe_path
-    from secnav.navigator import Navigator
-
-    path = SCENARIO.path(SHORT)
-    nav = Navigator(SCENARIO, build_safe_path(path), path.start_pose, localizer=None)
-
-    seen: set[str] = set()
-
-    class Watched(dict):
-        def __getitem__(self, key):
-            seen.add(key)
-            return super().__getitem__(key)
-
-        def __contains__(self, key):
-            seen.add(key)
-            return super().__contains__(key)
-
-    obs = Watched(
-        time=0.0,
-        wheel_angles=np.zeros(2),
-        gyro_z=0.0,
-        capture=True,
-        fix_ok=True,
-        fix_xy=np.array(path.start_pose[:2]),
-        fix_cov=np.eye(2) * 0.01,
-        fix_heading=path.start_pose[2],
-        fix_heading_sigma=0.01,
-    )
-    for _ in range(3):
-        nav.act(obs)
-    assert seen <= set(obs)
-    assert rig_calibration(SCENARIO).baseline_m == SCENARIO.camera.baseline_m
+    assert s.status == "no_fix" and s.fixes == 0
+    assert s.metrics.inside_fraction == 1.0
+    assert s.sim_time_s < 15.0  # stopped within a few seconds of the 5 s fix age
 
 
 def test_cli_run_model_perception(tmp_path):

@@ -2,24 +2,27 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
 from collections import Counter
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import BATTLEFIELD, PROVING_GROUND
 
 from secnav.description.scenario import load_scenario
+from secnav.estimation.motion import MotionLimits
+from secnav.guidance.controller import Guidance
 from secnav.guidance.safe_path import build_safe_path
 from secnav.perception.lanbloc import RigCalibration
+from secnav.perception.sensor_model import SensorModel, load_sensor_model
 from secnav.recording import Recorder, covariance_ellipse, make_recording_id, view
 
-BATTLEFIELD = Path(__file__).resolve().parents[1] / "sim" / "scenes" / "battlefield.yaml"
 TICKS = 30
-CAPTURE_TICKS = (5, 15, 25)  # the third capture gets no fix
+CAPTURE_TICKS = (5, 15, 25)  # the last one by a blind sensor: no fix
 W, H = 64, 48
 
 
@@ -31,55 +34,56 @@ def setup():
     return scenario, geometry, rig
 
 
-def _result(scenario, ok: bool):
-    lms = scenario.landmarks[:3]
-    observations = []
-    for k, lm in enumerate(lms):
-        det = SimpleNamespace(cls=lm.cls, box=(2.0 + 10 * k, 5.0, 10.0 + 10 * k, 30.0), score=0.9)
-        if k < 2 or ok:
-            meas = SimpleNamespace(range_m=20.0 + k, bearing_rad=0.1 * k)
-        else:
-            meas = SimpleNamespace(code="too_few_pixels", reason="too few valid disparity pixels")
-        observations.append(SimpleNamespace(detection=det, landmark_id=lm.id, measurement=meas, used=ok))
+@pytest.fixture(scope="module")
+def sensors(setup):
+    """The sensor model (real LanBLoc results without rendering), and a blind one that never detects."""
+    scenario, _, rig = setup
+    params = load_sensor_model()
+    blind = dataclasses.replace(params, p_detect=tuple(0.0 for _ in params.p_detect))
+    return SensorModel(scenario, params, rig), SensorModel(scenario, blind, rig)
+
+
+def _with_disparity(result):
+    """The result with a disparity over its first box, as the rendered pipeline has one."""
     disparity = np.full((H, W), np.nan, dtype=np.float32)
-    disparity[5:30, 2:40] = 4.0
-    if ok:
-        fix = SimpleNamespace(x=10.0, y=20.0, covariance=np.array([[0.5, 0.1], [0.1, 0.2]]))
-    else:
-        fix = SimpleNamespace(reason="2 landmarks ranged, 3 needed", code="too_few")
-    return SimpleNamespace(ok=ok, fix=fix, observations=tuple(observations), disparity=disparity, mode="rendered")
+    for obs in result.observations[:1]:
+        x0, y0, x1, y1 = (int(v) for v in obs.detection.box)
+        disparity[y0 : y1 + 1, x0 : x1 + 1] = 4.0
+    return dataclasses.replace(result, disparity=disparity)
 
 
-def _episode(rec: Recorder, scenario, geometry) -> int:
-    """Logs a 30-tick episode with 3 captures; returns the number of ok results."""
+def _episode(rec: Recorder, scenario, geometry, sensors) -> dict:
+    """Logs a 30-tick drive along the first safe path with real guidance commands and 3 sensor-model captures."""
     rng = np.random.default_rng(7)
+    guidance = Guidance(geometry, MotionLimits.from_limits(scenario.rover.limits), scenario.timing.control_dt)
     rec.log_static()
     x0, y0, th0 = scenario.safe_paths[0].start_pose
-    n_ok = 0
+    segments, results = [], []
     for tick in range(TICKS):
         t = tick * scenario.timing.control_dt
         truth = (x0 + 0.5 * tick * math.cos(th0), y0 + 0.5 * tick * math.sin(th0), th0)
-        est = (truth[0] + 0.1, truth[1] - 0.1, th0 + 0.01)
-        cmd = SimpleNamespace(v_desired=1.0, dtheta=0.01, predicted=(truth[0] + 1, truth[1]))
+        estimate = np.array([truth[0] + 0.1, truth[1] - 0.1, th0 + 0.01, 1.0])
+        cmd = guidance(estimate)
+        segments.append(cmd.segment)
         rec.log_tick(
             tick,
             t,
             truth,
-            est,
+            estimate,
             estimate_cov=np.diag([0.04, 0.09, 0.001, 0.01]),
-            segment_index=min(tick // 10, len(geometry.segments) - 1),
             command=cmd,
-            wheel_speeds=(6.0, 6.5),
+            wheel_speeds=np.array([6.0, 6.5]),
             ape_m=0.14,
-            margin_m=1.5,
+            margin_m=float(geometry.signed_distance(np.array(truth[:2]))),
         )
         if tick in CAPTURE_TICKS:
             left = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
             right = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
-            ok = tick != CAPTURE_TICKS[-1]
-            n_ok += ok
-            rec.log_capture(tick, t, left, right, result=_result(scenario, ok), truth=truth)
-    return n_ok
+            sensor = sensors[1] if tick == CAPTURE_TICKS[-1] else sensors[0]
+            result = _with_disparity(sensor.observe(truth, rng, prior=truth))
+            results.append(result)
+            rec.log_capture(tick, t, left, right, result=result, truth=truth)
+    return {"segments": segments, "results": results}
 
 
 def _temporal_rows(path: Path) -> tuple[set[str], Counter]:
@@ -102,15 +106,15 @@ def _temporal_rows(path: Path) -> tuple[set[str], Counter]:
 
 
 @pytest.fixture(scope="module")
-def recorded(setup, tmp_path_factory):
+def recorded(setup, sensors, tmp_path_factory):
     scenario, geometry, rig = setup
     path = tmp_path_factory.mktemp("rec") / "sub" / "ep.rrd"
     with Recorder(scenario, geometry, rig, record_path=path, recording_id="ep-0") as rec:
         assert rec.enabled
-        n_ok = _episode(rec, scenario, geometry)
+        logged = _episode(rec, scenario, geometry, sensors)
     assert not rec.enabled
     rec.close()  # idempotent
-    return path, n_ok, rec
+    return path, logged, rec
 
 
 def test_file_verifies_and_is_complete(recorded):
@@ -131,8 +135,10 @@ def test_file_verifies_and_is_complete(recorded):
     assert reader.blueprints(), "the default blueprint is in the file"
 
 
-def test_entities_and_counts(recorded, setup):
-    path, n_ok, _ = recorded
+def test_entities_and_counts(recorded):
+    path, logged, _ = recorded
+    n_ok = sum(r.ok for r in logged["results"])
+    assert 0 < n_ok < len(CAPTURE_TICKS)  # the drive has both kinds of capture
     entities, rows = _temporal_rows(path)
     expected = {
         "world",
@@ -172,22 +178,26 @@ def test_entities_and_counts(recorded, setup):
     assert rows["world/rover/camera/right", "EncodedImage:blob"] == len(CAPTURE_TICKS)
     assert rows["world/rover/camera/left/detections", "Boxes2D:half_sizes"] == len(CAPTURE_TICKS)
     assert rows["world/rover/camera/left/depth", "DepthImage:buffer"] == len(CAPTURE_TICKS)
-    assert rows["world/fixes", "Points3D:positions"] == n_ok == 2
+    assert rows["world/fixes", "Points3D:positions"] == n_ok
     assert rows["log/lanbloc", "TextLog:text"] == len(CAPTURE_TICKS)
     assert rows["metrics/ape_m", "Scalars:scalars"] == TICKS
     assert rows["control/v_desired", "Scalars:scalars"] == TICKS
+    assert rows["world/guidance/predicted", "Points3D:positions"] == TICKS
     # strips every 10 ticks (0, 10, 20) and once more at close for ticks 21-29
     assert rows["world/trajectory/truth", "LineStrips3D:strips"] == 4
-    assert rows["world/safe_path/active_hull", "LineStrips3D:strips"] == min(3, len(setup[1].segments))  # 0, 1, 2
+    # the active hull is re-logged when guidance moves on to the next segment
+    assert rows["world/safe_path/active_hull", "LineStrips3D:strips"] == len(set(logged["segments"])) > 1
 
 
-def test_recording_off_is_a_no_op(setup, tmp_path):
+def test_recording_off_is_a_no_op(setup, sensors, tmp_path):
     scenario, geometry, rig = setup
     rec = Recorder(scenario, geometry, rig, record_path=None, connect=None)
     assert not rec.enabled and rec.stream is None
     rec.log_static()
     rec.log_tick(0, 0.0, (0, 0, 0), (0, 0, 0))
-    rec.log_capture(0, 0.0, np.zeros((H, W, 3), np.uint8), None, result=_result(scenario, True))
+    pose = scenario.safe_paths[0].start_pose
+    result = sensors[0].observe(pose, np.random.default_rng(0), prior=pose)
+    rec.log_capture(0, 0.0, np.zeros((H, W, 3), np.uint8), None, result=result)
     rec.close()
     assert rec.stream is None and rec._truth_xy == []
 
@@ -236,16 +246,18 @@ def test_view(tmp_path, monkeypatch, capsys):
     assert f"rerun {f}" in out and "--serve-web" in out
 
 
-def test_thinned_trajectory_and_depth_every(setup, tmp_path):
+def test_thinned_trajectory_and_depth_every(setup, sensors, tmp_path):
     from rerun.chunk import RrdReader
 
     scenario, geometry, rig = setup
     path = tmp_path / "thin.rrd"
+    pose = scenario.safe_paths[0].start_pose
+    result = _with_disparity(sensors[0].observe(pose, np.random.default_rng(0), prior=pose))
     with Recorder(scenario, geometry, rig, record_path=path, trajectory_max_points=4, depth_every=2) as rec:
         for tick in range(TICKS):
             rec.log_tick(tick, 0.1 * tick, (tick, 0.0, 0.0), (tick, 0.5, 0.0))
         for tick in CAPTURE_TICKS:
-            rec.log_capture(tick, 0.1 * tick, None, None, result=_result(scenario, True))
+            rec.log_capture(tick, 0.1 * tick, None, None, result=result)
     _, rows = _temporal_rows(path)
     assert rows["world/rover/camera/left/depth", "DepthImage:buffer"] == 2  # captures 0 and 2
     assert rows["world/rover/camera/left/depth", "Clear:is_recursive"] == 1
@@ -263,26 +275,46 @@ def test_thinned_trajectory_and_depth_every(setup, tmp_path):
     np.testing.assert_allclose(last[-1][:2], (TICKS - 1, 0.0))
 
 
-def test_a_rendered_episode_recording_matches_the_episode(tmp_path):
-    """`secnav run --record` end to end: one row per tick, one image pair per capture, one fix log per fix."""
-    from secnav.episode import EpisodeConfig, configure_scenario, rig_calibration, run_episode
+def _record_episode(scenario_file: Path, cfg, rrd: Path):
+    from secnav.episode import configure_scenario, rig_calibration, run_episode
 
-    scenario = load_scenario(BATTLEFIELD)
-    cfg = EpisodeConfig(path_id="pc1-p1", resolution=(320, 240), time_limit_s=6.0)
+    scenario = load_scenario(scenario_file)
     configured = configure_scenario(scenario, cfg)
-    path = tmp_path / "ep.rrd"
-    rec = Recorder(
-        configured, build_safe_path(configured.path("pc1-p1")), rig_calibration(configured), record_path=path
-    )
-    s = run_episode(scenario, cfg, recorder=rec).summary
+    geometry = build_safe_path(configured.path(cfg.path_id))
+    rec = Recorder(configured, geometry, rig_calibration(configured), record_path=rrd)
+    summary = run_episode(scenario, cfg, recorder=rec).summary
     out = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60
     )
     assert out.returncode == 0, out.stderr
-    entities, rows = _temporal_rows(path)
-    assert {"world/rover/camera/left/detections", "world/fixes", "world/rover_to_landmarks"} <= entities
-    assert rows["world/rover", "Transform3D:translation"] == s["ticks"]
-    assert rows["world/rover/camera/left", "EncodedImage:blob"] == s["captures"]
-    assert rows["world/rover/camera/right", "EncodedImage:blob"] == s["captures"]
-    assert rows["world/fixes", "Points3D:positions"] == s["fixes"] > 0
-    assert rows["metrics/ape_m", "Scalars:scalars"] == s["ticks"]
+    return summary, _temporal_rows(rrd)
+
+
+def test_a_model_episode_recording_has_every_tick_capture_and_fix(tmp_path):
+    """`secnav run --perception model --record`: the sensor model's results and the guidance commands arrive."""
+    from secnav.episode import EpisodeConfig
+
+    cfg = EpisodeConfig(path_id="pg-1", perception="model", time_limit_s=8.0)
+    s, (_, rows) = _record_episode(PROVING_GROUND, cfg, tmp_path / "ep.rrd")
+    assert rows["world/rover", "Transform3D:translation"] == s.ticks
+    assert rows["world/guidance/predicted", "Points3D:positions"] == s.ticks
+    assert rows["control/v_desired", "Scalars:scalars"] == s.ticks
+    assert rows["world/rover/camera/left/detections", "Boxes2D:half_sizes"] == s.captures
+    assert rows["log/lanbloc", "TextLog:text"] == s.captures
+    assert rows["world/fixes", "Points3D:positions"] == s.fixes > 0
+    assert rows["world/rover/camera/left", "EncodedImage:blob"] == 0  # nothing rendered
+
+
+def test_a_rendered_episode_recording_matches_the_episode(tmp_path):
+    """`secnav run --record` end to end: one row per tick, one image pair per capture, one fix log per fix."""
+    from secnav.episode import EpisodeConfig
+
+    cfg = EpisodeConfig(path_id="pc1-p1", resolution=(320, 240), time_limit_s=6.0)
+    s, (entities, rows) = _record_episode(BATTLEFIELD, cfg, tmp_path / "ep.rrd")
+    assert {"world/rover/camera/left/detections", "world/rover_to_landmarks"} <= entities
+    assert rows["world/rover", "Transform3D:translation"] == s.ticks
+    assert rows["world/guidance/predicted", "Points3D:positions"] == s.ticks
+    assert rows["world/rover/camera/left", "EncodedImage:blob"] == s.captures
+    assert rows["world/rover/camera/right", "EncodedImage:blob"] == s.captures
+    assert rows["world/fixes", "Points3D:positions"] == s.fixes > 0
+    assert rows["metrics/ape_m", "Scalars:scalars"] == s.ticks
