@@ -678,8 +678,21 @@ class Recorder:
             return
         first_of_depth_period = self._captures % self.depth_every == 0
         self._captures += 1
-
+        used = self._log_detections(result)
         left_path = "world/rover/camera/left"
+        if self.log_depth:
+            if result.disparity is not None and first_of_depth_period:
+                stream.log(f"{left_path}/depth", rr.DepthImage(self._depth(result.disparity), meter=1000.0))
+            else:  # no stale depth under a newer image (the 3-D view would draw it at the new pose)
+                stream.log(f"{left_path}/depth", rr.Clear(recursive=False))
+        self._log_fix(result, used)
+        pose = tuple(float(v) for v in truth[:3]) if truth is not None else self._last_truth
+        self._log_sight_lines(pose if result.ok else None, used)
+
+    def _log_detections(self, result: LanBLocResult) -> list[tuple[str, float | None]]:
+        """The detection boxes; returns the (landmark id, range) of each observation used in the fix."""
+        assert self.stream is not None
+        rr = self._rr
         labels, boxes, colours, used = [], [], [], []
         for obs in result.observations:
             det = obs.detection
@@ -694,8 +707,8 @@ class Recorder:
             boxes.append(tuple(float(b) for b in det.box))
             if obs.used and obs.landmark_id is not None:
                 used.append((obs.landmark_id, range_m))
-        stream.log(
-            f"{left_path}/detections",
+        self.stream.log(
+            "world/rover/camera/left/detections",
             rr.Boxes2D(
                 array=np.asarray(boxes, dtype=float).reshape(-1, 4),
                 array_format=rr.Box2DFormat.XYXY,
@@ -704,13 +717,12 @@ class Recorder:
                 show_labels=True,
             ),
         )
+        return used
 
-        if self.log_depth:
-            if result.disparity is not None and first_of_depth_period:
-                stream.log(f"{left_path}/depth", rr.DepthImage(self._depth(result.disparity), meter=1000.0))
-            else:  # no stale depth under a newer image (the 3-D view would draw it at the new pose)
-                stream.log(f"{left_path}/depth", rr.Clear(recursive=False))
-
+    def _log_fix(self, result: LanBLocResult, used: list[tuple[str, float | None]]) -> None:
+        stream = self.stream
+        assert stream is not None
+        rr = self._rr
         mode = result.mode
         if isinstance(result.fix, Fix):
             fix = result.fix
@@ -730,9 +742,11 @@ class Recorder:
             reason = result.fix.reason or "no fix"
             stream.log("log/lanbloc", rr.TextLog(f"no fix: {reason} [{mode}]", level="WARN"))
 
-        pose = tuple(float(v) for v in truth[:3]) if truth is not None else self._last_truth
+    def _log_sight_lines(self, pose: Pose | None, used: list[tuple[str, float | None]]) -> None:
+        """Lines from the rover at ``pose`` to the landmarks of the fix; an empty batch without a pose (no fix)."""
+        assert self.stream is not None
         strips, strip_labels = [], []
-        if pose is not None and result.ok:
+        if pose is not None:
             z = self.scenario.camera.mast_height_m
             for lid, range_m in used:
                 try:
@@ -741,9 +755,9 @@ class Recorder:
                     continue
                 strips.append([(pose[0], pose[1], z), (lm.position[0], lm.position[1], z)])
                 strip_labels.append(f"{lid} {range_m:.1f} m" if range_m is not None else lid)
-        stream.log(
+        self.stream.log(
             "world/rover_to_landmarks",
-            rr.LineStrips3D(strips, colors=[USED_COLOUR], radii=[0.04], labels=strip_labels),
+            self._rr.LineStrips3D(strips, colors=[USED_COLOUR], radii=[0.04], labels=strip_labels),
         )
 
     def _image(self, img: np.ndarray) -> Any:

@@ -78,8 +78,8 @@ def test_heading_fusion_pulls_theta():
     assert off.state[2] == pytest.approx(0.05)
 
 
-def test_make_estimator_names_the_approach():
-    assert make_estimator("ekf", (0, 0, 0), LIMITS).name == "ekf"
-    assert make_estimator("lanbloc", (0, 0, 0), LIMITS).name == "lanbloc"
+def test_make_estimator_picks_the_approach():
+    assert isinstance(make_estimator("ekf", (0, 0, 0), LIMITS), EkfEstimator)
+    assert isinstance(make_estimator("lanbloc", (0, 0, 0), LIMITS), FixEstimator)
     with pytest.raises(ValueError, match="approach"):
         make_estimator("kalman", (0, 0, 0), LIMITS)
