@@ -33,6 +33,8 @@ GYRO_NOISE_STD = 0.002  # rad/s, a MEMS gyro after bias calibration
 
 @dataclass(frozen=True)
 class EnvConfig:
+    """Where the rover starts, how long an episode may last, and its gyro's noise."""
+
     path_id: str | None = None  # start at this safe path's first point; None = scenario.rover.start
     time_limit_s: float = DEFAULT_TIME_LIMIT_S
     gyro_noise_std: float = GYRO_NOISE_STD
