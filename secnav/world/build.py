@@ -18,8 +18,8 @@ from shapely.geometry import Polygon
 from secnav.description.catalog import load_manifest
 from secnav.description.resources import ASSETS_DIR
 from secnav.description.scenario import Scenario
+from secnav.world import geom_groups, terrain
 from secnav.world import rover as rover_parts
-from secnav.world import terrain
 
 GROUND = "ground"
 GROUND_BORDER_M = 40.0
@@ -198,7 +198,7 @@ def _landmarks(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> Non
             material=f"landmark/{lm.cls}",
             pos=[x, y, float(terrain.height(scenario, x, y))],
             quat=yaw_quat(lm.yaw),
-            group=1,
+            group=geom_groups.STATIC,
         )
 
 
@@ -217,7 +217,7 @@ def _hazards(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> None:
         z0 = float(ground.min()) + HAZARD_LIFT_M
         z1 = float(ground.max()) + HAZARD_LIFT_M + HAZARD_THICKNESS_M
         common = dict(
-            name=f"hazard/{hz.id}", material=f"hazard/{hz.kind}", contype=0, conaffinity=0, group=2
+            name=f"hazard/{hz.id}", material=f"hazard/{hz.kind}", contype=0, conaffinity=0, group=geom_groups.HAZARD
         )  # drawn, never collided with
         if hz.circle is not None:
             (cx, cy), r = hz.circle.center, hz.circle.radius
@@ -288,5 +288,5 @@ def _obstacles(spec: mujoco.MjSpec, scenario: Scenario) -> None:
             pos=[x, y, ground + h / 2],
             quat=yaw_quat(ob.yaw),
             material="obstacle",
-            group=1,
+            group=geom_groups.STATIC,
         )

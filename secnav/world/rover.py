@@ -15,6 +15,7 @@ import numpy as np
 
 from secnav.description.rover_geometry import CAMERA_X, CHASSIS_HALF, CHASSIS_OFFSET, LEFT_CAMERA_Y, right_camera_y
 from secnav.description.scenario import Camera, Rover
+from secnav.world import geom_groups
 
 ROVER = "rover"
 LEFT_WHEEL = "rover/left_wheel"
@@ -163,7 +164,7 @@ def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometr
             mass=0.0,
             friction=list(WHEEL_FRICTION),
             condim=3,
-            group=3,
+            group=geom_groups.COLLISION_ONLY,
             rgba=[0, 0, 0, 0],
         )
         act = spec.add_actuator(
