@@ -40,6 +40,15 @@ def wrap_angle(angle: ArrayLike) -> float | np.ndarray:
     return float(w) if w.ndim == 0 else w
 
 
+def wrap_angle_modulo(angle: float) -> float:
+    """Wrap an angle to [-pi, pi) with one modulo, ``(a + pi) % 2 pi - pi``.
+
+    Unlike :func:`wrap_angle` it rounds angles already in range in their last bits: the dataset generator
+    wraps its view headings with it, so that a seed still renders the same images it always did.
+    """
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
 def angle_off(bearing: ArrayLike, heading: ArrayLike) -> np.ndarray:
     """|bearing - heading| wrapped to [0, pi]: how far a direction lies off an axis."""
     return np.abs((np.asarray(bearing) - heading + np.pi) % (2 * np.pi) - np.pi)

@@ -97,10 +97,14 @@ def start_qpos(model: mujoco.MjModel, scenario: Scenario, pose: tuple[float, flo
     qpos = model.qpos0.copy()
     x, y, theta = pose
     z = float(terrain.height(scenario, x, y)) + scenario.rover.wheel_radius_m + 0.002
-    jnt = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "rover/root")
-    adr = model.jnt_qposadr[jnt]
+    adr = root_qpos_address(model)
     qpos[adr : adr + 7] = [x, y, z, *yaw_quat(theta)]
     return qpos
+
+
+def root_qpos_address(model: mujoco.MjModel) -> int:
+    """Index in qpos of the rover's free joint: position (3) then orientation quaternion (4)."""
+    return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, rover_parts.ROOT_JOINT)])
 
 
 def _visual(spec: mujoco.MjSpec, scenario: Scenario) -> None:

@@ -18,6 +18,7 @@ from secnav.description.scenario import Camera, Rover
 from secnav.world import geom_groups
 
 ROVER = "rover"
+ROOT_JOINT = "rover/root"  # the free joint: qpos holds position (3) then orientation quaternion (4)
 LEFT_WHEEL = "rover/left_wheel"
 RIGHT_WHEEL = "rover/right_wheel"
 LEFT_MOTOR = "rover/left_motor"
@@ -81,7 +82,7 @@ def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometr
     spec.add_material(name="rover/metal", rgba=[0.6, 0.6, 0.62, 1.0], specular=0.6)
 
     body = spec.worldbody.add_body(name=ROVER, pos=[0.0, 0.0, r])
-    body.add_freejoint(name="rover/root")
+    body.add_freejoint(name=ROOT_JOINT)
     # Chassis centre of mass a little behind the axle, so the rover rests on the rear caster.
     body.add_geom(
         name="rover/chassis",
