@@ -16,7 +16,11 @@ import yaml
 from conftest import PROVING_GROUND
 
 from secnav import datagen as dg
+from secnav.cli import main as secnav_main
+from secnav.datagen import dataset as dataset_module
+from secnav.datagen import poses as pose_sampling
 from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.geometry import wrap_angle
 from secnav.description.scenario import Landmark
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
@@ -65,10 +69,12 @@ def test_layout_data_yaml_and_manifest(dataset):
     assert data["names"] == list(LANDMARK_CLASSES) and data["nc"] == len(LANDMARK_CLASSES)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seed"] == 3 and manifest["resolution"] == list(RES)
-    assert manifest["generator_version"] == dg.GENERATOR_VERSION
     assert {s: manifest["splits"][s]["images"] for s in dg.SPLITS} == dataset.images
     assert set(manifest["skipped"]) == set(dg.SKIP_REASONS)
-    assert manifest["randomisation"]["lighting_bands"]["test"]["sun_elevation_deg"] == [[8.0, 20.0], [80.0, 88.0]]
+    bands = manifest["randomisation"]["lighting_bands"]  # the manifest alone tells which bands were used
+    assert {k: {p: [tuple(iv) for iv in b] for p, b in v.items()} for k, v in bands.items()} == {
+        k: {p: list(b) for p, b in v.items()} for k, v in dg.LIGHTING_BANDS.items()
+    }
     poses = _rows(out / "poses.csv")
     assert [r["image"] for r in poses] == [p.stem for s in dg.SPLITS for p in sorted((out / "images" / s).iterdir())]
     kept = [r for r in _rows(out / "boxes.csv") if r["status"] == "kept"]
@@ -207,7 +213,8 @@ def test_visible_fraction_uses_the_unoccluded_silhouette(occlusion_world, bunker
     mujoco.mj_forward(alone.model, data)
     with StereoRig(alone.model) as rig:
         seg = rig.render_segmentation(data)
-    assert b.silhouette_px == ((seg[..., 0] == alone.geom_id("landmark/B")) & (seg[..., 1] == 5)).sum()
+    bunker = (seg[..., 0] == alone.geom_id("landmark/B")) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)
+    assert b.silhouette_px == bunker.sum()
 
 
 def test_same_seed_gives_identical_files(dataset, tmp_path):
@@ -270,19 +277,21 @@ def test_pose_sampler_covers_paths_and_landmarks_without_collisions(proving_grou
     near_misses = 0
     for p in poses:
         assert not sampler.collides(p.x, p.y)
-        assert abs(p.pitch) <= math.radians(dg.MAX_PITCH_DEG) and abs(p.roll) <= math.radians(dg.MAX_ROLL_DEG)
+        assert abs(p.pitch) <= math.radians(pose_sampling.MAX_PITCH_DEG)
+        assert abs(p.roll) <= math.radians(pose_sampling.MAX_ROLL_DEG)
         if p.mode == "path":
             d = [_seg_dist((p.x, p.y), a, b) for a, b in itertools.pairwise(pts)]
-            assert min(d) <= dg.PATH_LATERAL_MARGINS * path.margin_m + 1e-6
-            off = abs(dg._wrap(p.heading - seg_dir[int(np.argmin(d))]))
-            near_misses += off > math.radians(dg.PATH_HEADING_JITTER_DEG) + 1e-6  # near a bend: the other segment
+            assert min(d) <= pose_sampling.PATH_LATERAL_MARGINS * path.margin_m + 1e-6
+            off = abs(wrap_angle(p.heading - seg_dir[int(np.argmin(d))]))
+            # Near a bend the nearest segment may not be the one the pose was drawn on.
+            near_misses += off > math.radians(pose_sampling.PATH_HEADING_JITTER_DEG) + 1e-6
         else:
             lm = lms[p.target]
             bearing = math.atan2(lm.position[1] - p.y, lm.position[0] - p.x)
-            assert abs(dg._wrap(p.heading - bearing)) <= hfov / 2 + 1e-9
+            assert abs(wrap_angle(p.heading - bearing)) <= hfov / 2 + 1e-9
             dist = math.dist(lm.position, (p.x, p.y))
             if p.mode == "landmark":
-                assert dg.LANDMARK_RANGE_M[0] - 1e-9 <= dist <= dg.LANDMARK_RANGE_M[1] + 1e-9
+                assert pose_sampling.LANDMARK_RANGE_M[0] - 1e-9 <= dist <= pose_sampling.LANDMARK_RANGE_M[1] + 1e-9
             else:
                 assert dist <= proving_ground.camera.max_range_m
     assert near_misses < 0.05 * modes.count("path")
@@ -296,7 +305,7 @@ def _seg_dist(p, a, b):
 
 def test_interrupted_run_leaves_nothing(tmp_path, monkeypatch):
     calls = []
-    real = dg.encode_jpeg
+    real = dataset_module.encode_jpeg
 
     def flaky(image, quality=dg.JPEG_QUALITY):
         calls.append(1)
@@ -304,7 +313,7 @@ def test_interrupted_run_leaves_nothing(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(image, quality)
 
-    monkeypatch.setattr(dg, "encode_jpeg", flaky)
+    monkeypatch.setattr(dataset_module, "encode_jpeg", flaky)
     with pytest.raises(KeyboardInterrupt):
         _make(tmp_path / "ds", seed=0)
     assert list(tmp_path.iterdir()) == []
@@ -324,14 +333,15 @@ def test_existing_output_needs_overwrite(tmp_path):
 
 def test_command_line(tmp_path, capsys):
     out = tmp_path / "cli"
-    argv = ["--scenario", str(PROVING_GROUND), "--images", "3", "--out", str(out), "--resolution", "160x120"]
-    assert dg.main([*argv, "--seed", "5"]) == 0
+    argv = ["dataset", "--scenario", str(PROVING_GROUND), "--images", "3", "--out", str(out), "--resolution", "160x120"]
+    assert secnav_main([*argv, "--seed", "5", "--split", "1,1,1"]) == 0
     printed = capsys.readouterr()
-    assert "3 images" in printed.out and "img/s" in printed.err  # summary on stdout, progress on stderr
+    assert "3 images (train 1, val 1, test 1)" in printed.out and "img/s" in printed.err  # progress on stderr
     assert json.loads((out / "manifest.json").read_text())["seed"] == 5
-    assert dg.main(argv) == 2  # exists, not empty
+    assert secnav_main(argv) == 2  # exists, not empty
     assert "error" in capsys.readouterr().err
-    assert dg.main(["--scenario", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "x")]) == 2
-    with pytest.raises(SystemExit) as exc:
-        dg.main(["--resolution", "640"])
-    assert exc.value.code == 2
+    assert secnav_main(["dataset", "--scenario", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "x")]) == 2
+    for bad in (["--resolution", "640"], ["--images", "0"], ["--split", "0.8,0.2"]):
+        with pytest.raises(SystemExit) as exc:
+            secnav_main(["dataset", *bad])
+        assert exc.value.code == 2

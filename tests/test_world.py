@@ -237,3 +237,30 @@ def test_view_culling_does_not_change_the_images():
                     np.testing.assert_array_equal(a, b)
     assert skipped > 0, "some landmarks must have been outside the view"
     np.testing.assert_array_equal(model.geom_group, groups)
+
+
+def test_one_scene_update_serves_rgb_and_geom_labels(camera_world):
+    """update_scene + render_rgb / render_geom_labels agree with the one-call renders; hide and only act on
+    the scene alone and leave the model's geom groups as they were."""
+    model = camera_world.model
+    data = _view(camera_world, "L5", 15.0, math.pi / 2)
+    geom = camera_world.geom_id("landmark/L5")
+    groups = model.geom_group.copy()
+    with StereoRig(model) as rig:
+        seg = rig.render_segmentation(data)
+        left, _ = rig.render(data)
+        rig.update_scene(data, "left")
+        rgb = rig.render_rgb()
+        ids = rig.render_geom_labels()
+        doubled = rig.render_geom_labels(2 * np.arange(model.ngeom))
+        rig.update_scene(data, "left", hide=[geom])
+        without = rig.render_geom_labels()
+        rig.update_scene(data, "left", only=[geom])
+        alone = rig.render_geom_labels()
+    np.testing.assert_array_equal(ids, np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1))
+    np.testing.assert_array_equal(doubled, np.where(ids >= 0, 2 * ids, -1))
+    np.testing.assert_array_equal(rgb, left)
+    assert (ids == geom).sum() > 200 and not (without == geom).any()
+    assert set(np.unique(alone)) == {-1, geom}
+    assert (alone == geom).sum() >= (ids == geom).sum() and np.all(alone[ids == geom] == geom)
+    np.testing.assert_array_equal(model.geom_group, groups)
