@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO
 
 import numpy as np
 
@@ -77,7 +77,7 @@ def generate_dataset(
     progress: bool | int = True,
     overwrite: bool = False,
     pose_mix: Sequence[float] = POSE_MIX,
-    label_range_m: float | str | None = "auto",
+    label_range_m: float | Literal["auto"] | None = "auto",
 ) -> DatasetSummary:
     """Render ``n_images`` auto-labelled views of ``scenario`` into a YOLO dataset at ``out_dir``.
 
@@ -109,11 +109,7 @@ def generate_dataset(
         scenario = load_scenario(scenario)
     else:
         scenario_path = scenario.source
-    if isinstance(n_images, bool) or not isinstance(n_images, int | np.integer) or n_images < 1:
-        raise ValueError(f"n_images must be a positive integer, got {n_images!r}")
-    width, height = (int(v) for v in resolution)
-    if not (16 <= width <= 4096 and 16 <= height <= 4096):
-        raise ValueError(f"resolution {width}x{height} outside 16..4096 pixels per side")
+    width, height = _checked_size(n_images, resolution)
     counts = split_counts(int(n_images), split)
     out = Path(out_dir).absolute()
     _prepare_out_dir(out, overwrite)
@@ -143,6 +139,16 @@ def generate_dataset(
         images_per_s=int(n_images) / elapsed,
         manifest=doc,
     )
+
+
+def _checked_size(n_images: int, resolution: tuple[int, int]) -> tuple[int, int]:
+    """(width, height) after checking the image count and resolution; ValueError for either out of range."""
+    if isinstance(n_images, bool) or not isinstance(n_images, int | np.integer) or n_images < 1:
+        raise ValueError(f"n_images must be a positive integer, got {n_images!r}")
+    width, height = (int(v) for v in resolution)
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise ValueError(f"resolution {width}x{height} outside 16..4096 pixels per side")
+    return width, height
 
 
 def _render_dataset(
