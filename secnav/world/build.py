@@ -108,7 +108,7 @@ def root_qpos_address(model: mujoco.MjModel) -> int:
 
 
 def _visual(spec: mujoco.MjSpec, scenario: Scenario) -> None:
-    # Shadows and MSAA cost ~13x the render time of a stereo pair on a CPU (FINDINGS.md).
+    # Shadows and MSAA cost ~13x the render time of a stereo pair on a CPU (docs/world.md).
     spec.visual.quality.shadowsize = 0
     spec.visual.quality.offsamples = 0
     w, h = scenario.camera.resolution

@@ -166,7 +166,7 @@ class StereoRig:
     def render_depth(self, data: mujoco.MjData, side: str = "left") -> np.ndarray:
         """Ground-truth z-depth (along the optical axis) in metres, float32 (H, W)."""
         self.update_scene(data, side)
-        # Segment mode draws no lighting or textures and makes far depths more exact (as mujoco.Renderer does).
+        # Drawn in segment mode, as mujoco.Renderer draws depth: it makes far depths more exact.
         self._draw(segment=True)
         depth = np.empty((self.height, self.width), dtype=np.float32)
         mujoco.mjr_readPixels(None, depth, self._rect, self._context)
