@@ -18,8 +18,8 @@ from shapely.geometry import Polygon
 from secnav.description.catalog import load_manifest
 from secnav.description.resources import ASSETS_DIR
 from secnav.description.scenario import Scenario
+from secnav.world import geom_groups, terrain
 from secnav.world import rover as rover_parts
-from secnav.world import terrain
 
 GROUND = "ground"
 GROUND_BORDER_M = 40.0
@@ -97,10 +97,14 @@ def start_qpos(model: mujoco.MjModel, scenario: Scenario, pose: tuple[float, flo
     qpos = model.qpos0.copy()
     x, y, theta = pose
     z = float(terrain.height(scenario, x, y)) + scenario.rover.wheel_radius_m + 0.002
-    jnt = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "rover/root")
-    adr = model.jnt_qposadr[jnt]
+    adr = root_qpos_address(model)
     qpos[adr : adr + 7] = [x, y, z, *yaw_quat(theta)]
     return qpos
+
+
+def root_qpos_address(model: mujoco.MjModel) -> int:
+    """Index in qpos of the rover's free joint: position (3) then orientation quaternion (4)."""
+    return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, rover_parts.ROOT_JOINT)])
 
 
 def _visual(spec: mujoco.MjSpec, scenario: Scenario) -> None:
@@ -198,7 +202,7 @@ def _landmarks(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> Non
             material=f"landmark/{lm.cls}",
             pos=[x, y, float(terrain.height(scenario, x, y))],
             quat=yaw_quat(lm.yaw),
-            group=1,
+            group=geom_groups.STATIC,
         )
 
 
@@ -217,7 +221,7 @@ def _hazards(spec: mujoco.MjSpec, scenario: Scenario, assets_dir: Path) -> None:
         z0 = float(ground.min()) + HAZARD_LIFT_M
         z1 = float(ground.max()) + HAZARD_LIFT_M + HAZARD_THICKNESS_M
         common = dict(
-            name=f"hazard/{hz.id}", material=f"hazard/{hz.kind}", contype=0, conaffinity=0, group=2
+            name=f"hazard/{hz.id}", material=f"hazard/{hz.kind}", contype=0, conaffinity=0, group=geom_groups.HAZARD
         )  # drawn, never collided with
         if hz.circle is not None:
             (cx, cy), r = hz.circle.center, hz.circle.radius
@@ -288,5 +292,5 @@ def _obstacles(spec: mujoco.MjSpec, scenario: Scenario) -> None:
             pos=[x, y, ground + h / 2],
             quat=yaw_quat(ob.yaw),
             material="obstacle",
-            group=1,
+            group=geom_groups.STATIC,
         )
