@@ -198,9 +198,7 @@ def test_regeneration_is_byte_identical(regenerated: Path) -> None:
             same_pixels = np.array_equal(
                 np.asarray(Image.open(regenerated / rel)), np.asarray(Image.open(ASSETS_DIR / rel))
             )
-            pytest.fail(
-                f"{rel} differs from a regeneration (pixels equal: {same_pixels}); run secnav assets"
-            )
+            pytest.fail(f"{rel} differs from a regeneration (pixels equal: {same_pixels}); run secnav assets")
         assert new == old, f"{rel} differs from a regeneration; run secnav assets"
 
 
