@@ -288,7 +288,6 @@ def fit_params(results: list[Result], fb: float, resolution: tuple[int, int], ba
     """
     from scipy.optimize import least_squares
 
-    manifest = load_manifest()
     landmarks = {}
     stereo_parts = []
     for cls in LANDMARK_CLASSES:
@@ -312,10 +311,8 @@ def fit_params(results: list[Result], fb: float, resolution: tuple[int, int], ba
         near = t <= 15.5  # where the offset, not the disparity noise, dominates the residual
         far = t >= 29.5
         stereo_parts += list(res_plain[far] * fb / t[far] ** 2)
-        a = manifest[cls]
+        # Heights and footprints are the asset manifest's; the file holds only what was fitted.
         landmarks[cls] = {
-            "height_m": a.height_m,
-            "footprint_radius_m": a.footprint_radius_m,
             "axis_offset_m": round(float(coef[0]), 4),
             "axis_offset_inv_range_m2": round(float(coef[1]), 4),
             "axis_offset_coarse_m": round(float(coef[2]), 4),

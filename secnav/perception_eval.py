@@ -7,7 +7,7 @@ prior as the navigator would have one (the true pose + N(0, 0.5 m) per axis, N(0
 compared with MuJoCo's ground truth:
 
 - every landmark the sensor model counts as visible (in the camera's horizontal field of view, within the
-  detection range, clear 2-D line of sight: :func:`secnav.perception.sensor_model.visible_landmarks`) gives
+  detection range, clear 2-D line of sight: :class:`secnav.perception.visibility.Visibility`) gives
   one record: detected and ranged or not, range error against the true horizontal distance from the rover's
   reference point to the landmark's axis, bearing error, the sigma the pipeline reported;
 - every view gives the fix error (x, y), or the reason there was no fix, and LanBLoc's stage timings.
@@ -20,22 +20,25 @@ Generator, so the same seed gives the same views.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 import math
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from secnav.description.scenario import Scenario, load_scenario
-from secnav.estimation.motion import wrap_angle
+from secnav.description.camera import range_bins
+from secnav.description.geometry import wrap_angle
+from secnav.description.scenario import Scenario
 
-RANGE_BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 60.0))
+if TYPE_CHECKING:
+    from secnav.perception.detector import Detector
+    from secnav.perception.lanbloc import LanBLocResult
+    from secnav.perception.sensor_model import SensorModelParams
+    from secnav.perception.visibility import Visibility
 
 
 @dataclass(frozen=True)
@@ -68,20 +71,45 @@ def sample_poses(scenario: Scenario, n: int, rng: np.random.Generator) -> list[t
     return poses
 
 
+def score_view(pose: tuple[float, float, float], result: LanBLocResult, visibility: Visibility) -> list[dict[str, Any]]:
+    """One record per landmark visible from ``pose``: ranged or not, its range and bearing errors, its sigma."""
+    by_id = {
+        o.landmark_id: o.measurement
+        for o in result.observations
+        if o.landmark_id is not None and hasattr(o.measurement, "range_m")
+    }
+    records = []
+    for lm, true_range, true_bearing in visibility(pose):
+        m = by_id.get(lm.id)
+        ranged = m is not None and m.range_m <= visibility.max_range_m
+        records.append(
+            {
+                "landmark": lm.id,
+                "cls": lm.cls,
+                "range_m": float(true_range),
+                "detected": bool(ranged),
+                "range_error_m": float(m.range_m - true_range) if ranged else math.nan,
+                "bearing_error_rad": float(wrap_angle(m.bearing_rad - true_bearing)) if ranged else math.nan,
+                "reported_sigma_m": float(m.sigma_m) if ranged else math.nan,
+                "confused": False,
+            }
+        )
+    return records
+
+
 def survey(
     scenario: Scenario,
     views: int,
     seed: int = 0,
-    detector: Any | None = None,
+    detector: Detector | None = None,
     progress: bool = True,
 ) -> tuple[list[dict[str, Any]], list[ViewOutcome]]:
     """Render ``views`` poses, run LanBLoc, return (per-visible-landmark records, per-view outcomes)."""
-    import secnav.world  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+    import mujoco
 
-    import mujoco  # isort: skip
     from secnav.episode import rig_calibration
     from secnav.perception.lanbloc import LanBLoc
-    from secnav.perception.sensor_model import horizontal_fov, occluders_from_scenario, visible_landmarks
+    from secnav.perception.visibility import Visibility, blockers_from_scenario
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
@@ -89,9 +117,14 @@ def survey(
     poses = sample_poses(scenario, views, rng)
     rig_cal = rig_calibration(scenario)
     lanbloc = LanBLoc.from_scenario(scenario, rig=rig_cal, detector=detector)
-    refs = lanbloc.landmarks
-    occluders = occluders_from_scenario(scenario)
-    hfov = horizontal_fov(rig_cal)
+    # The same visibility rule as the sensor model at run time (its defaults).
+    visibility = Visibility(
+        lanbloc.landmarks,
+        blockers_from_scenario(scenario),
+        rig_cal.horizontal_fov_rad,
+        scenario.camera.max_range_m,
+        rig_cal.camera_xy_body,
+    )
     world = build_world(scenario)
     data = mujoco.MjData(world.model)
     records: list[dict[str, Any]] = []
@@ -110,30 +143,7 @@ def survey(
                 pose[2] + float(rng.normal(0, math.radians(2.0))),
             )
             result = lanbloc(left, right, prior=prior)
-            by_id = {
-                o.landmark_id: o.measurement
-                for o in result.observations
-                if o.landmark_id is not None and hasattr(o.measurement, "range_m")
-            }
-            # The same visibility rule as the sensor model at run time (DEFAULT_FOOTPRINT_IN_VIEW).
-            visible = visible_landmarks(
-                pose, refs, occluders, hfov, scenario.camera.max_range_m, rig_cal.camera_xy_body
-            )
-            for lm, true_range, true_bearing in visible:
-                m = by_id.get(lm.id)
-                ranged = m is not None and m.range_m <= scenario.camera.max_range_m
-                records.append(
-                    {
-                        "landmark": lm.id,
-                        "cls": lm.cls,
-                        "range_m": float(true_range),
-                        "detected": bool(ranged),
-                        "range_error_m": float(m.range_m - true_range) if ranged else math.nan,
-                        "bearing_error_rad": float(wrap_angle(m.bearing_rad - true_bearing)) if ranged else math.nan,
-                        "reported_sigma_m": float(m.sigma_m) if ranged else math.nan,
-                        "confused": False,
-                    }
-                )
+            records += score_view(pose, result, visibility)
             timings = {"render_pair": render_s, **{k2: float(v) for k2, v in result.timings.items()}}
             outcomes.append(
                 ViewOutcome(
@@ -155,7 +165,7 @@ def survey(
 def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dict[str, Any]:
     """``perception.json``'s range, localization and timing figures (mAP is added by the caller)."""
     bins: dict[str, Any] = {}
-    for lo, hi in RANGE_BINS:
+    for lo, hi in range_bins():
         sel = [r for r in records if lo <= r["range_m"] < hi]
         errs = np.array([r["range_error_m"] for r in sel if r["detected"]])
         rel = np.array([r["range_error_m"] / r["range_m"] for r in sel if r["detected"]])
@@ -230,7 +240,7 @@ def plot_range_error(records: list[dict[str, Any]], path: Path) -> None:
     e = np.array([100 * x["range_error_m"] / x["range_m"] for x in sel])
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     ax.scatter(r, e, s=4, alpha=0.4, label="per landmark and view")
-    for lo, hi in RANGE_BINS:
+    for lo, hi in range_bins():
         m = (r >= lo) & (r < hi)
         if m.any():
             ax.hlines(np.median(e[m]), lo, hi, colors="k", lw=2)
@@ -247,98 +257,67 @@ def plot_range_error(records: list[dict[str, Any]], path: Path) -> None:
     tmp.replace(path)
 
 
-def _common_args(p: argparse.ArgumentParser, default_views: int) -> None:
-    from secnav.cli.common import parse_resolution
-    from secnav.description.resources import DEFAULT_SCENARIO
-
-    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
-    p.add_argument("--views", type=int, default=default_views, help=f"rendered views (default {default_views})")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default: the scenario's)")
-    p.add_argument("--weights", default=None, help="detector ONNX (default: the committed weights)")
-    p.add_argument("--quiet", action="store_true")
-
-
-def add_eval_arguments(p: argparse.ArgumentParser) -> None:
-    _common_args(p, 300)
-    p.add_argument("--out", default="out/perception")
-    p.add_argument("--data", default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)")
-
-
-def add_calibrate_arguments(p: argparse.ArgumentParser) -> None:
-    from secnav.perception.sensor_model import DEFAULT_PATH
-
-    _common_args(p, 400)
-    p.add_argument("--out", default=str(DEFAULT_PATH))
-
-
-def _setup(args: argparse.Namespace) -> tuple[Scenario, Any, Path]:
-    from secnav.perception.detector import DEFAULT_WEIGHTS, OnnxDetector
-
-    if args.views < 1:
-        raise ValueError(f"--views: {args.views} must be >= 1")
-    scenario = load_scenario(args.scenario)
-    if args.resolution:
-        scenario = dataclasses.replace(
-            scenario, camera=dataclasses.replace(scenario.camera, resolution=args.resolution)
-        )
-    weights = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
-    return scenario, OnnxDetector(weights), weights
-
-
-def run_eval(args: argparse.Namespace) -> int:
+def evaluate(
+    scenario: Scenario,
+    views: int,
+    seed: int,
+    detector: Detector,
+    weights: Path,
+    data: Path | None,
+    out: Path,
+    *,
+    scenario_file: str,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """``eval-perception``: the survey's summary with the detector's mAP, written to ``out/perception.json``
+    (+ ``out/range_error.png``); returns what was written. ``scenario_file`` is recorded as given."""
     from secnav.files import atomic_write_text
 
-    scenario, detector, weights = _setup(args)
-    out = Path(args.out)
+    if views < 1:
+        raise ValueError(f"--views: {views} must be >= 1")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # mAP first: ultralytics imports torchvision, which segfaults once MuJoCo has an EGL context (the survey's).
-    detector_scores = detector_map(weights, Path(args.data) if args.data else None)
-    records, outcomes = survey(scenario, args.views, args.seed, detector, progress=not args.quiet)
-    summary = summarize(records, outcomes)
+    detector_scores = detector_map(weights, data)
+    records, outcomes = survey(scenario, views, seed, detector, progress=progress)
     result = {
         **detector_scores,
-        **summary,
+        **summarize(records, outcomes),
         "resolution": list(scenario.camera.resolution),
         "baseline_m": scenario.camera.baseline_m,
-        "seed": args.seed,
-        "scenario": args.scenario,
+        "seed": seed,
+        "scenario": scenario_file,
         "weights": str(weights),
         "wall_time_s": round(time.perf_counter() - t0, 1),
     }
     atomic_write_text(out / "perception.json", json.dumps(result, indent=2) + "\n")
     plot_range_error(records, out / "range_error.png")
-    print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}")
-    print(f"  mAP50 {result['map50']}, mAP50-95 {result['map50_95']} ({result['map_source']})")
-    print(
-        f"  fix rate {result['fix_rate']:.3f}, RMSE x {result['localization_rmse_x_m']} m, "
-        f"y {result['localization_rmse_y_m']} m over {result['views']} views"
-    )
-    for key, b in result["range_error"].items():
-        if b.get("n"):
-            print(
-                f"  range {key:>5} m: n {b['n']:4d}  median {b['median_rel_pct']:.2f} %  p95 {b['p95_rel_pct']:.2f} %  "
-                f"detected {b['detected_share']:.2f}"
-            )
-    print(f"  latency (median ms): {result['latency_median_ms']}")
-    return 0
+    return result
 
 
-def run_calibrate(args: argparse.Namespace) -> int:
+def calibrate(
+    scenario: Scenario,
+    views: int,
+    seed: int,
+    detector: Detector,
+    weights: Path,
+    *,
+    command: str,
+    progress: bool = True,
+) -> SensorModelParams:
+    """``calibrate-sensor``: the sensor model fitted to the survey's records (``command`` is kept in its
+    ``fit_info``, with the views, seed, resolution, weights and fix rate)."""
     from secnav.perception.sensor_model import fit_sensor_model
 
-    scenario, detector, weights = _setup(args)
-    records, outcomes = survey(scenario, args.views, args.seed, detector, progress=not args.quiet)
+    if views < 1:
+        raise ValueError(f"--views: {views} must be >= 1")
+    records, outcomes = survey(scenario, views, seed, detector, progress=progress)
     info = {
-        "command": "secnav calibrate-sensor " + " ".join(sys.argv[2:]),
-        "views": args.views,
-        "seed": args.seed,
+        "command": command,
+        "views": views,
+        "seed": seed,
         "resolution": list(scenario.camera.resolution),
         "weights": weights.name,
         "fix_rate": summarize(records, outcomes)["fix_rate"],
     }
-    params = fit_sensor_model(records, fit_info=info)
-    params.to_json(args.out)
-    print(f"sensor model: {args.out} from {args.views} views ({len(records)} visible-landmark records)")
-    return 0
+    return fit_sensor_model(records, fit_info=info)

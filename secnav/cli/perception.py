@@ -3,15 +3,102 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from secnav.cli.common import add_scenario_argument, parse_resolution, positive_int
+from secnav.description.resources import DETECTOR_WEIGHTS, SENSOR_MODEL
+
+if TYPE_CHECKING:
+    from secnav.description.scenario import Scenario
+    from secnav.perception.detector import OnnxDetector
+
+
+def _common_args(p: argparse.ArgumentParser, default_views: int) -> None:
+    add_scenario_argument(p)
+    help_views = f"rendered views (default {default_views})"
+    p.add_argument("--views", type=positive_int, default=default_views, help=help_views)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default: the scenario's)")
+    p.add_argument("--weights", default=None, help="detector ONNX (default: the committed weights)")
+    p.add_argument("--quiet", action="store_true")
+
+
+def _setup(args: argparse.Namespace) -> tuple[Scenario, OnnxDetector, Path]:
+    """The scenario (with ``--resolution`` applied), the detector and its weights' path."""
+    from secnav.description.scenario import load_scenario
+    from secnav.perception.detector import OnnxDetector
+
+    scenario = load_scenario(args.scenario)
+    if args.resolution:
+        scenario = dataclasses.replace(
+            scenario, camera=dataclasses.replace(scenario.camera, resolution=args.resolution)
+        )
+    weights = Path(args.weights) if args.weights else DETECTOR_WEIGHTS
+    return scenario, OnnxDetector(weights), weights
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from secnav import perception_eval
+
+    scenario, detector, weights = _setup(args)
+    out = Path(args.out)
+    result = perception_eval.evaluate(
+        scenario,
+        args.views,
+        args.seed,
+        detector,
+        weights,
+        Path(args.data) if args.data else None,
+        out,
+        scenario_file=args.scenario,
+        progress=not args.quiet,
+    )
+    print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}")
+    print(f"  mAP50 {result['map50']}, mAP50-95 {result['map50_95']} ({result['map_source']})")
+    print(
+        f"  fix rate {result['fix_rate']:.3f}, RMSE x {result['localization_rmse_x_m']} m, "
+        f"y {result['localization_rmse_y_m']} m over {result['views']} views"
+    )
+    for key, b in result["range_error"].items():
+        if b.get("n"):
+            print(
+                f"  range {key:>5} m: n {b['n']:4d}  median {b['median_rel_pct']:.2f} %  p95 {b['p95_rel_pct']:.2f} %  "
+                f"detected {b['detected_share']:.2f}"
+            )
+    print(f"  latency (median ms): {result['latency_median_ms']}")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from secnav import perception_eval
+
+    scenario, detector, weights = _setup(args)
+    params = perception_eval.calibrate(
+        scenario,
+        args.views,
+        args.seed,
+        detector,
+        weights,
+        command="secnav calibrate-sensor " + " ".join(sys.argv[2:]),
+        progress=not args.quiet,
+    )
+    params.to_json(args.out)
+    records = params.fit_info["records"]
+    print(f"sensor model: {args.out} from {args.views} views ({records} visible-landmark records)")
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from secnav import perception_eval
-
     p = sub.add_parser("eval-perception", help="measure LanBLoc on rendered views (perception.json + plot)")
-    perception_eval.add_eval_arguments(p)
-    p.set_defaults(func=perception_eval.run_eval)
+    _common_args(p, 300)
+    p.add_argument("--out", default="out/perception")
+    p.add_argument("--data", default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)")
+    p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("calibrate-sensor", help="fit the model-perception sensor model from rendered views")
-    perception_eval.add_calibrate_arguments(p)
-    p.set_defaults(func=perception_eval.run_calibrate)
+    _common_args(p, 400)
+    p.add_argument("--out", default=str(SENSOR_MODEL))
+    p.set_defaults(func=_cmd_calibrate)

@@ -40,6 +40,15 @@ def wrap_angle(angle: ArrayLike) -> float | np.ndarray:
     return float(w) if w.ndim == 0 else w
 
 
+def wrap_angle_mod(angle: ArrayLike) -> np.ndarray:
+    """Wrap angles to [-pi, pi) with one modulo: ``(a + pi) mod 2 pi - pi`` (arrays, no fast path).
+
+    Cheaper than :func:`wrap_angle` but not bit-exact on angles already in range (the shift rounds them); the
+    sensor model wraps its bearings with it, and its draws must stay reproducible to the last bit.
+    """
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
 def angle_off(bearing: ArrayLike, heading: ArrayLike) -> np.ndarray:
     """|bearing - heading| wrapped to [0, pi]: how far a direction lies off an axis."""
     return np.abs((np.asarray(bearing) - heading + np.pi) % (2 * np.pi) - np.pi)

@@ -32,10 +32,9 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
+from secnav.description.resources import DETECTOR_WEIGHTS
 from secnav.perception.stereo import Box
 
-ASSET_DIR = Path(__file__).resolve().parents[2] / "sim" / "assets" / "detector"
-DEFAULT_WEIGHTS = ASSET_DIR / "landmarks.onnx"
 DEFAULT_CONF = 0.25
 DEFAULT_IOU = 0.6
 MAX_DET = 100
@@ -163,7 +162,7 @@ class OnnxDetector:
 
     def __init__(
         self,
-        weights: str | Path = DEFAULT_WEIGHTS,
+        weights: str | Path = DETECTOR_WEIGHTS,
         conf: float = DEFAULT_CONF,
         iou: float = DEFAULT_IOU,
         threads: int | None = None,
@@ -202,7 +201,7 @@ class UltralyticsDetector:
     """The same detector through ``ultralytics.YOLO`` (needs the ``train`` extra), offline."""
 
     def __init__(
-        self, weights: str | Path = DEFAULT_WEIGHTS, conf: float = DEFAULT_CONF, iou: float = DEFAULT_IOU
+        self, weights: str | Path = DETECTOR_WEIGHTS, conf: float = DEFAULT_CONF, iou: float = DEFAULT_IOU
     ) -> None:
         from secnav.perception import offline
 
@@ -210,7 +209,7 @@ class UltralyticsDetector:
         from ultralytics import YOLO
 
         self.weights = Path(weights)
-        info = DetectorInfo.load(self.weights if self.weights.suffix == ".onnx" else DEFAULT_WEIGHTS)
+        info = DetectorInfo.load(self.weights if self.weights.suffix == ".onnx" else DETECTOR_WEIGHTS)
         self.classes, self.imgsz = info.classes, info.imgsz
         self.conf, self.iou = conf, iou
         self._model = YOLO(str(self.weights), task="detect")

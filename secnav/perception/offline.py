@@ -17,8 +17,12 @@ import shutil
 import sys
 from pathlib import Path
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG_DIR = PROJECT_ROOT / "build" / "ultralytics"
+from secnav.description.resources import BUILD_DIR
+
+# Re-exported for secnav.detector_training, which builds its paths on it.
+from secnav.description.resources import PROJECT_ROOT as PROJECT_ROOT
+
+DEFAULT_CONFIG_DIR = BUILD_DIR / "ultralytics"
 
 
 def configure(config_dir: Path | None = None, *, verbose: bool = False) -> Path:

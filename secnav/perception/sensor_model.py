@@ -2,15 +2,15 @@
 
 :class:`SensorModel` replaces rendering + detection + stereo with draws from a fitted error model, then runs
 the real pipeline's last steps as :class:`~secnav.perception.lanbloc.LanBLoc` runs them after ranging (one
-detection per class, candidates near the prior, :func:`~secnav.perception.lanbloc.robust_assignment`,
+detection per class, candidates near the prior, :func:`~secnav.perception.identification.robust_assignment`,
 :func:`~secnav.perception.trilateration.trilaterate`, the heading), so its fixes fail the way the real ones
 do: 2 landmarks or a collinear layout give a ``NoFix``, a misclassified landmark an inconsistent layout.
-(It calls :meth:`LanBLoc.identify_and_fix`, the same code the real pipeline runs after ranging.)
+(Both run :class:`~secnav.perception.identification.LandmarkIdentifier`, the same object.)
 
 What is modelled, per landmark and per view:
 
-- **visibility** (:func:`visible_landmarks`): inside the camera's horizontal field of view (with the
-  landmark's whole footprint and a small margin inside it), within ``camera.max_range_m`` of the rover, and
+- **visibility** (:class:`~secnav.perception.visibility.Visibility`): inside the camera's horizontal field
+  of view (the landmark's axis, with a small margin), within ``camera.max_range_m`` of the rover, and
   with a clear 2-D line of sight from the left camera (other landmarks' footprint discs and obstacles'
   footprints block it, whatever their height);
 - **detection**: a visible landmark is detected *and* ranged with probability ``p_detect`` of its range bin;
@@ -49,31 +49,28 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from secnav.description.camera import RANGE_BINS_M
+from secnav.description.resources import SENSOR_MODEL
 from secnav.files import atomic_write_text
 from secnav.perception.detector import Detection
-from secnav.perception.lanbloc import (
-    LanBLoc,
-    LanBLocConfig,
-    LanBLocResult,
-    LandmarkObservation,
-    LandmarkRef,
-    RigCalibration,
-    _heading,
+from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier, LandmarkRef, Prior
+from secnav.perception.results import LanBLocResult
+from secnav.perception.rig import RigCalibration
+from secnav.perception.stereo import LandmarkSize, RangeBearing, load_stereo_params
+from secnav.perception.visibility import (
+    DEFAULT_FOOTPRINT_IN_VIEW,
+    DEFAULT_FOV_MARGIN_RAD,
+    Visibility,
+    blockers_from_scenario,
+    scaled_sizes,
 )
-from secnav.perception.stereo import LandmarkSize, RangeBearing, StereoConfig, load_stereo_params
-from secnav.perception.trilateration import Fix
 
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
 
-DEFAULT_PATH = Path(__file__).resolve().parents[2] / "sim" / "assets" / "sensor_model.json"
+DEFAULT_PATH = SENSOR_MODEL
 """Where ``secnav calibrate-sensor`` writes the fitted parameters and :func:`load_sensor_model` reads them."""
 
-DEFAULT_BINS_M: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, 60.0)
-DEFAULT_FOOTPRINT_IN_VIEW = 0.0  # the landmark's axis inside the field of view, the battlefield's own guarantee:
-# the detector and stereo use landmarks cut by the border (the stereo pads the left border, the training data
-# keeps boxes >= 25 % inside); the fitted p_detect says how often such a landmark is in fact ranged
-DEFAULT_FOV_MARGIN_RAD = 0.01  # ~4 px at 640x480, 60 deg fovy: a box this far inside the border is not cut
 MIN_BIN_SAMPLES = 5
 RANGE_SIGMA_REL_FLOOR = 1e-4  # a fitted spread is never below this (a bin of identical errors is not exact)
 BEARING_SIGMA_FLOOR_RAD = 1e-5
@@ -140,7 +137,7 @@ class SensorModelParams:
         :data:`DEFAULT_PATH` (``secnav calibrate-sensor``) for experiments.
         """
         return cls(
-            bins_m=DEFAULT_BINS_M,
+            bins_m=RANGE_BINS_M,
             p_detect=(0.97, 0.95, 0.90, 0.80),
             range_bias_rel=(0.0, 0.0, 0.0, 0.0),
             range_sigma_rel=(0.015, 0.01, 0.01, 0.015),
@@ -300,7 +297,7 @@ def _field(rec: Any, name: str, default: Any = None) -> Any:
 
 def fit_sensor_model(
     records: Iterable[Mapping[str, Any] | Observation],
-    bins: Sequence[float] = DEFAULT_BINS_M,
+    bins: Sequence[float] = RANGE_BINS_M,
     fit_info: Mapping[str, Any] | None = None,
     *,
     min_samples: int = MIN_BIN_SAMPLES,
@@ -311,7 +308,7 @@ def fit_sensor_model(
     ----------
     records
         One :class:`Observation` (or a dict with its fields) per *visible* landmark per view (visible as
-        :func:`visible_landmarks` defines it).
+        :func:`secnav.perception.visibility.visible_landmarks` defines it).
     bins
         Range bin edges in metres (ranges outside go to the first or last bin).
     fit_info
@@ -429,220 +426,8 @@ def _donors(ok: Sequence[bool], what: str, counts: Sequence[int], need: int) -> 
 
 
 # ---------------------------------------------------------------------------------------------
-# Visibility
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class Occluders:
-    """2-D footprints that block sight lines: discs (landmarks, cylinders) and convex polygons (boxes).
-
-    ``circle_xy`` (C, 2) and ``circle_r`` (C,); ``circle_owner`` the landmark id of each disc ("" for an
-    obstacle): a landmark's own disc does not hide it, and its radius sets the field-of-view margin.
-    ``polygons``: (k, 2) vertex arrays; their edges are stacked in ``edge_a``/``edge_b`` (E, 2).
-    """
-
-    circle_xy: np.ndarray
-    circle_r: np.ndarray
-    circle_owner: tuple[str, ...]
-    polygons: tuple[np.ndarray, ...] = ()
-    edge_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    edge_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    _landmark_arrays: dict = field(default_factory=dict, init=False, repr=False, compare=False)
-
-    @classmethod
-    def build(
-        cls,
-        circles: Sequence[tuple[tuple[float, float], float, str]] = (),
-        polygons: Sequence[Sequence[tuple[float, float]]] = (),
-    ) -> Occluders:
-        """From ``(centre, radius, owner id or "")`` discs and polygon vertex lists."""
-        xy = np.array([c[0] for c in circles], dtype=float).reshape(-1, 2)
-        r = np.array([c[1] for c in circles], dtype=float)
-        owner = tuple(str(c[2]) for c in circles)
-        polys = tuple(np.array(p, dtype=float).reshape(-1, 2) for p in polygons)
-        a = [p for p in polys]
-        b = [np.roll(p, -1, axis=0) for p in polys]
-        edge_a = np.concatenate(a) if a else np.zeros((0, 2))
-        edge_b = np.concatenate(b) if b else np.zeros((0, 2))
-        return cls(xy, r, owner, polys, edge_a, edge_b)
-
-    def radius_of(self, landmark_id: str) -> float:
-        """A landmark's own footprint radius (0 if it has no disc here)."""
-        for owner, r in zip(self.circle_owner, self.circle_r, strict=True):
-            if owner == landmark_id:
-                return float(r)
-        return 0.0
-
-
-def scaled_sizes(scenario: Scenario, landmark_sizes: Mapping[str, LandmarkSize] | None = None) -> list[LandmarkSize]:
-    """Each landmark's (height, footprint radius), its class's scaled by its ``size`` override if any.
-
-    ``landmark_sizes`` defaults to the fitted ``sim/assets/stereo_params.json`` for the scenario's camera
-    resolution, whose heights and footprints are the asset manifest's (the same numbers as
-    :func:`secnav.description.scenario.landmark_footprint_radius`, read without importing :mod:`secnav.world`).
-    """
-    if landmark_sizes is None:
-        landmark_sizes = load_stereo_params(resolution=tuple(scenario.camera.resolution)).landmark_sizes
-    out = []
-    for lm in scenario.landmarks:
-        if lm.cls not in landmark_sizes:
-            raise ValueError(f"landmark {lm.id!r}: class {lm.cls!r} has no size; known: {sorted(landmark_sizes)}")
-        s = landmark_sizes[lm.cls]
-        k = 1.0 if lm.size is None else lm.size / s.height_m
-        out.append(LandmarkSize(height_m=s.height_m * k, footprint_radius_m=s.footprint_radius_m * k))
-    return out
-
-
-def occluders_from_scenario(
-    scenario: Scenario,
-    landmark_sizes: Mapping[str, LandmarkSize] | None = None,
-    include_obstacles: bool = True,
-) -> Occluders:
-    """The scenario's sight-line blockers: landmark footprint discs, cylinder discs, rotated box rectangles.
-
-    ``landmark_sizes``: see :func:`scaled_sizes`. Obstacles block whatever their height (2-D line of sight).
-    """
-    sizes = scaled_sizes(scenario, landmark_sizes)
-    circles = [
-        (tuple(lm.position), s.footprint_radius_m, lm.id) for lm, s in zip(scenario.landmarks, sizes, strict=True)
-    ]
-    polygons = []
-    if include_obstacles:
-        for ob in scenario.obstacles:
-            if ob.shape == "cylinder":
-                circles.append((tuple(ob.position), float(ob.size[0]), ""))
-            else:
-                x, y = ob.position
-                hl, hw = ob.size[0] / 2, ob.size[1] / 2
-                c, s = math.cos(ob.yaw), math.sin(ob.yaw)
-                corners = ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))
-                polygons.append([(x + c * u - s * v, y + s * u + c * v) for u, v in corners])
-    return Occluders.build(circles, polygons)
-
-
-def horizontal_fov(rig: RigCalibration) -> float:
-    """The rig's full horizontal field of view in radians, from its intrinsics and image width."""
-    return 2.0 * math.atan((rig.image_size[0] / 2) / float(rig.K[0, 0]))
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def _visible_idx(
-    pose: Sequence[float],
-    lm_xy: np.ndarray,
-    lm_r: np.ndarray,
-    lm_own: np.ndarray,
-    occ: Occluders,
-    hfov_rad: float,
-    max_range_m: float,
-    camera_xy_body: Sequence[float],
-    margin_rad: float,
-    footprint_in_view: float = DEFAULT_FOOTPRINT_IN_VIEW,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Indices of the visible landmarks; their range and bearing from the reference point and the camera.
-
-    ``lm_r``: each landmark's own footprint radius; ``lm_own``: the index of its own disc in ``occ`` (-1: none).
-    """
-    x, y, th = (float(v) for v in pose)
-    c, s = math.cos(th), math.sin(th)
-    cam = np.array(
-        [x + c * camera_xy_body[0] - s * camera_xy_body[1], y + s * camera_xy_body[0] + c * camera_xy_body[1]]
-    )
-    dx, dy = lm_xy[:, 0] - x, lm_xy[:, 1] - y
-    rng = np.hypot(dx, dy)
-    v = lm_xy - cam
-    d_cam = np.hypot(v[:, 0], v[:, 1])
-    b_cam = _wrap(np.arctan2(v[:, 1], v[:, 0]) - th)
-    half = np.arcsin(np.minimum(1.0, lm_r / np.maximum(d_cam, 1e-9)))
-    in_view = np.abs(b_cam) + footprint_in_view * half <= hfov_rad / 2 - margin_rad
-    idx = np.nonzero((rng <= max_range_m) & in_view & (d_cam > lm_r))[0]
-    if len(idx) and len(occ.circle_r):
-        vk = v[idx]  # (k, 2) sight vectors camera -> axis
-        w = occ.circle_xy[None, :, :] - cam  # (1, C, 2)
-        t = np.clip((w[..., 0] * vk[:, None, 0] + w[..., 1] * vk[:, None, 1]) / (d_cam[idx, None] ** 2 + 1e-18), 0, 1)
-        ex = w[..., 0] - t * vk[:, None, 0]
-        ey = w[..., 1] - t * vk[:, None, 1]
-        hit = ex * ex + ey * ey < occ.circle_r[None, :] ** 2
-        own = np.arange(len(occ.circle_r))[None, :] == lm_own[idx, None]
-        idx = idx[~(hit & ~own).any(axis=1)]
-    if len(idx) and len(occ.edge_a):
-        p1 = cam
-        p2 = lm_xy[idx][:, None, :]  # (k, 1, 2)
-        a, b = occ.edge_a[None], occ.edge_b[None]  # (1, E, 2)
-        eb = b - a
-        o1 = eb[..., 0] * (p1[1] - a[..., 1]) - eb[..., 1] * (p1[0] - a[..., 0])
-        o2 = eb[..., 0] * (p2[..., 1] - a[..., 1]) - eb[..., 1] * (p2[..., 0] - a[..., 0])
-        sv = p2 - p1
-        o3 = sv[..., 0] * (a[..., 1] - p1[1]) - sv[..., 1] * (a[..., 0] - p1[0])
-        o4 = sv[..., 0] * (b[..., 1] - p1[1]) - sv[..., 1] * (b[..., 0] - p1[0])
-        crossed = ((o1 * o2) < 0) & ((o3 * o4) < 0)
-        idx = idx[~crossed.any(axis=1)]
-    bearing = _wrap(np.arctan2(dy[idx], dx[idx]) - th)
-    return idx, rng[idx], bearing, d_cam[idx], b_cam[idx]
-
-
-def _own_discs(landmarks: Sequence[LandmarkRef], occ: Occluders) -> tuple[np.ndarray, np.ndarray]:
-    """Each landmark's own disc in ``occ``: its radius (0 if none) and its index (-1 if none)."""
-    col = {o: k for k, o in enumerate(occ.circle_owner) if o}
-    own = np.array([col.get(lm.id, -1) for lm in landmarks], dtype=int)
-    radius = np.where(own >= 0, occ.circle_r[np.maximum(own, 0)] if len(occ.circle_r) else 0.0, 0.0)
-    return radius.astype(float), own
-
-
-def visible_landmarks(
-    pose: Sequence[float],
-    landmarks: Sequence[LandmarkRef],
-    occluders: Occluders,
-    hfov_rad: float,
-    max_range_m: float,
-    camera_xy_body: Sequence[float],
-    margin_rad: float = DEFAULT_FOV_MARGIN_RAD,
-    footprint_in_view: float = DEFAULT_FOOTPRINT_IN_VIEW,
-) -> list[tuple[LandmarkRef, float, float]]:
-    """The landmarks the left camera sees from ``pose`` (x, y, θ), with their true range and bearing.
-
-    A landmark is visible when
-
-    - its axis is within ``max_range_m`` of the rover's reference point (the pose's point);
-    - seen from the left camera (at ``camera_xy_body`` in the body frame, looking along +x), its whole
-      footprint disc lies inside the horizontal field of view with ``margin_rad`` to spare:
-      ``|bearing| + k · asin(r / d) <= hfov/2 − margin_rad`` with ``k = footprint_in_view`` (1: the whole
-      footprint, so its box is not cut by the image border; 0: only its axis, as the battlefield generator's
-      visibility guarantee counts), ``r`` the landmark's own disc in ``occluders`` (0 if it has none); a
-      camera inside the disc sees nothing of it;
-    - the segment from the camera to its axis crosses no occluder but its own disc (discs: a distance from
-      the centre below the radius; polygons: a proper crossing of an edge).
-
-    Returns ``(landmark, range_m, bearing_rad)`` in the order of ``landmarks``: range and bearing from the
-    reference point, the bearing counter-clockwise from the body's +x axis (as LanBLoc reports them).
-    """
-    if not landmarks:
-        return []
-    key = tuple((lm.id, *lm.position) for lm in landmarks)
-    cached = occluders._landmark_arrays.get(key)
-    if cached is None:  # the same database is queried every frame: build its arrays once
-        if len(occluders._landmark_arrays) > 8:
-            occluders._landmark_arrays.clear()
-        lm_xy = np.array([lm.position for lm in landmarks], dtype=float)
-        cached = occluders._landmark_arrays[key] = (lm_xy, *_own_discs(landmarks, occluders))
-    lm_xy, lm_r, lm_own = cached
-    idx, rng, bearing, _, _ = _visible_idx(
-        pose, lm_xy, lm_r, lm_own, occluders, hfov_rad, max_range_m, camera_xy_body, margin_rad, footprint_in_view
-    )
-    return [(landmarks[i], float(r), float(b)) for i, r, b in zip(idx, rng, bearing, strict=True)]
-
-
-# ---------------------------------------------------------------------------------------------
 # The model
 # ---------------------------------------------------------------------------------------------
-
-
-class _NoDetector:
-    def __call__(self, image: np.ndarray) -> list[Detection]:  # pragma: no cover - never called
-        return []
 
 
 class SensorModel:
@@ -658,14 +443,15 @@ class SensorModel:
         The stereo rig: the field of view from ``K`` and ``image_size``, the camera position on the body.
     config
         As for :class:`~secnav.perception.lanbloc.LanBLoc` (identity gate, prior radius, residual gate,
-        sigma floor); default: the one :meth:`LanBLoc.from_scenario` picks for the scenario.
+        sigma floor); default: :meth:`LanBLocConfig.for_detection_range` of the scenario's camera.
     landmark_sizes
         Class -> height and footprint (default: ``stereo_params.json`` for the rig's resolution).
     margin_rad, footprint_in_view
-        Field-of-view rule of :func:`visible_landmarks`. The default (whole footprint in view) leaves out
-        landmarks cut by the image border, which the real pipeline may still detect with a biased bearing;
-        on the battlefield's reference paths it leaves fewer than 3 landmarks at ~15 % of the points where the
-        axis-only rule (0) leaves ~1 %. Fit and use the model with the same rule.
+        Field-of-view rule of :class:`~secnav.perception.visibility.Visibility`. The whole-footprint rule
+        (``footprint_in_view`` 1) leaves out landmarks cut by the image border, which the real pipeline may
+        still detect with a biased bearing; on the battlefield's reference paths it leaves fewer than 3
+        landmarks at ~15 % of the points where the default axis-only rule (0) leaves ~1 %. Fit and use the
+        model with the same rule.
     """
 
     def __init__(
@@ -680,59 +466,40 @@ class SensorModel:
     ) -> None:
         if landmark_sizes is None:
             landmark_sizes = load_stereo_params(resolution=rig.image_size).landmark_sizes
-        # The real pipeline, for its per-class selection, candidate lists and scenario-derived defaults (its
-        # detector and stereo are never used).
-        self._pipeline = LanBLoc.from_scenario(
-            scenario,
-            rig,
-            detector=_NoDetector(),
-            landmark_sizes=dict(landmark_sizes),
-            stereo_config=StereoConfig(),
-            **({} if config is None else {"config": config}),
-        )
+        # LanBLoc's own identity step (per-class selection, candidates, layout fit, trilateration, heading).
+        self.identifier = LandmarkIdentifier.from_scenario(scenario, config)
         self.params = params
         self.rig = rig
-        self.config = self._pipeline.config
-        self.landmarks = self._pipeline.landmarks
-        self.bounds = self._pipeline.bounds
-        sizes = scaled_sizes(scenario, landmark_sizes)
-        self.occluders = occluders_from_scenario(scenario, landmark_sizes)
-        self.hfov_rad = horizontal_fov(rig)
+        self.config = self.identifier.config
+        self.landmarks = self.identifier.landmarks
+        self.bounds = self.identifier.bounds
+        self.blockers = blockers_from_scenario(scenario, landmark_sizes)
+        self.hfov_rad = rig.horizontal_fov_rad
         self.max_range_m = float(scenario.camera.max_range_m)
         self.mast_height_m = float(scenario.camera.mast_height_m)
-        self.margin_rad = float(margin_rad)
-        self.footprint_in_view = float(footprint_in_view)
-        self._lm_xy = np.array([lm.position for lm in self.landmarks], dtype=float).reshape(-1, 2)
-        self._lm_r, self._lm_own = _own_discs(self.landmarks, self.occluders)
-        self._lm_h = np.array([s.height_m for s in sizes])
+        self.visibility = Visibility(
+            self.landmarks,
+            self.blockers,
+            self.hfov_rad,
+            self.max_range_m,
+            rig.camera_xy_body,
+            margin_rad,
+            footprint_in_view,
+        )
+        self._lm_h = np.array([s.height_m for s in scaled_sizes(scenario, landmark_sizes)])
         self._classes = sorted({lm.cls for lm in self.landmarks})
         order = list(landmark_sizes)
         self._class_id = {c: (order.index(c) if c in order else -1) for c in self._classes}
 
     def visible(self, true_pose: Sequence[float]) -> list[tuple[LandmarkRef, float, float]]:
-        """:func:`visible_landmarks` for this scenario and rig."""
-        idx, rng, bearing, _, _ = self._visible(true_pose)
-        return [(self.landmarks[i], float(r), float(b)) for i, r, b in zip(idx, rng, bearing, strict=True)]
-
-    def _visible(self, pose: Sequence[float]):
-        return _visible_idx(
-            pose,
-            self._lm_xy,
-            self._lm_r,
-            self._lm_own,
-            self.occluders,
-            self.hfov_rad,
-            self.max_range_m,
-            self.rig.camera_xy_body,
-            self.margin_rad,
-            self.footprint_in_view,
-        )
+        """The landmarks visible from ``true_pose`` (:class:`~secnav.perception.visibility.Visibility`)."""
+        return self.visibility(true_pose)
 
     def observe(
         self,
         true_pose: Sequence[float],
         rng: np.random.Generator,
-        prior: tuple[float, float, float] | None = None,
+        prior: Prior | None = None,
     ) -> LanBLocResult:
         """One simulated LanBLoc output at the rover's true pose (x, y, θ); ``mode`` is ``"model"``.
 
@@ -742,7 +509,7 @@ class SensorModel:
         """
         t0 = time.perf_counter()
         p = self.params
-        idx, r_true, b_true, d_cam, b_cam = self._visible(true_pose)
+        idx, r_true, b_true, d_cam, b_cam = self.visibility.indices(true_pose)
         n = len(idx)
         u_det = rng.random(n)
         z_rng = rng.standard_normal(n)
@@ -771,24 +538,19 @@ class SensorModel:
             area = int(max(box[2] - box[0], 0.0) * max(box[3] - box[1], 0.0))
             meas_of[id(det)] = RangeBearing(float(r_meas[j]), float(b_meas[j]), z_depth, area, float(reported[j]))
             detections.append(det)
-        detections = self._pipeline.best_per_class(detections)
+        detections = self.identifier.best_per_class(detections)
         measured = [meas_of[id(d)] for d in detections]
-        candidates = [self._pipeline.candidates(d.cls, prior) for d in detections]
-        fix, ids, ranged = self._pipeline.identify_and_fix(detections, measured, candidates)
-
-        used = set(fix.landmarks) if isinstance(fix, Fix) else set()
-        if not ids:  # unambiguous classes still get their identity for reporting (as LanBLoc)
-            ids = {i: c[0] for i, c in enumerate(candidates) if len(c) == 1}
-        observations = tuple(
-            LandmarkObservation(det, ids[i].id if i in ids else None, measured[i], i in ids and ids[i].id in used)
-            for i, det in enumerate(detections)
-        )
-        heading, heading_sigma = (None, None)
-        if isinstance(fix, Fix):
-            heading, heading_sigma = _heading(fix, [(ids[i], measured[i]) for i in ranged if ids[i].id in used])
+        candidates = [self.identifier.candidates(d.cls, prior) for d in detections]
+        # No box here is cut by the image border (visibility keeps the axis inside), so no border rule.
+        located = self.identifier.locate(detections, measured, candidates, image_width=None)
         elapsed = time.perf_counter() - t0
         return LanBLocResult(
-            fix, observations, heading, heading_sigma, {"model": elapsed, "total": elapsed}, mode="model"
+            located.fix,
+            located.observations,
+            located.heading,
+            located.heading_sigma,
+            {"model": elapsed, "total": elapsed},
+            mode="model",
         )
 
     # -- steps ----------------------------------------------------------------------------------------------
@@ -799,7 +561,7 @@ class SensorModel:
         w, h = self.rig.image_size
         z = max(d_cam * math.cos(b_cam), 1e-3)
         u = cx - f * (d_cam * math.sin(b_cam)) / z
-        half = f * float(self._lm_r[i]) / z
+        half = f * float(self.visibility.own_radius[i]) / z
         top = cy - f * (float(self._lm_h[i]) - self.mast_height_m) / z
         bottom = cy + f * self.mast_height_m / z
         return (

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -57,10 +58,13 @@ from typing import Literal, Protocol
 import cv2
 import numpy as np
 
+from secnav.description.catalog import LandmarkAsset, load_manifest
+from secnav.description.resources import STEREO_PARAMS
+
 Box = tuple[float, float, float, float]  # x1, y1, x2, y2 in pixels (continuous coordinates)
 NoRangeCode = Literal["empty_box", "outside_image", "too_few_valid", "size_mismatch"]
 
-PARAMS_PATH = Path(__file__).resolve().parents[2] / "sim" / "assets" / "stereo_params.json"
+PARAMS_PATH = STEREO_PARAMS
 """Committed fitted parameters (disparity correction, per-class axis offsets); see :func:`load_stereo_params`."""
 
 
@@ -346,18 +350,29 @@ class StereoParams:
         )
 
 
-def load_stereo_params(path: str | Path = PARAMS_PATH, resolution: tuple[int, int] | None = None) -> StereoParams:
+def load_stereo_params(
+    path: str | Path = PARAMS_PATH,
+    resolution: tuple[int, int] | None = None,
+    manifest: Mapping[str, LandmarkAsset] | None = None,
+) -> StereoParams:
     """Read the fitted stereo parameters (written by ``benchmarks/stereo.py --calibrate``).
 
     The file holds one calibration per image resolution (the offsets include a pixel-scale part). ``resolution``
     (width, height) picks the one fitted at that size, else the one with the closest height (the focal length
-    in pixels scales with it); None picks the first (640x480).
+    in pixels scales with it); None picks the first (640x480). Each class's height and footprint come from the
+    asset ``manifest`` (default: :func:`secnav.description.catalog.load_manifest`), not from the file.
     """
-    return stereo_params_from_dict(json.loads(Path(path).read_text(encoding="utf-8")), resolution)
+    return stereo_params_from_dict(json.loads(Path(path).read_text(encoding="utf-8")), resolution, manifest)
 
 
-def stereo_params_from_dict(data: Mapping, resolution: tuple[int, int] | None = None) -> StereoParams:
-    """:class:`StereoParams` from the parsed JSON of ``stereo_params.json`` (see :func:`load_stereo_params`)."""
+def stereo_params_from_dict(
+    data: Mapping, resolution: tuple[int, int] | None = None, manifest: Mapping[str, LandmarkAsset] | None = None
+) -> StereoParams:
+    """:class:`StereoParams` from the parsed JSON of ``stereo_params.json`` (see :func:`load_stereo_params`).
+
+    ``landmark_sizes`` lists the classes in the file's order (the sensor model numbers classes by it).
+    """
+    manifest = load_manifest() if manifest is None else manifest
     cals = data["calibrations"]
     if not cals:
         raise ValueError("stereo parameters hold no calibration")
@@ -368,8 +383,8 @@ def stereo_params_from_dict(data: Mapping, resolution: tuple[int, int] | None = 
         cal = exact[0] if exact else min(cals, key=lambda c: abs(c["resolution"][1] - resolution[1]))
     sizes = {
         name: LandmarkSize(
-            height_m=float(v["height_m"]),
-            footprint_radius_m=float(v["footprint_radius_m"]),
+            height_m=manifest[name].height_m,
+            footprint_radius_m=manifest[name].footprint_radius_m,
             axis_offset_m=None if v.get("axis_offset_m") is None else float(v["axis_offset_m"]),
             axis_offset_inv_range_m2=float(v.get("axis_offset_inv_range_m2", 0.0)),
             axis_offset_azimuth=tuple(float(c) for c in v.get("axis_offset_azimuth", ())),
@@ -747,6 +762,28 @@ def match_scale(box: Box, config: StereoConfig, image_height: int) -> int:
     return 2 if max(x2 - x1, y2 - y1) >= config.coarse_box_px else 1
 
 
+@dataclass(frozen=True)
+class DetectionRanges:
+    """:func:`ranges_for_detections`' output: one range per detection, the disparity maps, the time of each step.
+
+    ``disparity_maps``: matching scale (1 full, 2 half resolution) -> (H, W) disparity over that scale's boxes;
+    ``disparity_s`` and ``ranges_s``: wall time of the disparity and the range step.
+    """
+
+    ranges: tuple[RangeBearing | NoRange, ...]
+    disparity_maps: Mapping[int, np.ndarray] = field(default_factory=dict, repr=False)
+    disparity_s: float = 0.0
+    ranges_s: float = 0.0
+
+    def merged_disparity(self) -> np.ndarray | None:
+        """One disparity map for display: full-resolution values win where both scales computed one."""
+        merged = None
+        for scale in sorted(self.disparity_maps):
+            d = self.disparity_maps[scale]
+            merged = d if merged is None else np.where(np.isfinite(merged), merged, d)
+        return merged
+
+
 def ranges_for_detections(
     left: np.ndarray,
     right: np.ndarray,
@@ -756,14 +793,15 @@ def ranges_for_detections(
     config: StereoConfig | None = None,
     landmark_sizes: Mapping[str, LandmarkSize] | None = None,
     view_azimuths: Sequence[float | None] | None = None,
-) -> list[RangeBearing | NoRange]:
-    """Range and bearing for each detection (same order).
+) -> DetectionRanges:
+    """Range and bearing from the left camera for each detection (same order), as LanBLoc ranges its boxes.
 
     Disparity is computed once per matching scale (:func:`match_scale`: large, close boxes at half
     resolution), over the union of that scale's boxes. ``landmark_sizes`` maps a detection's ``cls`` to its
     :class:`LandmarkSize` (a class not in it gets the surface range, without an axis offset);
     ``view_azimuths`` optionally gives each detection's view azimuth (see :func:`landmark_range`).
     """
+    t0 = time.perf_counter()
     config = config or StereoConfig()
     sizes = landmark_sizes or {}
     boxes = [tuple(float(v) for v in det.box) for det in detections]
@@ -776,10 +814,11 @@ def ranges_for_detections(
         roi = union_box([b for b, s in zip(boxes, scales, strict=True) if s == scale])
         if roi is not None:
             maps[scale] = disparity(left, right, config, roi, scale)
+    t1 = time.perf_counter()
     out: list[RangeBearing | NoRange] = []
     for det, box, scale, az in zip(detections, boxes, scales, azimuths, strict=True):
         if scale not in maps:
             out.append(NoRange("empty_box", f"box {box} has no area"))
             continue
         out.append(landmark_range(maps[scale], box, K, baseline_m, sizes.get(det.cls), config, az, scale))
-    return out
+    return DetectionRanges(tuple(out), maps, t1 - t0, time.perf_counter() - t1)
