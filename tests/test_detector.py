@@ -11,16 +11,16 @@ import sys
 import textwrap
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
 from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.resources import DETECTOR_WEIGHTS
 from secnav.description.scenario import load_scenario
-from secnav.perception.detector import DEFAULT_WEIGHTS, DetectorInfo, OnnxDetector, decode, letterbox
+from secnav.perception.detector import DetectorInfo, OnnxDetector, decode, letterbox
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
-
-import mujoco  # isort: skip  (conftest sets MUJOCO_GL before this)
 
 # find_spec, not importorskip: importing ultralytics before secnav.perception.offline.configure() would probe the
 # network and write ~/.config/Ultralytics.
@@ -76,9 +76,9 @@ def iou(a, b) -> float:
 
 
 def test_weights_metadata_is_complete_and_small():
-    info = json.loads(DEFAULT_WEIGHTS.with_suffix(".json").read_text())
+    info = json.loads(DETECTOR_WEIGHTS.with_suffix(".json").read_text())
     assert tuple(info["classes"]) == LANDMARK_CLASSES
-    assert DEFAULT_WEIGHTS.stat().st_size <= 15 * 1024 * 1024
+    assert DETECTOR_WEIGHTS.stat().st_size <= 15 * 1024 * 1024
     for key in ("command", "dataset", "metrics", "training", "imgsz"):
         assert key in info
     assert info["metrics"]["test"]["map50"] > 0.9

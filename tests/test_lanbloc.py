@@ -1,10 +1,11 @@
-"""LanBLoc end to end on rendered pairs, and its identity step on synthetic layouts."""
+"""LanBLoc end to end on rendered pairs, and its identity step (LandmarkIdentifier) on synthetic layouts."""
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,12 +15,20 @@ from secnav.description.catalog import LANDMARK_CLASSES
 from secnav.description.scenario import load_scenario
 from secnav.episode import rig_calibration
 from secnav.perception.detector import Detection
-from secnav.perception.lanbloc import LanBLoc, LandmarkRef, assign_identities, rigid_fit_rms, robust_assignment
+from secnav.perception.identification import (
+    LanBLocConfig,
+    LandmarkIdentifier,
+    LandmarkRef,
+    assign_identities,
+    rigid_fit,
+    rigid_fit_rms,
+    robust_assignment,
+)
+from secnav.perception.lanbloc import LanBLoc
+from secnav.perception.stereo import NoRange, RangeBearing
 from secnav.perception.trilateration import Fix, NoFix
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
-
-import mujoco  # isort: skip  (conftest sets MUJOCO_GL)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
@@ -41,6 +50,9 @@ def test_rigid_fit_is_zero_for_the_true_layout_and_large_for_a_wrong_one(angle, 
     world = rng.uniform(-50, 50, (4, 2))
     body = rotate(world - np.asarray(shift), -angle, (0, 0))  # world = R body + shift
     assert rigid_fit_rms(body, world) < 1e-6
+    _, got_angle, got_shift = rigid_fit(body, world)
+    assert math.remainder(got_angle - angle, math.tau) == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(got_shift, shift, atol=1e-6)
     swapped = world[[1, 0, 2, 3]]
     if np.linalg.norm(world[0] - world[1]) > 10:
         assert rigid_fit_rms(body, swapped) > 1.0
@@ -62,6 +74,130 @@ def test_assignment_picks_the_candidates_that_fit():
     bad = np.vstack([body, [[400.0, 3.0]]])
     keep, combo, rms = robust_assignment(bad, [[decoy, a], [b], [c], [LandmarkRef("d1", "w", (60, 60))]], 2.0)
     assert keep == [0, 1, 2] and [lm.id for lm in combo] == ["a1", "b1", "c1"]
+
+
+# --- the identifier on synthetic measurements -------------------------------------------------------------
+
+DATABASE = [
+    LandmarkRef("t1", "tower", (40.0, 10.0), 0.3),
+    LandmarkRef("s1", "silo", (35.0, -12.0)),
+    LandmarkRef("m1", "mast", (55.0, 2.0)),
+    LandmarkRef("b1", "bunker", (25.0, 20.0), -1.0),
+    LandmarkRef("t2", "tower", (190.0, 60.0)),  # same classes, far away: decoys
+    LandmarkRef("s2", "silo", (-120.0, 80.0)),
+]
+BOUNDS = (-200.0, -200.0, 300.0, 300.0)
+POSE = (10.0, 3.0, 0.15)
+
+
+def seen_from(pose, lm: LandmarkRef, bearing_bias: float = 0.0) -> RangeBearing:
+    """The exact range and bearing of ``lm`` from ``pose``'s point (an independent reference)."""
+    dx, dy = lm.position[0] - pose[0], lm.position[1] - pose[1]
+    bearing = math.remainder(math.atan2(dy, dx) - pose[2], math.tau) + bearing_bias
+    return RangeBearing(math.hypot(dx, dy), bearing, 0.0, 100, 0.05)
+
+
+def detect(lm: LandmarkRef, x1: float, score: float = 0.9, width: float = 40.0) -> Detection:
+    return Detection(lm.cls, LANDMARK_CLASSES.index(lm.cls), (x1, 100.0, x1 + width, 200.0), score)
+
+
+def test_best_per_class_keeps_the_strongest_detection_of_each_class_left_to_right():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS, LanBLocConfig(min_score=0.3))
+    rng = np.random.default_rng(5)
+    dets = [
+        Detection(cls, 0, (float(x), 0.0, float(x) + 10, 10.0), float(sc))
+        for cls, x, sc in zip(
+            rng.choice(["tower", "silo", "mast"], 30), rng.uniform(0, 600, 30), rng.uniform(0, 1, 30), strict=True
+        )
+    ]
+    got = ident.best_per_class(dets)
+    want = []
+    for cls in {d.cls for d in dets}:
+        strong = [d for d in dets if d.cls == cls and d.score >= 0.3]
+        if strong:
+            want.append(max(strong, key=lambda d: d.score))
+    assert got == sorted(want, key=lambda d: d.box[0])
+
+
+def test_candidates_are_the_class_members_near_the_prior():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS, LanBLocConfig(prior_radius_m=80.0))
+    assert {lm.id for lm in ident.candidates("tower", None)} == {"t1", "t2"}
+    assert [lm.id for lm in ident.candidates("tower", POSE)] == ["t1"]
+    assert [lm.id for lm in ident.candidates("tower", (150.0, 40.0, 0.0))] == ["t2"]
+    assert ident.candidates("hangar", POSE) == []
+
+
+def test_view_azimuth_is_the_direction_to_the_prior_in_the_landmark_frame():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS)
+    t1 = DATABASE[0]
+    for a in np.linspace(-3.0, 3.0, 7):
+        prior = (t1.position[0] + 20 * math.cos(a), t1.position[1] + 20 * math.sin(a), 0.0)
+        c, s = math.cos(-t1.yaw), math.sin(-t1.yaw)
+        u, v = prior[0] - t1.position[0], prior[1] - t1.position[1]
+        want = math.atan2(s * u + c * v, c * u - s * v)  # the prior rotated into the landmark's frame
+        assert math.remainder(ident.view_azimuth([t1], prior) - want, math.tau) == pytest.approx(0.0, abs=1e-12)
+    assert ident.view_azimuth([t1, DATABASE[4]], POSE) is None  # ambiguous: no single landmark
+    assert ident.view_azimuth([t1], None) is None
+    off = LandmarkIdentifier(DATABASE, BOUNDS, LanBLocConfig(use_view_azimuth=False))
+    assert off.view_azimuth([t1], POSE) is None
+
+
+def test_locate_recovers_the_pose_from_exact_measurements_among_decoys():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS)
+    near = DATABASE[:4]
+    dets = [detect(lm, 100.0 + 100 * k) for k, lm in enumerate(near)]
+    measured = [seen_from(POSE, lm) for lm in near]
+    candidates = [ident.candidates(d.cls, None) for d in dets]  # no prior: the decoys stay candidates
+    got = ident.locate(dets, measured, candidates, image_width=640)
+    assert isinstance(got.fix, Fix)
+    assert math.dist(got.fix.position, POSE[:2]) < 1e-6
+    assert math.remainder(got.heading - POSE[2], math.tau) == pytest.approx(0.0, abs=1e-9)
+    assert [(o.landmark_id, o.used) for o in got.observations] == [(lm.id, True) for lm in near]
+
+
+def test_locate_sets_aside_an_observation_that_fits_no_layout():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS)
+    near = DATABASE[:4]
+    dets = [detect(lm, 100.0 + 100 * k) for k, lm in enumerate(near)]
+    measured = [seen_from(POSE, lm) for lm in near]
+    measured[2] = RangeBearing(measured[2].range_m + 15.0, measured[2].bearing_rad, 0.0, 100, 0.05)
+    measured.append(NoRange("too_few_valid", "test"))
+    dets.append(detect(LandmarkRef("x", "radar", (0.0, 0.0)), 500.0))
+    got = ident.locate(dets, measured, [ident.candidates(d.cls, POSE) for d in dets])
+    assert isinstance(got.fix, Fix) and math.dist(got.fix.position, POSE[:2]) < 1e-6
+    assert set(got.fix.landmarks) == {"t1", "s1", "b1"}
+    assert [o.used for o in got.observations] == [True, True, False, True, False]
+
+
+def test_heading_leaves_out_boxes_cut_by_the_side_border():
+    """A box touching the image's side border has a biased bearing: left out of the heading when the image
+    width is given (LanBLoc), kept without it (the sensor model), and kept when every box is cut."""
+    ident = LandmarkIdentifier(DATABASE, BOUNDS)
+    near = DATABASE[:4]
+    bias = 0.02
+    dets = [detect(lm, x1) for lm, x1 in zip(near, (0.0, 150.0, 300.0, 450.0), strict=True)]  # t1 at the border
+    measured = [seen_from(POSE, lm, bias if k == 0 else 0.0) for k, lm in enumerate(near)]
+    candidates = [ident.candidates(d.cls, POSE) for d in dets]
+    with_border = ident.locate(dets, measured, candidates, image_width=640)
+    without = ident.locate(dets, measured, candidates, image_width=None)
+    assert with_border.fix == without.fix and with_border.observations == without.observations
+    assert math.remainder(with_border.heading - POSE[2], math.tau) == pytest.approx(0.0, abs=1e-9)
+    assert abs(math.remainder(without.heading - POSE[2], math.tau)) > bias / 20
+    right_edge = [detect(lm, 600.0) for lm in near]  # x2 = 640: every box cut, so all are used
+    all_cut = ident.locate(right_edge, measured, [ident.candidates(d.cls, POSE) for d in right_edge], 640)
+    assert all_cut.heading == without.heading
+
+
+def test_no_fix_still_names_unambiguous_landmarks():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS)
+    two = DATABASE[:2]
+    dets = [detect(lm, 100.0 + 200 * k) for k, lm in enumerate(two)]
+    got = ident.locate(dets, [seen_from(POSE, lm) for lm in two], [ident.candidates(d.cls, POSE) for d in dets])
+    assert isinstance(got.fix, NoFix) and got.fix.code == "too_few" and got.heading is None
+    assert [(o.landmark_id, o.used) for o in got.observations] == [("t1", False), ("s1", False)]
+
+
+# --- rendered pairs -----------------------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")

@@ -6,16 +6,15 @@ import json
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from conftest import BATTLEFIELD, REPO
 
 from secnav.description.scenario import load_scenario
 from secnav.perception.sensor_model import load_sensor_model
-from secnav.perception_eval import sample_poses, summarize, survey
+from secnav.perception_eval import ViewOutcome, sample_poses, summarize, survey
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
+SCENARIO = load_scenario(BATTLEFIELD)
 
 
 def test_poses_lie_on_the_safe_paths():
@@ -55,6 +54,51 @@ def test_summary_has_the_contract_keys(surveyed):
         assert key in s
     assert set(s["range_error"]) == {"0-10", "10-20", "20-40", "40-60"}
     assert s["views"] == 6 and 0 < s["fix_rate"] <= 1
+
+
+def test_summary_against_hand_computed_figures():
+    nan = math.nan
+    records = [
+        {"range_m": 5.0, "detected": True, "range_error_m": 0.1},
+        {"range_m": 15.0, "detected": True, "range_error_m": -0.3},
+        {"range_m": 12.0, "detected": False, "range_error_m": nan},
+        {"range_m": 30.0, "detected": False, "range_error_m": nan},
+    ]
+    outcomes = [
+        ViewOutcome((0.0, 0.0, 0.0), (3.0, 4.0), None, 0.1, 3, {"detect": 0.010, "total": 0.020}),
+        ViewOutcome((1.0, 1.0, 0.0), None, "landmarks are collinear (spread 0.01)", None, 0, {"detect": 0.030}),
+    ]
+    s = summarize(records, outcomes)
+    assert s["range_error"]["0-10"] == {
+        "n": 1,
+        "visible": 1,
+        "detected_share": 1.0,
+        "median_abs_m": 0.1,
+        "p95_abs_m": 0.1,
+        "median_rel_pct": 2.0,
+        "p95_rel_pct": 2.0,
+        "median_signed_rel_pct": 2.0,
+    }
+    assert s["range_error"]["10-20"]["n"] == 1 and s["range_error"]["10-20"]["detected_share"] == 0.5
+    assert s["range_error"]["10-20"]["median_signed_rel_pct"] == -2.0
+    assert s["range_error"]["20-40"] == {"n": 0, "visible": 1}
+    assert (s["localization_rmse_x_m"], s["localization_rmse_y_m"], s["localization_median_m"]) == (3.0, 4.0, 5.0)
+    assert s["heading_rmse_deg"] == round(math.degrees(0.1), 4)
+    assert s["fix_rate"] == 0.5 and s["landmarks_per_fix"] == 3.0 and s["views"] == 2
+    assert s["no_fix_reasons"] == {"landmarks are collinear": 1}
+    assert s["latency_median_ms"] == {"detect": 20.0, "total": 20.0}
+
+
+def test_the_domain_module_does_not_import_the_cli():
+    """Not at import time nor inside a function: the CLI calls the domain, never the other way round."""
+    import ast
+
+    tree = ast.parse((REPO / "secnav" / "perception_eval.py").read_text())
+    imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom):
+            imported += [n.module or ""] + [f"{n.module}.{a.name}" for a in n.names]
+    assert imported and not [m for m in imported if m == "secnav.cli" or m.startswith("secnav.cli.")]
 
 
 def test_cli_eval_and_calibrate(tmp_path):

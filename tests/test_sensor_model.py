@@ -14,20 +14,25 @@ from conftest import BATTLEFIELD, REPO
 from shapely.geometry import LineString, Polygon
 from shapely.geometry import Point as SPoint
 
-from secnav.perception.lanbloc import LandmarkRef, RigCalibration
+from secnav.description.geometry import Blockers
+from secnav.description.rover_geometry import left_camera_xy
+from secnav.perception.identification import LandmarkRef
+from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import (
-    DEFAULT_FOOTPRINT_IN_VIEW,
-    DEFAULT_FOV_MARGIN_RAD,
     Observation,
-    Occluders,
     SensorModel,
     SensorModelParams,
     fit_sensor_model,
     load_sensor_model,
-    occluders_from_scenario,
-    visible_landmarks,
 )
 from secnav.perception.trilateration import Fix, NoFix, _spread_ratio
+from secnav.perception.visibility import (
+    DEFAULT_FOOTPRINT_IN_VIEW,
+    DEFAULT_FOV_MARGIN_RAD,
+    Visibility,
+    blockers_from_scenario,
+    visible_landmarks,
+)
 
 KNOWN = SensorModelParams(
     bins_m=(0.0, 10.0, 20.0, 40.0, 60.0),
@@ -170,10 +175,8 @@ def test_fit_with_too_few_records_fails():
 # --- parameters and files ---------------------------------------------------------------------------------
 
 
-def test_nominal_is_marked_not_fitted():
-    p = SensorModelParams.nominal()
-    assert "not fitted" in SensorModelParams.nominal.__doc__
-    assert p.n_bins == 4 and p.bearing_sigma_rad == (0.002,) * 4 and p.p_confuse == (0.0,) * 4
+def test_bin_index_clips_into_the_first_and_last_bins():
+    p = dataclasses.replace(SensorModelParams.nominal(), bins_m=(2.0, 10.0, 20.0, 40.0, 60.0))
     assert list(p.bin_index([0.0, 9.99, 10.0, 39.0, 60.0, 500.0])) == [0, 0, 1, 2, 3, 3]
 
 
@@ -261,11 +264,11 @@ def test_no_mujoco_or_world_import():
 def test_footprints_match_the_asset_manifest(battlefield):
     from secnav.description.scenario import landmark_footprint_radius
 
-    occ = occluders_from_scenario(battlefield)
+    occ = blockers_from_scenario(battlefield)
     for lm in battlefield.landmarks:
         assert occ.radius_of(lm.id) == pytest.approx(landmark_footprint_radius(lm), rel=1e-9)
     n_cyl = sum(o.shape == "cylinder" for o in battlefield.obstacles)
-    assert len(occ.circle_r) == len(battlefield.landmarks) + n_cyl
+    assert len(occ.disc_r) == len(battlefield.landmarks) + n_cyl
     assert len(occ.polygons) == len(battlefield.obstacles) - n_cyl
 
 
@@ -277,7 +280,7 @@ def shapely_visible(scenario, pose, margin=DEFAULT_FOV_MARGIN_RAD) -> tuple[set[
     w, h = cam.resolution
     half_fov = math.atan(math.tan(math.radians(cam.fovy_deg) / 2) * w / h)
     x, y, th = pose
-    cb = (0.12, 0.15)
+    cb = left_camera_xy()
     cx, cy = x + math.cos(th) * cb[0] - math.sin(th) * cb[1], y + math.sin(th) * cb[0] + math.cos(th) * cb[1]
     discs = [(lm.id, SPoint(lm.position), landmark_footprint_radius(lm)) for lm in scenario.landmarks]
     discs += [("", SPoint(o.position), o.size[0]) for o in scenario.obstacles if o.shape == "cylinder"]
@@ -320,8 +323,9 @@ def behind_blockers(scenario, n: int, seed: int) -> list[tuple]:
 
 
 def test_visible_landmarks_match_shapely(battlefield, rig, nominal_model):
-    occ = occluders_from_scenario(battlefield)
+    occ = blockers_from_scenario(battlefield)
     refs = [LandmarkRef(lm.id, lm.cls, lm.position, lm.yaw) for lm in battlefield.landmarks]
+    view = Visibility(refs, occ, nominal_model.hfov_rad, 60.0, rig.camera_xy_body)
     rng = np.random.default_rng(11)
     poses = path_poses(battlefield, 35, seed=10)
     poses += [(*rng.uniform(0, 200, 2), rng.uniform(-math.pi, math.pi)) for _ in range(10)]
@@ -338,12 +342,13 @@ def test_visible_landmarks_match_shapely(battlefield, rig, nominal_model):
             ang = math.atan2(lm.position[1] - pose[1], lm.position[0] - pose[0]) - pose[2]
             assert b == pytest.approx(math.remainder(ang, math.tau), abs=1e-9)
         assert [lm.id for lm, _, _ in nominal_model.visible(pose)] == [lm.id for lm, _, _ in got]
+        assert view(pose) == got  # built once, queried per pose: the same answer
     assert occluded_total >= 8, "the poses should exercise the line-of-sight test"
     assert max(counts) >= 3 and min(counts) <= 2
 
 
 def test_fov_edges():
-    occ = Occluders.build([((0.0, 0.0), 1.0, "a")])  # only the landmark's own disc
+    occ = Blockers.build([((0.0, 0.0), 1.0, "a")])  # only the landmark's own disc
     lm = [LandmarkRef("a", "tower", (0.0, 0.0))]
     hfov, d = math.radians(60.0), 30.0
     edge = hfov / 2 - 0.01 - math.asin(1.0 / d)  # the bearing at which the footprint touches the margin
@@ -367,21 +372,21 @@ def test_fov_edges():
         assert bool(visible_landmarks(pose, lm, occ, hfov, 60.0, (0.0, 0.0), footprint_in_view=0.0)) == expect
     # The field of view is centred on the left camera, not on the reference point.
     far = [LandmarkRef("a", "tower", (25.5, 15.7))]  # 0.55 rad left of the rover's axis: outside +-0.51
-    occ_far = Occluders.build([((25.5, 15.7), 1.0, "a")])
+    occ_far = Blockers.build([((25.5, 15.7), 1.0, "a")])
     assert not visible_landmarks((0.0, 0.0, 0.0), far, occ_far, hfov, 60.0, (0.0, 0.0))
     assert visible_landmarks((0.0, 0.0, 0.0), far, occ_far, hfov, 60.0, (0.0, 5.0))  # camera 5 m to the left
     ahead = [LandmarkRef("a", "tower", (30.0, 0.0))]
-    occ_ahead = Occluders.build([((30.0, 0.0), 1.0, "a")])
+    occ_ahead = Blockers.build([((30.0, 0.0), 1.0, "a")])
     assert not visible_landmarks((0.0, 0.0, 0.0), ahead, occ_ahead, hfov, 60.0, (0.0, 20.0))
 
 
-def test_occluders_block():
+def test_blockers_block():
     lm = [LandmarkRef("a", "tower", (20.0, 0.0)), LandmarkRef("b", "tower", (40.0, 0.0))]
-    disc = Occluders.build([((20.0, 0.0), 1.0, "a"), ((40.0, 0.0), 1.0, "b")])
+    disc = Blockers.build([((20.0, 0.0), 1.0, "a"), ((40.0, 0.0), 1.0, "b")])
     got = visible_landmarks((0.0, 0.0, 0.0), lm, disc, 1.0, 60.0, (0.0, 0.0))
     assert [x[0].id for x in got] == ["a"]  # a's disc hides b, its own does not hide a
     square = [(9.0, -1.0), (11.0, -1.0), (11.0, 1.0), (9.0, 1.0)]
-    wall = Occluders.build([((20.0, 0.0), 1.0, "a")], [square])
+    wall = Blockers.build([((20.0, 0.0), 1.0, "a")], [square])
     assert not visible_landmarks((0.0, 0.0, 0.0), lm[:1], wall, 1.0, 60.0, (0.0, 0.0))
     assert visible_landmarks((0.0, 3.0, 0.0), lm[:1], wall, 1.0, 60.0, (0.0, 0.0))
 

@@ -227,7 +227,9 @@ def test_white_balance_equalises_channel_means():
 def test_range_and_bearing_match_mujoco(views, params, name):
     v = views[name]
     config = params.apply(StereoConfig())
-    (rb,) = ranges_for_detections(v.left, v.right, [Det(v.cls, v.box)], v.K, BASELINE, config, params.landmark_sizes)
+    (rb,) = ranges_for_detections(
+        v.left, v.right, [Det(v.cls, v.box)], v.K, BASELINE, config, params.landmark_sizes
+    ).ranges
     assert isinstance(rb, RangeBearing), rb
     rel = (rb.range_m - v.true_range_m) / v.true_range_m
     assert abs(rel) < RANGE_TOL[name], (name, rb.range_m, v.true_range_m)
@@ -257,11 +259,13 @@ def test_sigma_grows_with_range(views, params):
 
 
 def test_ranges_for_detections_computes_all_boxes_in_order(views, params):
+    """LanBLoc ranges its boxes with this function: one disparity per matching scale over the boxes' union."""
     v = views["mid"]
     config = params.apply(StereoConfig())
     x1, y1, _, y2 = v.box
     dets = [Det(v.cls, v.box), Det(v.cls, (x1, y1, x1, y2)), Det("unknown", v.box)]
-    out = ranges_for_detections(v.left, v.right, dets, v.K, BASELINE, config, params.landmark_sizes)
+    got = ranges_for_detections(v.left, v.right, dets, v.K, BASELINE, config, params.landmark_sizes)
+    out = got.ranges
     assert len(out) == 3
     scale = stereo.match_scale(v.box, config, v.left.shape[0])
     disp = disparity(v.left, v.right, config, v.box, scale)
@@ -270,7 +274,33 @@ def test_ranges_for_detections_computes_all_boxes_in_order(views, params):
     assert isinstance(out[1], NoRange) and out[1].code == "empty_box"
     # An unknown class still gets a (surface) range, without the axis offset.
     assert isinstance(out[2], RangeBearing) and out[2].range_m < out[0].range_m
-    assert ranges_for_detections(v.left, v.right, [], v.K, BASELINE, config) == []
+    assert list(got.disparity_maps) == [scale]
+    np.testing.assert_array_equal(got.merged_disparity(), disp)
+    empty = ranges_for_detections(v.left, v.right, [], v.K, BASELINE, config)
+    assert empty.ranges == () and empty.merged_disparity() is None
+
+
+def test_ranges_for_detections_matches_each_scale_separately(views, params):
+    """A close (large) box at half resolution and a far one at full resolution: each as if ranged alone."""
+    near, far = views["near"], views["far"]
+    h = near.left.shape[0]
+    config = dataclasses.replace(params.apply(StereoConfig()), coarse_box_px=80, coarse_min_image_height_px=h)
+    big = (0.0, 0.0, 100.0, float(h))
+    small = far.box
+    assert stereo.match_scale(big, config, h) == 2 and stereo.match_scale(small, config, h) == 1
+    dets = [Det(near.cls, big), Det(far.cls, small)]
+    got = ranges_for_detections(near.left, near.right, dets, near.K, BASELINE, config, params.landmark_sizes)
+    assert sorted(got.disparity_maps) == [1, 2]
+    for det_box, scale, rb in zip((big, small), (2, 1), got.ranges, strict=True):
+        alone = disparity(near.left, near.right, config, det_box, scale)
+        np.testing.assert_array_equal(got.disparity_maps[scale], alone)
+        cls = near.cls if scale == 2 else far.cls
+        want = landmark_range(alone, det_box, near.K, BASELINE, params.landmark_sizes[cls], config, scale=scale)
+        assert rb == want
+    merged = got.merged_disparity()
+    fine = np.isfinite(got.disparity_maps[1])
+    np.testing.assert_array_equal(merged[fine], got.disparity_maps[1][fine])  # full resolution wins
+    np.testing.assert_array_equal(merged[~fine], got.disparity_maps[2][~fine])
 
 
 # --- no range -------------------------------------------------------------------------------------------------
@@ -333,12 +363,33 @@ def test_committed_parameters_cover_every_landmark_class(params):
     manifest = load_manifest()
     assert set(params.landmark_sizes) == set(manifest)
     for cls, size in params.landmark_sizes.items():
-        assert size.height_m == pytest.approx(manifest[cls].height_m)
         for r in (5.0, 20.0, 60.0):  # a plausible distance from the visible surface to the axis
             off, sig = size.axis_offset(r)
             assert -0.3 < off < size.footprint_radius_m + 0.5 and 0 < sig < 1.0, (cls, r, off, sig)
         assert abs(size.axis_offset_coarse_m) < 1.0, cls
     assert 0 < params.disparity_sigma_px < 0.5
+
+
+def test_sizes_come_from_the_manifest_in_the_file_order():
+    """Heights and footprints are the asset manifest's, the fitted offsets the file's; classes keep the file's
+    order (the sensor model numbers classes by it)."""
+    import json
+
+    from secnav.description.catalog import LandmarkAsset
+
+    cal = {"resolution": [64, 48], "baseline_m": 0.3, "disparity_sigma_px": 0.05, "landmarks": {}}
+    cal["landmarks"] = {"silo": {"axis_offset_m": 1.5}, "tower": {}}
+    manifest = {
+        name: LandmarkAsset(name, i, REPO / "x.obj", REPO / "x.png", height, radius)
+        for i, (name, height, radius) in enumerate((("tower", 7.0, 2.0), ("silo", 11.0, 3.5)))
+    }
+    got = stereo.stereo_params_from_dict({"calibrations": [cal]}, manifest=manifest).landmark_sizes
+    assert list(got) == ["silo", "tower"]
+    assert (got["silo"].height_m, got["silo"].footprint_radius_m, got["silo"].axis_offset_m) == (11.0, 3.5, 1.5)
+    assert (got["tower"].height_m, got["tower"].footprint_radius_m, got["tower"].axis_offset_m) == (7.0, 2.0, None)
+    committed = json.loads(stereo.PARAMS_PATH.read_text())
+    for c in committed["calibrations"]:
+        assert not any({"height_m", "footprint_radius_m"} & set(v) for v in c["landmarks"].values())
 
 
 def test_shift_to_the_body_origin():
