@@ -333,25 +333,9 @@ def fit_sensor_model(
     ValueError
         On a record with a missing or invalid field, or when no bin has ``min_samples`` records.
     """
-    rng_m, det, err, berr, rsig, conf = [], [], [], [], [], []
-    for i, rec in enumerate(records):
-        r = _field(rec, "range_m")
-        d = _field(rec, "detected")
-        if r is None or d is None:
-            raise ValueError(f"record {i}: needs range_m and detected, got {rec!r}")
-        r = float(r)
-        if not (math.isfinite(r) and r >= 0):
-            raise ValueError(f"record {i}: range_m must be finite and >= 0, got {r!r}")
-        rng_m.append(r)
-        det.append(bool(d))
-        err.append(float(_field(rec, "range_error_m", math.nan)))
-        berr.append(float(_field(rec, "bearing_error_rad", math.nan)))
-        rsig.append(float(_field(rec, "reported_sigma_m", math.nan)))
-        conf.append(bool(_field(rec, "confused", False)))
+    r_arr, det_arr, err_arr, berr_arr, rsig_arr, conf_arr = _record_arrays(records)
     edges = _numbers(bins, "bins")
     n_bins = len(edges) - 1
-    r_arr, det_arr, conf_arr = np.array(rng_m), np.array(det, dtype=bool), np.array(conf, dtype=bool)
-    err_arr, berr_arr, rsig_arr = np.array(err), np.array(berr), np.array(rsig)
     b_idx = np.clip(np.searchsorted(np.asarray(edges), r_arr, side="right") - 1, 0, max(n_bins - 1, 0))
     ranged = det_arr & np.isfinite(err_arr) & (r_arr > 0)
 
@@ -366,22 +350,9 @@ def fit_sensor_model(
         p_conf.append(confused_n[-1] / seen if seen else 0.0)
         sel = in_bin & ranged
         ranged_n.append(int(sel.sum()))
-        rel = err_arr[sel] / r_arr[sel]
-        if len(rel):
-            med = float(np.median(rel))
-            bias.append(med)
-            sigma.append(max(_MAD_TO_SIGMA * float(np.median(np.abs(rel - med))), RANGE_SIGMA_REL_FLOOR))
-        else:
-            bias.append(math.nan)
-            sigma.append(math.nan)
-        be = berr_arr[sel][np.isfinite(berr_arr[sel])]
-        if len(be):
-            bsig.append(max(_MAD_TO_SIGMA * float(np.median(np.abs(be - np.median(be)))), BEARING_SIGMA_FLOOR_RAD))
-        else:
-            bsig.append(math.nan)
-        rs = rsig_arr[sel] / r_arr[sel]
-        rs = rs[np.isfinite(rs)]
-        rep.append(float(np.median(rs)) if len(rs) else math.nan)
+        stats = _error_statistics(err_arr[sel] / r_arr[sel], berr_arr[sel], rsig_arr[sel] / r_arr[sel])
+        for values, v in zip((bias, sigma, bsig, rep), stats, strict=True):
+            values.append(v)
 
     det_from = _donors([n >= min_samples for n in visible_n], "visible", visible_n, min_samples)
     err_from = _donors([n >= min_samples for n in ranged_n], "ranged", ranged_n, min_samples)
@@ -391,7 +362,7 @@ def fit_sensor_model(
     info = dict(fit_info or {})
     info.update(
         {
-            "records": len(rng_m),
+            "records": len(r_arr),
             "min_samples": int(min_samples),
             "visible": visible_n,
             "ranged": ranged_n,
@@ -413,6 +384,53 @@ def fit_sensor_model(
         p_confuse=tuple(p_conf[det_from[b]] for b in range(n_bins)),
         fit_info=info,
     )
+
+
+def _record_arrays(records: Iterable[Mapping[str, Any] | Observation]) -> tuple[np.ndarray, ...]:
+    """Range, detected, range error, bearing error, reported sigma and confused of each record, as arrays."""
+    rng_m, det, err, berr, rsig, conf = [], [], [], [], [], []
+    for i, rec in enumerate(records):
+        r = _field(rec, "range_m")
+        d = _field(rec, "detected")
+        if r is None or d is None:
+            raise ValueError(f"record {i}: needs range_m and detected, got {rec!r}")
+        r = float(r)
+        if not (math.isfinite(r) and r >= 0):
+            raise ValueError(f"record {i}: range_m must be finite and >= 0, got {r!r}")
+        rng_m.append(r)
+        det.append(bool(d))
+        err.append(float(_field(rec, "range_error_m", math.nan)))
+        berr.append(float(_field(rec, "bearing_error_rad", math.nan)))
+        rsig.append(float(_field(rec, "reported_sigma_m", math.nan)))
+        conf.append(bool(_field(rec, "confused", False)))
+    return (
+        np.array(rng_m),
+        np.array(det, dtype=bool),
+        np.array(err),
+        np.array(berr),
+        np.array(rsig),
+        np.array(conf, dtype=bool),
+    )
+
+
+def _error_statistics(rel: np.ndarray, berr: np.ndarray, rep_rel: np.ndarray) -> tuple[float, float, float, float]:
+    """One bin's range bias and robust spread, bearing spread and reported sigma (NaN where no value is finite).
+
+    ``rel``: relative range errors of the ranged records; ``berr``: their bearing errors; ``rep_rel``: their
+    reported sigma over the true range.
+    """
+    if len(rel):
+        med = float(np.median(rel))
+        bias, sigma = med, max(_MAD_TO_SIGMA * float(np.median(np.abs(rel - med))), RANGE_SIGMA_REL_FLOOR)
+    else:
+        bias, sigma = math.nan, math.nan
+    be = berr[np.isfinite(berr)]
+    if len(be):
+        bsig = max(_MAD_TO_SIGMA * float(np.median(np.abs(be - np.median(be)))), BEARING_SIGMA_FLOOR_RAD)
+    else:
+        bsig = math.nan
+    rs = rep_rel[np.isfinite(rep_rel)]
+    return bias, sigma, bsig, float(np.median(rs)) if len(rs) else math.nan
 
 
 def _donors(ok: Sequence[bool], what: str, counts: Sequence[int], need: int) -> list[int] | None:

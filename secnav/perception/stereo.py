@@ -632,6 +632,47 @@ def _pixel_span(a: float, b: float, n: int) -> tuple[int, int]:
     return max(0, math.ceil(a - 0.5)), min(n, math.ceil(b - 0.5))
 
 
+def _gated_pixels(
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    box_height: float,
+    full_height: bool,
+    size: LandmarkSize | None,
+    config: StereoConfig,
+    f: float,
+    fb: float,
+) -> np.ndarray:
+    """The box's pixels on the landmark: valid, within the depth gate, eroded off the silhouette if enough remain.
+
+    ``ranges``: per-pixel horizontal ranges; ``f``: focal length and ``fb`` focal length x baseline (px, px m).
+    """
+    anchor = valid
+    if size is not None and config.occluder_margin is not None and full_height:
+        # Something nearer than the landmark's size allows is an occluder (another landmark, an obstacle) seen
+        # through or beside it in the box; the gate must not anchor on it. The box height gives a range
+        # f H / h that is 0.66-1.04 x the true axis range over all classes and views (low, wide shapes lowest),
+        # and the visible surface is at most a footprint radius nearer than the axis. Only the anchor ignores
+        # nearer pixels: the gate below still admits the landmark's own noisy near tail.
+        r_size = f * size.height_m / box_height
+        behind = valid & (ranges >= r_size / (1.0 + config.occluder_margin) - 1.5 * size.footprint_radius_m)
+        if int(behind.sum()) >= config.min_valid_px:
+            anchor = behind
+    front = float(np.percentile(ranges[anchor], config.front_percentile))
+    pixel_sigma = front * front * config.pixel_disparity_sigma_px / fb
+    far = config.gate_far_factor * size.footprint_radius_m if size is not None else 0.25 * front
+    keep = valid & (ranges >= front - config.gate_near_m - 3.0 * pixel_sigma)
+    keep &= ranges <= front + far + 3.0 * pixel_sigma
+    if config.edge_erode_px > 0:
+        # Pixels within a few px of the gated region's border mix the landmark's and the background's
+        # disparities (SGBM's block and the refinement window straddle the silhouette): drop them when enough
+        # interior remains (thin parts, e.g. lattice legs far away, may have no interior).
+        k = 2 * config.edge_erode_px + 1
+        inner = cv2.erode(keep.astype(np.uint8), np.ones((k, k), np.uint8), borderType=cv2.BORDER_REPLICATE) > 0
+        if int(inner.sum()) >= config.min_valid_px:
+            keep = inner
+    return keep
+
+
 def landmark_range(
     disp: np.ndarray,
     box: Box,
@@ -695,30 +736,7 @@ def landmark_range(
     xn = (np.arange(c0, c1) + 0.5 - cx) / f  # normalised image x of each column's pixel centres
     ranges = z * np.sqrt(1.0 + xn * xn)[None, :]  # horizontal distance of each surface point (level camera)
     full_height = y1 > 0.5 and y2 < h - 0.5  # the landmark's whole height is in the image
-    anchor = valid
-    if size is not None and config.occluder_margin is not None and full_height:
-        # Something nearer than the landmark's size allows is an occluder (another landmark, an obstacle) seen
-        # through or beside it in the box; the gate must not anchor on it. The box height gives a range
-        # f H / h that is 0.66-1.04 x the true axis range over all classes and views (low, wide shapes lowest),
-        # and the visible surface is at most a footprint radius nearer than the axis. Only the anchor ignores
-        # nearer pixels: the gate below still admits the landmark's own noisy near tail.
-        r_size = f * size.height_m / (y2 - y1)
-        behind = valid & (ranges >= r_size / (1.0 + config.occluder_margin) - 1.5 * size.footprint_radius_m)
-        if int(behind.sum()) >= config.min_valid_px:
-            anchor = behind
-    front = float(np.percentile(ranges[anchor], config.front_percentile))
-    pixel_sigma = front * front * config.pixel_disparity_sigma_px / fb
-    far = config.gate_far_factor * size.footprint_radius_m if size is not None else 0.25 * front
-    keep = valid & (ranges >= front - config.gate_near_m - 3.0 * pixel_sigma)
-    keep &= ranges <= front + far + 3.0 * pixel_sigma
-    if config.edge_erode_px > 0:
-        # Pixels within a few px of the gated region's border mix the landmark's and the background's
-        # disparities (SGBM's block and the refinement window straddle the silhouette): drop them when enough
-        # interior remains (thin parts, e.g. lattice legs far away, may have no interior).
-        k = 2 * config.edge_erode_px + 1
-        inner = cv2.erode(keep.astype(np.uint8), np.ones((k, k), np.uint8), borderType=cv2.BORDER_REPLICATE) > 0
-        if int(inner.sum()) >= config.min_valid_px:
-            keep = inner
+    keep = _gated_pixels(ranges, valid, y2 - y1, full_height, size, config, f, fb)
     n = int(keep.sum())
     if n < config.min_valid_px:
         return NoRange("too_few_valid", f"{n} gated valid disparities in box {box}, need {config.min_valid_px}")

@@ -279,17 +279,7 @@ def trilaterate(
     ValueError
         On invalid arguments, or one landmark id given at two different positions.
     """
-    if min_landmarks < 3:
-        raise ValueError(f"min_landmarks must be >= 3 (a 2-D fix from ranges needs 3), got {min_landmarks}")
-    if not (0 <= collinearity_tol < 1):
-        raise ValueError(f"collinearity_tol must be in [0, 1), got {collinearity_tol}")
-    if max_residual_m is not None and not max_residual_m > 0:
-        raise ValueError(f"max_residual_m must be > 0 or None, got {max_residual_m}")
-    if bounds is not None:
-        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
-        if not (xmin < xmax and ymin < ymax):
-            raise ValueError(f"bounds must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax, got {bounds}")
-
+    _check_arguments(bounds, min_landmarks, collinearity_tol, max_residual_m)
     used = _one_per_landmark(measurements)
     ids = tuple(m.landmark_id for m in used)
     n = len(used)
@@ -313,6 +303,38 @@ def trilaterate(
             "collinear",
         )
 
+    linear = _linear_solution(positions, ranges, sigmas, ids)
+    if isinstance(linear, NoFix):
+        return linear
+    centre, rel, q, initial = linear
+    start = q if hint is None else np.array([float(hint[0]) - centre[0], float(hint[1]) - centre[1]])
+    q, iterations = _refine(start, centre, rel, ranges, sigmas, bounds)
+    if not np.all(np.isfinite(q)):
+        return NoFix("L-BFGS-B gave no finite position", ids, "no_solution")
+    return _fix_at(q, centre, rel, ranges, sigmas, ids, bounds, max_residual_m, iterations, initial)
+
+
+def _check_arguments(
+    bounds: Bounds | None, min_landmarks: int, collinearity_tol: float, max_residual_m: float | None
+) -> None:
+    """:func:`trilaterate`'s ``ValueError`` on invalid arguments."""
+    if min_landmarks < 3:
+        raise ValueError(f"min_landmarks must be >= 3 (a 2-D fix from ranges needs 3), got {min_landmarks}")
+    if not (0 <= collinearity_tol < 1):
+        raise ValueError(f"collinearity_tol must be in [0, 1), got {collinearity_tol}")
+    if max_residual_m is not None and not max_residual_m > 0:
+        raise ValueError(f"max_residual_m must be > 0 or None, got {max_residual_m}")
+    if bounds is not None:
+        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+        if not (xmin < xmax and ymin < ymax):
+            raise ValueError(f"bounds must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax, got {bounds}")
+
+
+def _linear_solution(
+    positions: np.ndarray, ranges: np.ndarray, sigmas: np.ndarray, ids: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Point] | NoFix:
+    """The weighted linear least-squares position: (centre, landmarks relative to it, position relative to it,
+    absolute position), or why there is none."""
     # Linear least squares, in coordinates centred on the weighted centroid c (well conditioned even for
     # large map coordinates such as UTM). With weights ω (Σω = 1) and m_i = l_i − c, Σ ω_i m_i = 0, and
     # subtracting the ω-mean of the circle equations ‖q − m_i‖² = r_i² from each leaves 2 m_iᵀ q = k_i − k̄
@@ -336,12 +358,22 @@ def trilaterate(
     initial = (float(centre[0] + q[0]), float(centre[1] + q[1]))
     if not (math.isfinite(initial[0]) and math.isfinite(initial[1])):
         return NoFix("linear least squares gave no finite position", ids, "no_solution")
+    return centre, rel, q, initial
 
-    start = q if hint is None else np.array([float(hint[0]) - centre[0], float(hint[1]) - centre[1]])
-    q, iterations = _refine(start, centre, rel, ranges, sigmas, bounds)
-    if not np.all(np.isfinite(q)):
-        return NoFix("L-BFGS-B gave no finite position", ids, "no_solution")
 
+def _fix_at(
+    q: np.ndarray,
+    centre: np.ndarray,
+    rel: np.ndarray,
+    ranges: np.ndarray,
+    sigmas: np.ndarray,
+    ids: tuple[str, ...],
+    bounds: Bounds | None,
+    max_residual_m: float | None,
+    iterations: int,
+    initial: Point,
+) -> Fix | NoFix:
+    """The refined position ``centre + q`` as a :class:`Fix` with its covariance, unless its ranges disagree."""
     diff = q - rel
     dist = np.hypot(diff[:, 0], diff[:, 1])
     residual = dist - ranges
@@ -356,6 +388,7 @@ def trilaterate(
 
     x, y = centre + q
     if bounds is not None:
+        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
         # The change of variables can put a point on a bound a rounding error outside it.
         x, y = min(max(x, xmin), xmax), min(max(y, ymin), ymax)
     return Fix(
