@@ -394,9 +394,9 @@ def test_sizes_come_from_the_manifest_in_the_file_order():
 
 def test_shift_to_the_body_origin():
     rb = RangeBearing(10.0, math.radians(30.0), 9.0, 100, 0.1, 8.5)
-    moved = rb.from_body_origin((0.12, 0.15))
-    x = 0.12 + 10.0 * math.cos(math.radians(30.0))
-    y = 0.15 + 10.0 * math.sin(math.radians(30.0))
+    moved = rb.from_body_origin((0.2, -0.3))
+    x = 0.2 + 10.0 * math.cos(math.radians(30.0))
+    y = -0.3 + 10.0 * math.sin(math.radians(30.0))
     assert moved.range_m == pytest.approx(math.hypot(x, y)) and moved.bearing_rad == pytest.approx(math.atan2(y, x))
     assert moved.sigma_m == rb.sigma_m and rb.from_body_origin((0.0, 0.0)).range_m == pytest.approx(10.0)
 

@@ -306,8 +306,9 @@ class RangeBearing:
         """The same landmark seen from the rover's reference point instead of the left camera.
 
         ``camera_xy_body`` is the left camera's position in the rover's body frame (x forward, y left), e.g.
-        (0.12, 0.15) m for the default rig; the optical axis is the body's +x. Trilateration wants ranges from
-        the point whose pose is estimated. Sigma and the depth fields are unchanged (a rigid shift).
+        :func:`secnav.description.rover_geometry.left_camera_xy` on the default rig; the optical axis is the
+        body's +x. Trilateration wants ranges from the point whose pose is estimated. Sigma and the depth fields
+        are unchanged (a rigid shift).
         """
         cx, cy = camera_xy_body
         x = cx + self.range_m * math.cos(self.bearing_rad)
