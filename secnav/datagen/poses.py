@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from secnav.description.catalog import LANDMARK_CLASSES
-from secnav.description.geometry import wrap_angle_modulo
+from secnav.description.geometry import wrap_angle_mod
 from secnav.description.scenario import Scenario, landmark_footprint_radius
 from secnav.world.build import root_qpos_address, start_qpos
 
@@ -120,7 +120,7 @@ class PoseSampler:
             if pose is not None and not self.collides(pose.x, pose.y):
                 pitch = math.radians(rng.uniform(-MAX_PITCH_DEG, MAX_PITCH_DEG))
                 roll = math.radians(rng.uniform(-MAX_ROLL_DEG, MAX_ROLL_DEG))
-                return replace(pose, heading=wrap_angle_modulo(pose.heading), pitch=pitch, roll=roll)
+                return replace(pose, heading=wrap_angle_mod(pose.heading), pitch=pitch, roll=roll)
         raise RuntimeError(f"{self.scenario.source}: could not find a collision-free camera pose in {MAX_TRIES} tries")
 
     def _draw_mode(self, rng: np.random.Generator) -> str:

@@ -40,18 +40,21 @@ def wrap_angle(angle: ArrayLike) -> float | np.ndarray:
     return float(w) if w.ndim == 0 else w
 
 
-def wrap_angle_modulo(angle: float) -> float:
-    """Wrap an angle to [-pi, pi) with one modulo, ``(a + pi) % 2 pi - pi``.
+def wrap_angle_mod(angle: ArrayLike) -> float | np.ndarray:
+    """Wrap angles to [-pi, pi) with one modulo, ``(a + pi) mod 2 pi - pi``; a float for a Python scalar.
 
-    Unlike :func:`wrap_angle` it rounds angles already in range in their last bits: the dataset generator
-    wraps its view headings with it, so that a seed still renders the same images it always did.
+    Cheaper than :func:`wrap_angle`, but it rounds angles already in range in their last bits. The sensor model
+    (its bearings) and the dataset generator (its view headings) wrap with it so that a seed still gives the
+    draws and images it always gave.
     """
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    if isinstance(angle, float | int) and not isinstance(angle, bool):
+        return (angle + math.pi) % (2 * math.pi) - math.pi
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def angle_off(bearing: ArrayLike, heading: ArrayLike) -> np.ndarray:
     """|bearing - heading| wrapped to [0, pi]: how far a direction lies off an axis."""
-    return np.abs((np.asarray(bearing) - heading + np.pi) % (2 * np.pi) - np.pi)
+    return np.abs(wrap_angle_mod(np.asarray(bearing) - heading))
 
 
 def segment_point_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
