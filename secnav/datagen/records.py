@@ -214,7 +214,9 @@ def data_yaml(out: Path) -> str:
         "nc": len(LANDMARK_CLASSES),
         "names": list(LANDMARK_CLASSES),
     }
-    head = f"# Written by {GENERATOR} {GENERATOR_VERSION}; see manifest.json. Class order: secnav.description.catalog.\n"
+    head = (
+        f"# Written by {GENERATOR} {GENERATOR_VERSION}; see manifest.json. Class order: secnav.description.catalog.\n"
+    )
     return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
 
 
