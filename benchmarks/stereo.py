@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
-from secnav.description.resources import PROJECT_ROOT, SCENES_DIR
+from secnav.description.resources import PROJECT_ROOT, SCENES_DIR, STEREO_PARAMS
 from secnav.description.scenario import Landmark, load_scenario
 from secnav.perception import stereo
 from secnav.world.build import build_world, start_qpos
@@ -484,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--classes", default=",".join(LANDMARK_CLASSES))
     parser.add_argument("--calibrate", action="store_true", help="fit the parameters on the calibration views")
     parser.add_argument("--out", type=Path, help="with --calibrate: write the parameters (JSON) here")
-    parser.add_argument("--params", type=Path, default=stereo.PARAMS_PATH, help="parameters to evaluate")
+    parser.add_argument("--params", type=Path, default=STEREO_PARAMS, help="parameters to evaluate")
     parser.add_argument("--sweep", action="store_true", help="SGBM grid; each variant calibrated, then evaluated")
     parser.add_argument("--full-grid", action="store_true", help="with --sweep: the full product grid (slow)")
     parser.add_argument("--preprocess", action="store_true", help="each preprocessing switch, calibrated + evaluated")

@@ -25,7 +25,7 @@ from secnav.world import rover as rover_parts
 from secnav.world.build import World, build_world, start_qpos
 
 if TYPE_CHECKING:
-    from secnav.perception.lanbloc import LanBLocResult
+    from secnav.perception.results import LanBLocResult
 
 DEFAULT_TIME_LIMIT_S = 1800.0
 GYRO_NOISE_STD = 0.002  # rad/s, a MEMS gyro after bias calibration

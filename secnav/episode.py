@@ -42,7 +42,8 @@ from secnav.files import atomic_write_text
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
 from secnav.metrics import PathMetrics, path_metrics
 from secnav.navigator import Navigator, NavigatorConfig
-from secnav.perception.lanbloc import LanBLoc, RigCalibration
+from secnav.perception.lanbloc import LanBLoc
+from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import SensorModel, load_sensor_model
 from secnav.sensors import ModelSensor, RenderedStereo
 from secnav.world.build import World, build_world

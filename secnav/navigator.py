@@ -33,7 +33,8 @@ from secnav.estimation.estimators import EstimatorConfig, make_estimator
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
 from secnav.guidance.safe_path import SafePathGeometry
-from secnav.perception.lanbloc import LanBLoc, LanBLocResult
+from secnav.perception.lanbloc import LanBLoc
+from secnav.perception.results import LanBLocResult
 from secnav.perception.trilateration import Fix
 
 Status = str  # "running" | "goal" | "no_fix"

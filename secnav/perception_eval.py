@@ -36,7 +36,7 @@ from secnav.description.scenario import Scenario
 
 if TYPE_CHECKING:
     from secnav.perception.detector import Detector
-    from secnav.perception.lanbloc import LanBLocResult
+    from secnav.perception.results import LanBLocResult
     from secnav.perception.sensor_model import SensorModelParams
     from secnav.perception.visibility import Visibility
 

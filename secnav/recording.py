@@ -106,7 +106,8 @@ if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
     from secnav.guidance.controller import GuidanceCommand
     from secnav.guidance.safe_path import SafePathGeometry
-    from secnav.perception.lanbloc import LanBLocResult, RigCalibration
+    from secnav.perception.results import LanBLocResult
+    from secnav.perception.rig import RigCalibration
 
 __all__ = [
     "APPLICATION_ID",

@@ -21,7 +21,7 @@ from dm_control import mujoco as dm_mujoco
 from dm_env import specs
 
 from secnav.env import true_pose
-from secnav.perception.lanbloc import LanBLocResult
+from secnav.perception.results import LanBLocResult
 from secnav.perception.sensor_model import SensorModel
 from secnav.world.stereo_rig import StereoRig
 

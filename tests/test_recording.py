@@ -17,7 +17,7 @@ from secnav.description.scenario import load_scenario
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance
 from secnav.guidance.safe_path import build_safe_path
-from secnav.perception.lanbloc import RigCalibration
+from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import SensorModel, load_sensor_model
 from secnav.recording import Recorder, covariance_ellipse, make_recording_id, view
 

@@ -31,7 +31,6 @@ from secnav.perception.visibility import (
     DEFAULT_FOV_MARGIN_RAD,
     Visibility,
     blockers_from_scenario,
-    visible_landmarks,
 )
 
 KNOWN = SensorModelParams(
@@ -51,6 +50,11 @@ EXACT = dataclasses.replace(
     bearing_sigma_rad=(0.0,),
     reported_sigma_rel=(0.01,),
 )
+
+
+def visible_landmarks(pose, landmarks, blockers, *rule, **kw):
+    """What :class:`Visibility` (the object the sensor model queries) sees from one pose."""
+    return Visibility(landmarks, blockers, *rule, **kw)(pose)
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from secnav.description.resources import STEREO_PARAMS
 from secnav.perception import stereo
 from secnav.perception.stereo import (
     LandmarkSize,
@@ -387,7 +388,7 @@ def test_sizes_come_from_the_manifest_in_the_file_order():
     assert list(got) == ["silo", "tower"]
     assert (got["silo"].height_m, got["silo"].footprint_radius_m, got["silo"].axis_offset_m) == (11.0, 3.5, 1.5)
     assert (got["tower"].height_m, got["tower"].footprint_radius_m, got["tower"].axis_offset_m) == (7.0, 2.0, None)
-    committed = json.loads(stereo.PARAMS_PATH.read_text())
+    committed = json.loads(STEREO_PARAMS.read_text())
     for c in committed["calibrations"]:
         assert not any({"height_m", "footprint_radius_m"} & set(v) for v in c["landmarks"].values())
 

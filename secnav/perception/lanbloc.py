@@ -37,24 +37,13 @@ import numpy as np
 from secnav.perception import stereo
 from secnav.perception.detector import Detector
 from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier, LandmarkRef, Prior
-from secnav.perception.results import LanBLocResult, LandmarkObservation
+from secnav.perception.results import LanBLocResult
 from secnav.perception.rig import RigCalibration
 from secnav.perception.stereo import LandmarkSize, RangeBearing, StereoConfig
 from secnav.perception.trilateration import Bounds
 
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
-
-# Where these lived before the identification step was split out; callers outside secnav.perception import
-# them from here.
-__all__ = [
-    "LanBLoc",
-    "LanBLocConfig",
-    "LanBLocResult",
-    "LandmarkObservation",
-    "LandmarkRef",
-    "RigCalibration",
-]
 
 
 class LanBLoc:

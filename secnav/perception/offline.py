@@ -20,7 +20,6 @@ from pathlib import Path
 from secnav.description.resources import BUILD_DIR
 
 # Re-exported for secnav.detector_training, which builds its paths on it.
-from secnav.description.resources import PROJECT_ROOT as PROJECT_ROOT
 
 DEFAULT_CONFIG_DIR = BUILD_DIR / "ultralytics"
 

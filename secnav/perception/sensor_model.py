@@ -30,8 +30,8 @@ by the image border (they are simply not visible), detections that are not range
 footprint circle and height at its axis depth (for ordering and display only; no range comes from them).
 
 The parameters (:class:`SensorModelParams`) are fitted by :func:`fit_sensor_model` from rendered runs, which
-``secnav calibrate-sensor`` collects and writes to :data:`DEFAULT_PATH`; :meth:`SensorModelParams.nominal`
-gives hand-picked values for tests. All randomness comes from the ``numpy.random.Generator`` passed to
+``secnav calibrate-sensor`` collects and writes to ``sim/assets/sensor_model.json``
+(:data:`secnav.description.resources.SENSOR_MODEL`); :meth:`SensorModelParams.nominal` gives hand-picked values for tests. All randomness comes from the ``numpy.random.Generator`` passed to
 :meth:`SensorModel.observe`, drawn in a fixed order, so a seed gives one result. Like the rest of
 :mod:`secnav.perception`, this module imports neither MuJoCo nor :mod:`secnav.world`.
 """
@@ -68,7 +68,6 @@ from secnav.perception.visibility import (
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
 
-DEFAULT_PATH = SENSOR_MODEL
 """Where ``secnav calibrate-sensor`` writes the fitted parameters and :func:`load_sensor_model` reads them."""
 
 MIN_BIN_SAMPLES = 5
@@ -134,7 +133,7 @@ class SensorModelParams:
         Bins 0-10-20-40-60 m; detection 0.97, 0.95, 0.90, 0.80; no range bias; relative range spread 1.5 %,
         1 %, 1 %, 1.5 % (about the stereo benchmark's median errors, see :mod:`secnav.perception.stereo`),
         reported as the same; bearing spread 0.002 rad; no confusion. Use the fitted
-        :data:`DEFAULT_PATH` (``secnav calibrate-sensor``) for experiments.
+        :data:`secnav.description.resources.SENSOR_MODEL` (``secnav calibrate-sensor``) for experiments.
         """
         return cls(
             bins_m=RANGE_BINS_M,
@@ -191,8 +190,8 @@ class SensorModelParams:
         return cls.from_dict(data, str(path))
 
 
-def load_sensor_model(path: str | Path = DEFAULT_PATH) -> SensorModelParams:
-    """The fitted sensor model (default: the committed :data:`DEFAULT_PATH`)."""
+def load_sensor_model(path: str | Path = SENSOR_MODEL) -> SensorModelParams:
+    """The fitted sensor model (default: the committed :data:`secnav.description.resources.SENSOR_MODEL`)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: sensor model not found; fit it with `secnav calibrate-sensor`")
@@ -308,7 +307,7 @@ def fit_sensor_model(
     ----------
     records
         One :class:`Observation` (or a dict with its fields) per *visible* landmark per view (visible as
-        :func:`secnav.perception.visibility.visible_landmarks` defines it).
+        :class:`secnav.perception.visibility.Visibility` defines it).
     bins
         Range bin edges in metres (ranges outside go to the first or last bin).
     fit_info

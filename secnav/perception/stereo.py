@@ -64,7 +64,6 @@ from secnav.description.resources import STEREO_PARAMS
 Box = tuple[float, float, float, float]  # x1, y1, x2, y2 in pixels (continuous coordinates)
 NoRangeCode = Literal["empty_box", "outside_image", "too_few_valid", "size_mismatch"]
 
-PARAMS_PATH = STEREO_PARAMS
 """Committed fitted parameters (disparity correction, per-class axis offsets); see :func:`load_stereo_params`."""
 
 
@@ -352,7 +351,7 @@ class StereoParams:
 
 
 def load_stereo_params(
-    path: str | Path = PARAMS_PATH,
+    path: str | Path = STEREO_PARAMS,
     resolution: tuple[int, int] | None = None,
     manifest: Mapping[str, LandmarkAsset] | None = None,
 ) -> StereoParams:

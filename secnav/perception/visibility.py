@@ -128,19 +128,3 @@ class Visibility:
         reports them)."""
         idx, rng, bearing, _, _ = self.indices(pose)
         return [(self.landmarks[i], float(r), float(b)) for i, r, b in zip(idx, rng, bearing, strict=True)]
-
-
-def visible_landmarks(
-    pose: Sequence[float],
-    landmarks: Sequence[LandmarkRef],
-    blockers: Blockers,
-    hfov_rad: float,
-    max_range_m: float,
-    camera_xy_body: Sequence[float],
-    margin_rad: float = DEFAULT_FOV_MARGIN_RAD,
-    footprint_in_view: float = DEFAULT_FOOTPRINT_IN_VIEW,
-) -> list[tuple[LandmarkRef, float, float]]:
-    """The landmarks the left camera sees from ``pose`` (x, y, θ), by :class:`Visibility`'s rule, with their
-    true range and bearing. Build a :class:`Visibility` once to query many poses."""
-    view = Visibility(landmarks, blockers, hfov_rad, max_range_m, camera_xy_body, margin_rad, footprint_in_view)
-    return view(pose)
