@@ -31,9 +31,10 @@ footprint circle and height at its axis depth (for ordering and display only; no
 
 The parameters (:class:`SensorModelParams`) are fitted by :func:`fit_sensor_model` from rendered runs, which
 ``secnav calibrate-sensor`` collects and writes to ``sim/assets/sensor_model.json``
-(:data:`secnav.description.resources.SENSOR_MODEL`); :meth:`SensorModelParams.nominal` gives hand-picked values for tests. All randomness comes from the ``numpy.random.Generator`` passed to
-:meth:`SensorModel.observe`, drawn in a fixed order, so a seed gives one result. Like the rest of
-:mod:`secnav.perception`, this module imports neither MuJoCo nor :mod:`secnav.world`.
+(:data:`secnav.description.resources.SENSOR_MODEL`); :meth:`SensorModelParams.nominal` gives hand-picked
+values for tests. All randomness comes from the ``numpy.random.Generator`` passed to :meth:`SensorModel.observe`,
+drawn in a fixed order, so a seed gives one result. Like the rest of :mod:`secnav.perception`, this module
+imports neither MuJoCo nor :mod:`secnav.world`.
 """
 
 from __future__ import annotations
