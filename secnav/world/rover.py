@@ -72,7 +72,6 @@ def geometry(rover: Rover) -> RoverGeometry:
 def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometry:
     """Add the rover (free body at the origin) with its actuators, sensors and stereo rig."""
     geo = geometry(rover)
-    r = rover.wheel_radius_m
     wheel_mass = 0.08 * rover.mass_kg
     mast_mass = 0.03 * rover.mass_kg
     chassis_mass = rover.mass_kg - 2 * wheel_mass - mast_mass
@@ -81,8 +80,17 @@ def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometr
     spec.add_material(name="rover/rubber", rgba=[0.08, 0.08, 0.08, 1.0], specular=0.1)
     spec.add_material(name="rover/metal", rgba=[0.6, 0.6, 0.62, 1.0], specular=0.6)
 
-    body = spec.worldbody.add_body(name=ROVER, pos=[0.0, 0.0, r])
+    body = spec.worldbody.add_body(name=ROVER, pos=[0.0, 0.0, rover.wheel_radius_m])
     body.add_freejoint(name=ROOT_JOINT)
+    _chassis(body, rover.wheel_radius_m, chassis_mass)
+    _mast_and_rig(body, rover.wheel_radius_m, mast_mass, camera)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        _wheel(spec, body, side, sign, rover, wheel_mass, geo)
+    spec.add_sensor(name=GYRO, type=mujoco.mjtSensor.mjSENS_GYRO, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=IMU_SITE)
+    return geo
+
+
+def _chassis(body: mujoco.MjsBody, r: float, chassis_mass: float) -> None:
     # Chassis centre of mass a little behind the axle, so the rover rests on the rear caster.
     body.add_geom(
         name="rover/chassis",
@@ -106,6 +114,9 @@ def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometr
             mass=0.2,
             material="rover/metal",
         )
+
+
+def _mast_and_rig(body: mujoco.MjsBody, r: float, mast_mass: float, camera: Camera) -> None:
     mast_h = camera.mast_height_m - r  # the mast top is at mast_height above flat ground
     body.add_geom(
         name="rover/mast",
@@ -135,60 +146,69 @@ def add_rover(spec: mujoco.MjSpec, rover: Rover, camera: Camera) -> RoverGeometr
         cam = body.add_camera(name=name, pos=[CAMERA_X, y, mast_h], quat=quat.tolist(), fovy=fovy)
         cam.resolution = list(camera.resolution)
 
+
+def _wheel(
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
+    side: str,
+    sign: float,
+    rover: Rover,
+    wheel_mass: float,
+    geo: RoverGeometry,
+) -> None:
+    """One driven wheel: its body and hinge, tyre, contact sphere, velocity servo, encoder and rate sensor."""
+    r = rover.wheel_radius_m
     wheel_quat = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]  # cylinder axis along body y
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        wheel = body.add_body(name=f"rover/{side}_wheel_body", pos=[0.0, sign * rover.track_m / 2, 0.0])
-        wheel.add_joint(
-            name=f"rover/{side}_wheel",
-            type=mujoco.mjtJoint.mjJNT_HINGE,
-            axis=[0.0, 1.0, 0.0],
-            damping=0.05,
-            armature=0.01,
-        )
-        wheel.add_geom(
-            name=f"rover/{side}_tyre",
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[r, WHEEL_HALF_WIDTH, 0],
-            quat=wheel_quat,
-            mass=wheel_mass,
-            material="rover/rubber",
-            contype=0,
-            conaffinity=0,
-        )
-        # Contact through a sphere of the tyre's radius: on the ground it touches at the same point as
-        # the cylinder, and sphere-plane/sphere-heightfield contacts are several times cheaper than
-        # the general convex collider a cylinder needs on a heightfield.
-        wheel.add_geom(
-            name=f"rover/{side}_contact",
-            type=mujoco.mjtGeom.mjGEOM_SPHERE,
-            size=[r, 0, 0],
-            mass=0.0,
-            friction=list(WHEEL_FRICTION),
-            condim=3,
-            group=geom_groups.COLLISION_ONLY,
-            rgba=[0, 0, 0, 0],
-        )
-        act = spec.add_actuator(
-            name=f"rover/{side}_motor",
-            trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            target=f"rover/{side}_wheel",
-        )
-        act.set_to_velocity(kv=VELOCITY_GAIN)
-        act.ctrllimited = True
-        act.ctrlrange = [-geo.max_wheel_speed, geo.max_wheel_speed]
-        act.forcelimited = True
-        act.forcerange = [-geo.max_wheel_torque, geo.max_wheel_torque]
-        spec.add_sensor(
-            name=f"rover/{side}_encoder",
-            type=mujoco.mjtSensor.mjSENS_JOINTPOS,
-            objtype=mujoco.mjtObj.mjOBJ_JOINT,
-            objname=f"rover/{side}_wheel",
-        )
-        spec.add_sensor(
-            name=f"rover/{side}_wheel_rate",
-            type=mujoco.mjtSensor.mjSENS_JOINTVEL,
-            objtype=mujoco.mjtObj.mjOBJ_JOINT,
-            objname=f"rover/{side}_wheel",
-        )
-    spec.add_sensor(name=GYRO, type=mujoco.mjtSensor.mjSENS_GYRO, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=IMU_SITE)
-    return geo
+    wheel = body.add_body(name=f"rover/{side}_wheel_body", pos=[0.0, sign * rover.track_m / 2, 0.0])
+    wheel.add_joint(
+        name=f"rover/{side}_wheel",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[0.0, 1.0, 0.0],
+        damping=0.05,
+        armature=0.01,
+    )
+    wheel.add_geom(
+        name=f"rover/{side}_tyre",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[r, WHEEL_HALF_WIDTH, 0],
+        quat=wheel_quat,
+        mass=wheel_mass,
+        material="rover/rubber",
+        contype=0,
+        conaffinity=0,
+    )
+    # Contact through a sphere of the tyre's radius: on the ground it touches at the same point as
+    # the cylinder, and sphere-plane/sphere-heightfield contacts are several times cheaper than
+    # the general convex collider a cylinder needs on a heightfield.
+    wheel.add_geom(
+        name=f"rover/{side}_contact",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[r, 0, 0],
+        mass=0.0,
+        friction=list(WHEEL_FRICTION),
+        condim=3,
+        group=geom_groups.COLLISION_ONLY,
+        rgba=[0, 0, 0, 0],
+    )
+    act = spec.add_actuator(
+        name=f"rover/{side}_motor",
+        trntype=mujoco.mjtTrn.mjTRN_JOINT,
+        target=f"rover/{side}_wheel",
+    )
+    act.set_to_velocity(kv=VELOCITY_GAIN)
+    act.ctrllimited = True
+    act.ctrlrange = [-geo.max_wheel_speed, geo.max_wheel_speed]
+    act.forcelimited = True
+    act.forcerange = [-geo.max_wheel_torque, geo.max_wheel_torque]
+    spec.add_sensor(
+        name=f"rover/{side}_encoder",
+        type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+        objtype=mujoco.mjtObj.mjOBJ_JOINT,
+        objname=f"rover/{side}_wheel",
+    )
+    spec.add_sensor(
+        name=f"rover/{side}_wheel_rate",
+        type=mujoco.mjtSensor.mjSENS_JOINTVEL,
+        objtype=mujoco.mjtObj.mjOBJ_JOINT,
+        objname=f"rover/{side}_wheel",
+    )
