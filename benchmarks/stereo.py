@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
+from secnav.description.geometry import wrap_angle_mod
 from secnav.description.resources import PROJECT_ROOT, SCENES_DIR, STEREO_PARAMS
 from secnav.description.scenario import Landmark, load_scenario
 from secnav.perception import stereo
@@ -224,7 +225,7 @@ def measure(
         inner = (cv2.erode(s.mask.astype(np.uint8), kernel) > 0) & np.isfinite(disp)
         pix = float(np.median(disp[inner] - fb / s.depth[inner])) if inner.any() else math.nan
         if isinstance(rb, stereo.RangeBearing):
-            err_b = (rb.bearing_rad - s.true_bearing_rad + math.pi) % (2 * math.pi) - math.pi
+            err_b = wrap_angle_mod(rb.bearing_rad - s.true_bearing_rad)
             measured = (rb.range_m, rb.surface_range_m, err_b, rb.sigma_m, "ok")
         else:
             measured = (math.nan, math.nan, math.nan, math.nan, rb.code)

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from secnav.description.resources import PROJECT_ROOT as ROOT
+
 PACKAGE = ROOT / "secnav"
 
 HEAVY = ("mujoco", "dm_control", "trimesh", "PIL", "cv2", "onnxruntime", "rerun", "ultralytics", "torch")

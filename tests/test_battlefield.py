@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,9 +20,9 @@ from shapely.geometry import LineString, Point, Polygon, box
 from secnav import battlefield as bf
 from secnav.cli import main as secnav_main
 from secnav.description.catalog import LANDMARK_CLASSES, load_manifest
+from secnav.description.resources import PROJECT_ROOT as REPO
 from secnav.description.scenario import Scenario, landmark_footprint_radius, load_scenario, scenario_from_dict
 
-REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "sim" / "scenes" / "battlefield.yaml"
 # A second seed known to yield a valid map at its first attempt (most seeds need several; see the
 # package docstring of secnav.battlefield).

@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -17,6 +16,7 @@ import pytest
 
 from secnav.description.catalog import LANDMARK_CLASSES
 from secnav.description.resources import DETECTOR_WEIGHTS
+from secnav.description.resources import PROJECT_ROOT as ROOT
 from secnav.description.scenario import load_scenario
 from secnav.perception.detector import DetectorInfo, OnnxDetector, decode, letterbox
 from secnav.world.build import build_world, start_qpos
@@ -27,7 +27,6 @@ from secnav.world.stereo_rig import StereoRig
 needs_ultralytics = pytest.mark.skipif(
     importlib.util.find_spec("ultralytics") is None, reason="the ultralytics backend needs the train extra"
 )
-ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
 
 

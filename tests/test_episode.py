@@ -6,15 +6,14 @@ import csv
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from secnav.description.resources import PROJECT_ROOT as ROOT
 from secnav.description.scenario import load_scenario
 from secnav.episode import EpisodeConfig, EpisodeSummary, run_episode, write_outputs
 
-ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
 SHORT = "pc1-p1"  # 46 m, the shortest path
 

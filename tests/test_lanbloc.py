@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -12,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from secnav.description.catalog import LANDMARK_CLASSES
+from secnav.description.resources import PROJECT_ROOT as ROOT
 from secnav.description.scenario import load_scenario
 from secnav.episode import rig_calibration
 from secnav.perception.detector import Detection
@@ -30,7 +30,6 @@ from secnav.perception.trilateration import Fix, NoFix
 from secnav.world.build import build_world, start_qpos
 from secnav.world.stereo_rig import StereoRig
 
-ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
 
 

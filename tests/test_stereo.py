@@ -10,11 +10,11 @@ import dataclasses
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from secnav.description.resources import PROJECT_ROOT as REPO
 from secnav.description.resources import STEREO_PARAMS
 from secnav.perception import stereo
 from secnav.perception.stereo import (
@@ -29,8 +29,6 @@ from secnav.perception.stereo import (
     landmark_range,
     ranges_for_detections,
 )
-
-REPO = Path(__file__).resolve().parents[1]
 
 BASELINE = 0.30
 # (class, nominal distance from the rover to the landmark's axis, azimuth round the landmark, bearing offset)
