@@ -139,7 +139,7 @@ def test_cli_run_model_perception(tmp_path):
         [
             sys.executable,
             "-m",
-            "secnav.cli",
+            "secnav",
             "run",
             "--perception",
             "model",
@@ -160,7 +160,7 @@ def test_cli_run_model_perception(tmp_path):
 
 def test_cli_run_rejects_an_unknown_path(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "secnav.cli", "run", "--path", "nope", "--out", str(tmp_path)],
+        [sys.executable, "-m", "secnav", "run", "--path", "nope", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,

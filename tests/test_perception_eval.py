@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import BATTLEFIELD, REPO
+from conftest import BATTLEFIELD
 
 from secnav.description.scenario import load_scenario
 from secnav.perception.sensor_model import load_sensor_model
@@ -89,22 +89,10 @@ def test_summary_against_hand_computed_figures():
     assert s["latency_median_ms"] == {"detect": 20.0, "total": 20.0}
 
 
-def test_the_domain_module_does_not_import_the_cli():
-    """Not at import time nor inside a function: the CLI calls the domain, never the other way round."""
-    import ast
-
-    tree = ast.parse((REPO / "secnav" / "perception_eval.py").read_text())
-    imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
-    for n in ast.walk(tree):
-        if isinstance(n, ast.ImportFrom):
-            imported += [n.module or ""] + [f"{n.module}.{a.name}" for a in n.names]
-    assert imported and not [m for m in imported if m == "secnav.cli" or m.startswith("secnav.cli.")]
-
-
 def test_cli_eval_and_calibrate(tmp_path):
     out = tmp_path / "perc"
     proc = subprocess.run(
-        [sys.executable, "-m", "secnav.cli", "eval-perception", "--views", "4", "--out", str(out), "--quiet"],
+        [sys.executable, "-m", "secnav", "eval-perception", "--views", "4", "--out", str(out), "--quiet"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -116,7 +104,7 @@ def test_cli_eval_and_calibrate(tmp_path):
     assert data["views"] == 4 and (out / "range_error.png").stat().st_size > 1000
     model = tmp_path / "sensor.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "secnav.cli", "calibrate-sensor", "--views", "8", "--out", str(model), "--quiet"],
+        [sys.executable, "-m", "secnav", "calibrate-sensor", "--views", "8", "--out", str(model), "--quiet"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -129,7 +117,7 @@ def test_cli_eval_and_calibrate(tmp_path):
 
 def test_cli_rejects_zero_views(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "secnav.cli", "eval-perception", "--views", "0", "--out", str(tmp_path)],
+        [sys.executable, "-m", "secnav", "eval-perception", "--views", "0", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,

@@ -130,6 +130,6 @@ def test_check_command_verdicts(tmp_path, capsys):
 def test_check_command_exit_status_from_a_shell(tmp_path):
     broken = tmp_path / "broken.yaml"
     broken.write_text(PROVING_GROUND.read_text().replace("class: silo", "class: pyramid"))
-    run = subprocess.run([sys.executable, "-m", "secnav.cli", "check", str(broken)], capture_output=True, text=True)
+    run = subprocess.run([sys.executable, "-m", "secnav", "check", str(broken)], capture_output=True, text=True)
     assert run.returncode == 1
     assert "landmarks[1].class: 'pyramid' is not one of" in run.stdout
