@@ -23,11 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from secnav.description.resources import BUILD_DIR, DETECTOR_WEIGHTS
+from secnav.description.resources import BUILD_DIR, DETECTOR_WEIGHTS, regenerate_target
 from secnav.files import atomic_write_text
 from secnav.perception import offline
 
 RUNS_DIR = BUILD_DIR / "detector-runs"
+DEFAULT_OUT = regenerate_target(DETECTOR_WEIGHTS)
+"""The committed weights in a checkout; ``out/assets/detector/landmarks.onnx`` when installed."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,7 @@ class TrainingConfig:
     """One training run: the dataset, the architecture or checkpoint, the budget and where the ONNX goes.
 
     ``hours`` is ultralytics' ``time`` budget (it plans the learning-rate decay and the final no-mosaic epochs
-    to fit); ``epochs`` only caps it. ``name`` is the run folder under ``build/detector-runs/``.
+    to fit); ``epochs`` only caps it. ``name`` is the run folder under :data:`RUNS_DIR`.
     """
 
     data: Path = Path("datasets/landmarks-v1")
@@ -45,7 +47,7 @@ class TrainingConfig:
     imgsz: int = 320
     batch: int = 16
     seed: int = 0
-    out: Path = DETECTOR_WEIGHTS
+    out: Path = DEFAULT_OUT
     name: str = "landmarks"
     verbose: bool = True
 

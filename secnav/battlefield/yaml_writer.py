@@ -19,7 +19,7 @@ import numpy as np
 from secnav.battlefield.generator import generate
 from secnav.battlefield.params import BattlefieldParams
 from secnav.battlefield.visibility import visibility_report
-from secnav.description.resources import DEFAULT_SCENARIO, PROJECT_ROOT
+from secnav.description.resources import DEFAULT_SCENARIO, repo_path
 from secnav.description.scenario import Scenario
 from secnav.files import atomic_write_text
 
@@ -92,7 +92,7 @@ def _comment(text: str, indent: str = "", width: int = 110) -> list[str]:
 
 
 def _header(s: Scenario, p: BattlefieldParams) -> list[str]:
-    out = DEFAULT_SCENARIO.relative_to(PROJECT_ROOT).as_posix()
+    out = repo_path(DEFAULT_SCENARIO)
     return _comment(
         f"secnav battlefield: the paper's {p.map_size_m:g} m x {p.map_size_m:g} m test area (Sapkota & Madria,"
         f" 'Trajectory Dataset'): {len(s.landmarks)} landmarks in {p.n_clusters} clusters, {len(s.safe_paths)}"

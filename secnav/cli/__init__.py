@@ -11,6 +11,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from importlib import metadata
 
 from secnav.cli import assets, battlefield, dataset, perception, scenes, train
 from secnav.cli import run as run_cmd
@@ -19,10 +20,19 @@ from secnav.cli.common import CliError
 COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets, battlefield)
 
 
+def package_version() -> str:
+    """The installed distribution's version (pyproject.toml's, written into the metadata at install)."""
+    try:
+        return metadata.version("secnav")
+    except metadata.PackageNotFoundError:  # a checkout on PYTHONPATH that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="secnav", description="Physics-simulated UGV testbed for GPS-denied, landmark-based navigation."
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for module in COMMAND_MODULES:
         module.register(sub)

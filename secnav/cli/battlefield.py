@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from secnav.cli.common import CliError
-from secnav.description.resources import DEFAULT_SCENARIO
+from secnav.description.resources import DEFAULT_SCENARIO, regenerate_target
 
 
 def _cmd_battlefield(args: argparse.Namespace) -> int:
@@ -37,5 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("battlefield", help="regenerate the paper-style battlefield scenario (YAML)")
     # The default seed is BattlefieldParams' own, resolved when the command runs (no numpy import to build the parser).
     p.add_argument("--seed", type=int, default=None, help="generator seed (default: BattlefieldParams.seed)")
-    p.add_argument("--out", type=Path, default=DEFAULT_SCENARIO, help="output file (default %(default)s)")
+    p.add_argument(
+        "--out", type=Path, default=regenerate_target(DEFAULT_SCENARIO), help="output file (default %(default)s)"
+    )
     p.set_defaults(func=_cmd_battlefield)

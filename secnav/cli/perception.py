@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from secnav.cli.common import add_scenario_argument, parse_resolution, positive_int
-from secnav.description.resources import DETECTOR_WEIGHTS, SENSOR_MODEL
+from secnav.description.resources import DETECTOR_WEIGHTS, SENSOR_MODEL, regenerate_target
 
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
@@ -100,5 +100,5 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("calibrate-sensor", help="fit the model-perception sensor model from rendered views")
     _common_args(p, 400)
-    p.add_argument("--out", default=str(SENSOR_MODEL))
+    p.add_argument("--out", default=str(regenerate_target(SENSOR_MODEL)), help="(default %(default)s)")
     p.set_defaults(func=_cmd_calibrate)

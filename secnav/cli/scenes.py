@@ -9,19 +9,23 @@ from secnav.cli.common import add_scenario_argument, parse_resolution
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from secnav.description.resources import scenes
     from secnav.description.scenario import ScenarioError, load_scenario
 
-    try:
-        s = load_scenario(args.file)
-    except ScenarioError as err:
-        print(f"invalid: {err}")
-        return 1
-    classes = sorted({p.path_class for p in s.safe_paths})
-    print(
-        f"valid: {args.file}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
-        f"{len(s.obstacles)} obstacles, {len(s.safe_paths)} safe paths in classes {classes}"
-    )
-    return 0
+    status = 0
+    for file in args.file or [str(p) for p in scenes()]:
+        try:
+            s = load_scenario(file)
+        except ScenarioError as err:
+            print(f"invalid: {err}")
+            status = 1
+            continue
+        classes = sorted({p.path_class for p in s.safe_paths})
+        print(
+            f"valid: {file}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
+            f"{len(s.obstacles)} obstacles, {len(s.safe_paths)} safe paths in classes {classes}"
+        )
+    return status
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -65,8 +69,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check", help="validate a scenario file and print a verdict")
-    p.add_argument("file")
+    p = sub.add_parser("check", help="validate scenario files and print a verdict for each")
+    p.add_argument("file", nargs="*", help="scenario files (default: every scene shipped with secnav)")
     p.set_defaults(func=_cmd_check)
 
     p = sub.add_parser("render", help="render the stereo pair at the start of a safe path")

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from secnav.description.resources import DETECTOR_WEIGHTS
+from secnav.description.resources import BUILD_DIR, DETECTOR_WEIGHTS, regenerate_target
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -50,7 +50,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--imgsz", type=int, default=320, help="training and inference image size (default 320)")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=str(DETECTOR_WEIGHTS), help="ONNX file to write (a .json is written beside it)")
-    p.add_argument("--name", default="landmarks", help="run name under build/detector-runs/")
+    p.add_argument(
+        "--out",
+        default=str(regenerate_target(DETECTOR_WEIGHTS)),
+        help="ONNX file to write, a .json beside it (default %(default)s)",
+    )
+    p.add_argument("--name", default="landmarks", help=f"run name under {BUILD_DIR / 'detector-runs'}")
     p.add_argument("--quiet", action="store_true", help="no per-epoch progress from ultralytics")
     p.set_defaults(func=_cmd_train)

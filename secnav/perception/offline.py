@@ -5,7 +5,8 @@ GitHub when a dataset is checked, and writes a settings file under ``~/.config``
 downloaded here, so every entry point that imports ultralytics first calls :func:`configure`:
 
 - ``YOLO_OFFLINE=1`` turns the online checks off;
-- ``YOLO_CONFIG_DIR`` points into the project's ``build/`` folder, so settings stay local;
+- ``YOLO_CONFIG_DIR`` points into :data:`~secnav.description.resources.BUILD_DIR` (the checkout's ``build/``,
+  a per-user cache when installed), so settings stay out of ``~/.config`` and out of site-packages;
 - matplotlib's DejaVuSans (a dependency, so always on disk) is copied there as ``Arial.ttf``;
 - ``YOLO_VERBOSE=False`` unless the caller asks for ultralytics' own log.
 """
