@@ -9,7 +9,7 @@ export MUJOCO_GL ?= egl
 # OpenBLAS threads tiny LAPACK calls (L-BFGS-B) and stalls on a busy 2-core machine: one thread.
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup setup-train gl demo test test-all bench lint format clean
+.PHONY: setup setup-train gl demo test test-all bench lint format clean wheel
 
 setup: $(STAMP) gl
 
@@ -51,6 +51,12 @@ test: setup setup-train
 
 test-all: setup setup-train
 	$(BIN)/python -m pytest -q
+
+# The wheel that `pip install` takes (README: install without the checkout), in dist/. Old build/lib and
+# build/bdist.* go first: setuptools would package a module deleted since the previous build.
+wheel: setup
+	rm -rf build/lib build/bdist.* dist/secnav-*.whl
+	$(BIN)/python -m pip wheel --no-deps --no-build-isolation -q -w dist .
 
 bench: setup
 	$(BIN)/python benchmarks/render.py
