@@ -12,15 +12,18 @@ proves the packaged scenes, meshes, textures, detector, stereo and sensor models
 
 from __future__ import annotations
 
+import ast
 import csv
 import json
 import os
+import re
 import shutil
 import site
 import subprocess
 import sys
 import tomllib
 import zipfile
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -31,6 +34,38 @@ RENDERED = ["--path", "pc1-p1", "--resolution", "240x180", "--time-limit", "3", 
 MODEL = ["--perception", "model", "--quiet"]
 """The default model-perception episode (the first path of the default scenario), to the goal."""
 SOURCES = ("pyproject.toml", "README.md", "secnav", "sim")
+
+
+TRAIN_ONLY = {"torch", "ultralytics"}
+"""Imports that only training and the ultralytics backend need: the ``train`` extra, imported inside functions."""
+
+
+def _requirement_names(requirements: list[str]) -> set[str]:
+    return {_normalise(re.match(r"[A-Za-z0-9._-]+", r).group()) for r in requirements}
+
+
+def _normalise(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()  # PEP 503
+
+
+def _third_party_imports() -> dict[str, list[tuple[Path, bool]]]:
+    """Every third-party top-level module ``secnav/`` imports, with where and whether at module level."""
+    out: dict[str, list[tuple[Path, bool]]] = {}
+    for path in sorted((REPO / "secnav").rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top_level = {id(node) for node in tree.body}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                modules = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                modules = [node.module]
+            else:
+                continue
+            for module in modules:
+                top = module.split(".")[0]
+                if top not in sys.stdlib_module_names and top not in ("secnav", "__future__"):
+                    out.setdefault(top, []).append((path, id(node) in top_level))
+    return out
 
 
 def _run(cmd: list[str | Path], cwd: Path, env: dict[str, str], ok: tuple[int, ...] = (0,)) -> str:
@@ -102,6 +137,23 @@ def test_the_wheel_holds_every_module_and_every_file_of_sim_and_nothing_else(whe
     expected = modules | {"secnav/_sim/" + name.removeprefix("sim/") for name in shipped}
     assert {n for n in names if not n.startswith(dist_info)} == expected
     assert f"{dist_info}entry_points.txt" in names
+
+
+def test_the_base_install_carries_what_the_package_imports_and_no_more():
+    project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    base = _requirement_names(project["dependencies"])
+    train = _requirement_names(project["optional-dependencies"]["train"])
+    assert not base & {"torch", "torchvision", "ultralytics", "hypothesis", "evo", "ray", "pytest"}
+    assert "ray==2.60.0" in project["optional-dependencies"]["ray"]
+    distributions = metadata.packages_distributions()  # import name -> the installed distributions providing it
+    for module, places in _third_party_imports().items():
+        provided_by = {_normalise(d) for d in distributions.get(module, [])}
+        if module in TRAIN_ONLY:
+            assert provided_by & train, f"{module}: not in the train extra"
+            eager = [str(p.relative_to(REPO)) for p, at_top in places if at_top]
+            assert not eager, f"{module} is imported at module level in {eager}: the base install lacks it"
+        else:
+            assert provided_by & base, f"{module} (from {places[0][0].relative_to(REPO)}): not a base dependency"
 
 
 def test_the_installed_package_is_what_runs(venv, workdir, env):
