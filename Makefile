@@ -14,11 +14,12 @@ export OPENBLAS_NUM_THREADS ?= 1
 setup: $(STAMP) gl
 
 # The `train` extra (ultralytics + torch): training the detector, and the tests that check the ultralytics
-# backend against the ONNX runtime and that it predicts offline. The testbed itself runs without it.
+# backend against the ONNX runtime and that it predicts offline; the `ray` extra: the sweep engine's cluster
+# backend, tested against the local ones. The testbed itself runs without either.
 setup-train: $(TRAIN_STAMP)
 
 $(TRAIN_STAMP): $(STAMP)
-	$(BIN)/python -m pip install -q -e '.[dev,train]'
+	$(BIN)/python -m pip install -q -e '.[dev,train,ray]'
 	touch $(TRAIN_STAMP)
 
 $(STAMP): pyproject.toml

@@ -1,0 +1,288 @@
+"""Monte Carlo sweeps: many episodes from a grid, on joblib/loky locally or Ray on a cluster, resumable.
+
+A sweep is a list of :class:`EpisodeSpec` (scenario, path, approach, perception, trial, seed, ...), expanded from a
+grid by :func:`expand_grid`. Each spec runs through one pure function, :func:`run_spec` (spec -> summary row), so
+the rows do not depend on where or in which order they ran:
+
+- **seeds** come from ``numpy.random.SeedSequence(seed).spawn(trials)``: trial ``i`` has the same episode seed on
+  every path and for every approach (common random numbers: approaches are compared on the same draws), and the
+  seed does not depend on the backend, the worker count or the order;
+- **results** are appended to ``results.csv`` one row per finished episode, each row one ``write`` on a file opened
+  for appending and flushed to disk, so a sweep stopped by Ctrl-C, SIGKILL or a crashed worker keeps every row it
+  finished. :func:`run_sweep` on the same file resumes: it drops a half-written last line, skips the specs already
+  there and runs the rest. When every spec is done the file is rewritten (atomically) in spec order, so a sweep
+  gives the same bytes whatever the backend, worker count, order or interruptions (wall-clock columns aside: their
+  names contain ``wall``).
+
+Backends: ``serial`` (this process), ``loky`` (joblib's process pool, one process per core, the default) and
+``ray`` (the ``ray`` extra; tasks retried when a worker dies; ``address`` joins an existing cluster, otherwise a
+local one with ``workers`` CPUs is started). See docs/experiments.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from secnav.files import atomic_write_text
+
+BACKENDS = ("serial", "loky", "ray")
+
+SPEC_FIELDS = ("scenario", "path", "path_class", "approach", "perception", "world", "trial", "seed")
+SUMMARY_FIELDS = (
+    "status",
+    "reached_goal",
+    "inside_fraction",
+    "min_margin_m",
+    "hazard_intrusions",
+    "ade_m",
+    "fde_m",
+    "length_error_pct",
+    "ape_rmse_m",
+    "ape_mean_m",
+    "ape_max_m",
+    "fixes",
+    "captures",
+    "fix_rate",
+    "ticks",
+    "sim_time_s",
+    "path_length_m",
+    "wall_time_s",
+)
+FIELDS = SPEC_FIELDS + SUMMARY_FIELDS
+"""Columns of ``results.csv``, in order. Only ``wall_time_s`` depends on the machine."""
+
+Progress = Callable[[int, int, dict[str, Any]], None]
+"""Called after each finished episode with (done, total, row)."""
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode of a sweep: everything :func:`run_spec` needs, nothing about where it runs."""
+
+    scenario: str  # scenario file, as given (it is recorded in the row)
+    path: str
+    path_class: int
+    approach: str
+    perception: str
+    trial: int
+    seed: int
+    world: str = "physics"
+    resolution: tuple[int, int] | None = None
+    time_limit_s: float | None = None
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        """What identifies the spec's row in ``results.csv`` (for resuming)."""
+        return tuple(str(v) for v in (self.scenario, self.path, self.approach, self.perception, self.world, self.trial))
+
+
+def trial_seeds(seed: int, trials: int) -> list[int]:
+    """Episode seeds of ``trials`` trials: one 32-bit draw from each child of ``SeedSequence(seed)``."""
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    return [int(c.generate_state(1, dtype=np.uint32)[0]) for c in np.random.SeedSequence(seed).spawn(trials)]
+
+
+def expand_grid(
+    scenario_file: str | Path,
+    paths: Sequence[str] | None = None,
+    approaches: Sequence[str] = ("lanbloc", "ekf"),
+    perceptions: Sequence[str] = ("model",),
+    trials: int = 1,
+    seed: int = 0,
+    resolution: tuple[int, int] | None = None,
+    time_limit_s: float | None = None,
+) -> list[EpisodeSpec]:
+    """Every (path, approach, perception, trial) of the grid as specs, in that nesting order.
+
+    ``paths`` None: every safe path of the scenario. Unknown path ids raise the scenario's error.
+    """
+    from secnav.description.scenario import load_scenario
+
+    scenario = load_scenario(scenario_file)
+    chosen = [scenario.path(p) for p in paths] if paths is not None else list(scenario.safe_paths)
+    seeds = trial_seeds(seed, trials)
+    return [
+        EpisodeSpec(str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, "physics", resolution, time_limit_s)
+        for sp in chosen
+        for ap in approaches
+        for pe in perceptions
+        for i, s in enumerate(seeds)
+    ]
+
+
+def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
+    """Run one episode and return its ``results.csv`` row (a dict over :data:`FIELDS`)."""
+    from secnav.description.scenario import load_scenario
+    from secnav.episode import EpisodeConfig, run_episode
+    from secnav.perception.stereo import set_opencv_threads
+
+    if spec.world != "physics":
+        raise ValueError(f"world {spec.world!r} is not available; known: physics")
+    set_opencv_threads(1)  # one core per worker: the pool provides the parallelism
+    config = EpisodeConfig(
+        path_id=spec.path,
+        approach=spec.approach,
+        perception=spec.perception,
+        seed=spec.seed,
+        resolution=spec.resolution,
+        time_limit_s=spec.time_limit_s,
+    )
+    summary = run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario).summary.to_dict()
+    row = {k: getattr(spec, k) for k in SPEC_FIELDS}
+    row.update({k: summary[k] for k in SUMMARY_FIELDS})
+    return row
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The results file
+
+
+def _csv_line(row: dict[str, Any]) -> str:
+    buf = io.StringIO()
+    csv.DictWriter(buf, fieldnames=FIELDS, lineterminator="\n", extrasaction="raise").writerow(row)
+    return buf.getvalue()
+
+
+def _header() -> str:
+    return ",".join(FIELDS) + "\n"
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """The complete rows of a results file (a half-written last line is left out)."""
+    text = path.read_text(encoding="utf-8")
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.DictReader(io.StringIO(text))
+    if tuple(reader.fieldnames or ()) != FIELDS:
+        raise ValueError(f"{path}: columns {reader.fieldnames} are not a sweep's results ({', '.join(FIELDS)})")
+    return list(reader)
+
+
+def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
+    return tuple(str(row[k]) for k in ("scenario", "path", "approach", "perception", "world", "trial"))
+
+
+class ResultsFile:
+    """``results.csv`` of one sweep: resume from it, append to it row by row, sort it at the end."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            rows = read_rows(self.path)  # validates the columns
+            if not self.path.read_text(encoding="utf-8").endswith("\n"):
+                # A kill in the middle of an append left a partial line: drop it before appending again.
+                atomic_write_text(self.path, _header() + "".join(_csv_line(r) for r in rows))
+        else:
+            atomic_write_text(self.path, _header())
+
+    def done(self) -> dict[tuple[str, ...], dict[str, str]]:
+        """Rows already in the file, by spec key."""
+        return {_row_key(r): r for r in read_rows(self.path)}
+
+    def append(self, row: dict[str, Any]) -> None:
+        line = _csv_line(row).encode("utf-8")
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        try:
+            os.write(fd, line)  # one write of one line: never interleaved with another row
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def finish(self, specs: Sequence[EpisodeSpec]) -> list[dict[str, str]]:
+        """Rewrite the file with one row per spec, in spec order; return the rows."""
+        done = self.done()
+        missing = [s.key for s in specs if s.key not in done]
+        if missing:
+            raise RuntimeError(f"{self.path}: {len(missing)} specs have no row yet, e.g. {missing[0]}")
+        rows = [done[s.key] for s in specs]
+        atomic_write_text(self.path, _header() + "".join(_csv_line(r) for r in rows))
+        return rows
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Backends
+
+
+def _serial(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
+    for spec in specs:
+        yield run_spec(spec)
+
+
+def _loky(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
+    from joblib import Parallel, delayed
+
+    parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
+    yield from parallel(delayed(run_spec)(s) for s in specs)
+
+
+def _ray(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as err:
+        raise RuntimeError("the ray backend needs the `ray` extra: pip install 'secnav[ray]'") from err
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False, log_to_driver=False)
+    try:
+        # max_retries: a task whose worker process died (OOM, a lost node) is run again elsewhere.
+        task = ray.remote(max_retries=3, num_cpus=1)(run_spec)
+        pending = [task.remote(s) for s in specs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+_BACKENDS = {"serial": _serial, "loky": _loky, "ray": _ray}
+
+
+def run_sweep(
+    specs: Sequence[EpisodeSpec],
+    results: str | Path,
+    backend: str = "loky",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: Progress | None = None,
+) -> list[dict[str, str]]:
+    """Run every spec not yet in ``results`` and return all rows in spec order (see the module docstring).
+
+    ``workers``: processes (loky) or CPUs of a local Ray cluster; default: every core. ``address``: a Ray
+    cluster to join (``ray.init(address=...)``).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("the sweep lists a spec twice (same scenario, path, approach, perception, world, trial)")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    file = ResultsFile(results)
+    done = file.done()
+    todo = [s for s in specs if s.key not in done]
+    count = len(specs) - len(todo)
+    for row in _run(todo, backend, workers, address):
+        file.append(row)
+        count += 1
+        if progress is not None:
+            progress(count, len(specs), row)
+    return file.finish(specs)
+
+
+def _run(todo: Sequence[EpisodeSpec], backend: str, workers: int, address: str | None) -> Iterable[dict[str, Any]]:
+    if not todo:
+        return ()
+    if backend == "loky" and workers == 1:
+        backend = "serial"  # a pool of one process only adds start-up time
+    return _BACKENDS[backend](todo, workers, address)
