@@ -36,8 +36,9 @@ MODEL = ["--perception", "model", "--quiet"]
 SOURCES = ("pyproject.toml", "README.md", "secnav", "sim")
 
 
-TRAIN_ONLY = {"torch", "ultralytics"}
-"""Imports that only training and the ultralytics backend need: the ``train`` extra, imported inside functions."""
+EXTRA_ONLY = {"torch": "train", "ultralytics": "train", "ray": "ray"}
+"""Imports that only an extra provides, imported inside functions: training and the ultralytics backend (``train``),
+the sweep engine's cluster backend (``ray``)."""
 
 
 def _requirement_names(requirements: list[str]) -> set[str]:
@@ -142,14 +143,14 @@ def test_the_wheel_holds_every_module_and_every_file_of_sim_and_nothing_else(whe
 def test_the_base_install_carries_what_the_package_imports_and_no_more():
     project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]
     base = _requirement_names(project["dependencies"])
-    train = _requirement_names(project["optional-dependencies"]["train"])
+    extras = {name: _requirement_names(reqs) for name, reqs in project["optional-dependencies"].items()}
     assert not base & {"torch", "torchvision", "ultralytics", "hypothesis", "evo", "ray", "pytest"}
     assert "ray==2.60.0" in project["optional-dependencies"]["ray"]
     distributions = metadata.packages_distributions()  # import name -> the installed distributions providing it
     for module, places in _third_party_imports().items():
         provided_by = {_normalise(d) for d in distributions.get(module, [])}
-        if module in TRAIN_ONLY:
-            assert provided_by & train, f"{module}: not in the train extra"
+        if module in EXTRA_ONLY:
+            assert provided_by & extras[EXTRA_ONLY[module]], f"{module}: not in the {EXTRA_ONLY[module]} extra"
             eager = [str(p.relative_to(REPO)) for p, at_top in places if at_top]
             assert not eager, f"{module} is imported at module level in {eager}: the base install lacks it"
         else:
