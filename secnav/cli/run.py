@@ -1,10 +1,12 @@
-"""``secnav run`` (one closed-loop episode) and ``secnav view`` (open a recording)."""
+"""``secnav run`` (one closed-loop episode), ``secnav view`` (open a recording), ``secnav snapshot`` (picture it)."""
 
 from __future__ import annotations
 
 import argparse
 
-from secnav.cli.common import add_scenario_argument, parse_resolution
+from pathlib import Path
+
+from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -71,6 +73,29 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return view(args.file)
 
 
+def _parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` of the viewer window in logical points, each side in 320..4096."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected WxH such as 1600x900, got {text!r}") from err
+    if not (320 <= w <= 4096 and 320 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"size {w}x{h} outside 320..4096 points per side")
+    return w, h
+
+
+def _cmd_snapshot(args: argparse.Namespace) -> int:
+    from secnav.snapshot import SnapshotError, snapshot
+
+    out = args.out or str(Path(args.file).with_suffix(".png"))
+    try:
+        info = snapshot(args.file, out, time_s=args.time, size=args.size)
+    except (SnapshotError, FileNotFoundError) as err:
+        raise CliError(str(err)) from err
+    print(f"{info.path}  (sim_time {info.time_s:.1f} s of [{info.start_s:.1f}, {info.end_s:.1f}] s)")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="drive one closed-loop episode along a safe path")
     add_scenario_argument(p)
@@ -90,3 +115,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
     p.add_argument("file")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser("snapshot", help="a screenshot of the Rerun viewer showing a recording at a given time")
+    p.add_argument("file", help="the recording (.rrd)")
+    p.add_argument("--time", type=float, default=None, help="sim_time in seconds (default: the end)")
+    p.add_argument("--out", default=None, help="PNG to write (default: FILE with .png)")
+    p.add_argument("--size", type=_parse_size, default=(1600, 900), help="viewer window WxH in points (1600x900)")
+    p.set_defaults(func=_cmd_snapshot)
