@@ -129,7 +129,7 @@ FIX_COLOUR = (255, 150, 0)
 HAZARD_COLOUR = (230, 30, 30)
 OBSTACLE_COLOUR = (130, 130, 130)
 TERRAIN_COLOUR = (96, 92, 70)
-REFERENCE_COLOUR = (255, 255, 255)
+REFERENCE_COLOUR = (190, 190, 190)
 CORRIDOR_COLOUR = (0, 200, 200)
 HULL_COLOUR = (0, 120, 140)
 ACTIVE_HULL_COLOUR = (255, 230, 0)
@@ -201,30 +201,112 @@ def _rerun() -> tuple[ModuleType, ModuleType]:
     return rerun, rerun.blueprint
 
 
-def default_blueprint() -> Any:
-    """The default viewer layout (see the module docstring)."""
-    _, rrb = _rerun()
+HISTORY = ("world/trajectory/truth", "world/trajectory/estimate", "world/fixes")
+"""Entities logged as one piece per tick or per fix, shown from the start up to the time cursor (time ranges)."""
+MAP_FOV_Y_DEG = 45.0  # what the map eye's height assumes of the viewer's 3-D field of view
+CHASE_OFFSET = (-7.0, 0.0, 4.5)  # the rover view's eye, in the rover's start frame: behind and above
+
+
+def map_eye(bounds: Sequence[float], fov_y_deg: float = MAP_FOV_Y_DEG, aspect: float = 1.2) -> dict[str, tuple]:
+    """The top-down map's eye: above the centre of ``bounds`` (xmin, ymin, xmax, ymax), high enough to show them
+    all, north up. Returns ``position``, ``look_target``, ``eye_up`` for :class:`rrb.EyeControls3D`."""
+    xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+    cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
+    half = max((ymax - ymin) / 2, (xmax - xmin) / 2 / aspect)
+    height = half / math.tan(math.radians(fov_y_deg) / 2)
+    # A hair south of straight down: an exactly vertical eye with a north "up" is degenerate for an orbit camera.
+    return {"position": (cx, cy - 1e-3 * height, height), "look_target": (cx, cy, 0.0), "eye_up": (0.0, 1.0, 0.0)}
+
+
+def chase_eye(start_pose: Sequence[float]) -> dict[str, tuple]:
+    """The rover view's eye at the start: :data:`CHASE_OFFSET` in the start frame, looking at the rover."""
+    x, y, th = (float(v) for v in start_pose[:3])
+    dx, dy, dz = CHASE_OFFSET
+    c, s = math.cos(th), math.sin(th)
+    position = (x + c * dx - s * dy, y + s * dx + c * dy, dz)
+    return {"position": position, "look_target": (x + 3.0 * c, y + 3.0 * s, 1.0), "eye_up": (0.0, 0.0, 1.0)}
+
+
+def default_blueprint(geometry: SafePathGeometry | None = None, start_pose: Pose | None = None) -> Any:
+    """The default viewer layout (see the module docstring). ``geometry`` frames the map on the corridor and
+    ``start_pose`` places the rover view's eye; without them the viewer frames both itself."""
+    rr, rrb = _rerun()
     left = "world/rover/camera/left"
+    history = rrb.VisibleTimeRanges(
+        timeline="sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+    )
+    # Labels: at map scale the landmark names bury the picture (the sight lines name the landmarks in use);
+    # close to the rover the hazard names do; the path id and the hull index sit on the rover at every scale.
+    # Line widths are in UI points (negative radii), so the map's thin lines stay visible at any zoom.
+    path_labels = {
+        path: rr.LineStrips3D.from_fields(show_labels=False)
+        for path in ("world/safe_path/reference", "world/safe_path/active_hull")
+    }
+    map_labels = {"world/landmarks": rr.Cylinders3D.from_fields(show_labels=False)} | path_labels
+    rover_labels = map_labels | {"world/hazards": rr.LineStrips3D.from_fields(show_labels=False)}
+    history_overrides = {path: history for path in HISTORY}
+    map_controls = None
+    if geometry is not None:
+        xmin, ymin, xmax, ymax = geometry.corridor.bounds
+        pad = 0.15 * max(xmax - xmin, ymax - ymin) + 2.0
+        map_controls = rrb.EyeControls3D(**map_eye((xmin - pad, ymin - pad, xmax + pad, ymax + pad)))
+    chase = {"tracking_entity": "world/rover/body"}  # an entity with something drawn: "world/rover" is not followed
+    if start_pose is not None:
+        chase |= chase_eye(start_pose)
+    margin = geometry.margin_m if geometry is not None else 3.0
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="World"),
             rrb.Vertical(
-                rrb.Tabs(
-                    rrb.Spatial2DView(origin=left, contents=["$origin/**", "- $origin/depth"], name="Left camera"),
-                    rrb.Spatial2DView(origin="world/rover/camera/right", name="Right camera"),
+                rrb.Spatial3DView(
+                    origin="world",
+                    contents=["$origin/**", "- world/rover/camera/**", "- world/terrain/outline"],
+                    name="Map",
+                    eye_controls=map_controls,
+                    line_grid=rrb.LineGrid3D(visible=False),
+                    overrides=map_labels | history_overrides,
                 ),
-                rrb.Tabs(
-                    rrb.Spatial2DView(origin=f"{left}/depth", name="Depth"),
-                    rrb.TextLogView(origin="log", name="LanBLoc log"),
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(
+                        origin="metrics/ape_m", name="Position error (m)", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))
+                    ),
+                    rrb.TimeSeriesView(
+                        origin="metrics/margin_m",
+                        name="Margin (m)",
+                        axis_y=rrb.ScalarAxis(range=(-0.5, margin + 0.5)),
+                    ),
+                    rrb.Tabs(
+                        rrb.TimeSeriesView(
+                            origin="control", contents=["$origin/v_desired", "$origin/dtheta"], name="Guidance"
+                        ),
+                        rrb.TimeSeriesView(
+                            origin="control", contents=["$origin/wheel_left", "$origin/wheel_right"], name="Wheels"
+                        ),
+                        rrb.TextLogView(origin="log", name="LanBLoc log"),
+                    ),
                 ),
-                rrb.TimeSeriesView(origin="metrics", name="Errors"),
-                rrb.TimeSeriesView(origin="control", name="Commands"),
-                row_shares=[3, 3, 2, 2],
+                row_shares=[3, 1],
             ),
-            column_shares=[3, 2],
+            rrb.Vertical(
+                rrb.Spatial3DView(
+                    origin="world",
+                    name="Rover",
+                    eye_controls=rrb.EyeControls3D(**chase),
+                    overrides=rover_labels | history_overrides,
+                ),
+                rrb.Horizontal(
+                    rrb.Tabs(
+                        rrb.Spatial2DView(origin=left, contents=["$origin/**", "- $origin/depth"], name="Left camera"),
+                        rrb.Spatial2DView(origin="world/rover/camera/right", name="Right camera"),
+                    ),
+                    rrb.Spatial2DView(origin=f"{left}/depth", name="Depth"),
+                ),
+                row_shares=[3, 2],
+            ),
+            column_shares=[1, 1],
         ),
-        rrb.TimePanel(timeline="sim_time"),
-        collapse_panels=False,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="sim_time", state="collapsed"),
     )
 
 
@@ -283,16 +365,10 @@ class Recorder:
         connect: str | bool | None = None,
         jpeg_quality: int | None = 80,
         recording_id: str | None = None,
-        trajectory_every: int = 10,
-        trajectory_max_points: int = 2000,
         log_depth: bool = True,
         depth_every: int = 1,
     ) -> None:
-        for name, value, low in (
-            ("trajectory_every", trajectory_every, 1),
-            ("trajectory_max_points", trajectory_max_points, 2),
-            ("depth_every", depth_every, 1),
-        ):
+        for name, value, low in (("depth_every", depth_every, 1),):
             if int(value) < low:
                 raise ValueError(f"{name} must be >= {low}, got {value}")
         if jpeg_quality and not 1 <= int(jpeg_quality) <= 100:
@@ -301,8 +377,6 @@ class Recorder:
         self.geometry = geometry
         self.rig = rig
         self.jpeg_quality = int(jpeg_quality) if jpeg_quality else 0
-        self.trajectory_every = int(trajectory_every)
-        self.trajectory_max_points = int(trajectory_max_points)
         self.log_depth = bool(log_depth)
         self.depth_every = int(depth_every)
         self._captures = 0  # captures with a result
@@ -319,12 +393,8 @@ class Recorder:
         self._static_logged = False
         self._truth_xy: list[tuple[float, float]] = []
         self._estimate_xy: list[tuple[float, float]] = []
-        self._ticks = 0
-        self._last_strip_len = 0
-        self._last_time: tuple[int, float] | None = None
         self._last_truth: tuple[float, float, float] | None = None
         self._active_segment: int | None = None
-        self._fixes: list[tuple[float, float]] = []
         if self.record_path is None and self.grpc_url is None:
             return
 
@@ -340,7 +410,9 @@ class Recorder:
             sinks.append(rr.FileSink(self._tmp_path))
         if self.grpc_url is not None:
             sinks.append(rr.GrpcSink(self.grpc_url))
-        stream.set_sinks(*sinks, default_blueprint=default_blueprint())
+        paths = {p.id: p for p in scenario.safe_paths}
+        start_pose = paths[geometry.path_id].start_pose if geometry.path_id in paths else None
+        stream.set_sinks(*sinks, default_blueprint=default_blueprint(geometry, start_pose))
         self.stream = stream
 
     # ------------------------------------------------------------------------------------------
@@ -358,7 +430,7 @@ class Recorder:
     def close(self, *, discard: bool = False) -> None:
         """Flush, close the sinks and move the file to ``record_path``; ``discard`` deletes it instead.
 
-        Idempotent. Logs the final trajectory strips first (unless discarding).
+        Idempotent.
         """
         if self._closed:
             return
@@ -367,8 +439,6 @@ class Recorder:
         if stream is None:
             return
         try:
-            if not discard:
-                self._log_trajectory(force=True)
             try:
                 stream.flush(timeout_sec=10.0)
             except Exception as err:  # a viewer that went away must not lose the file
@@ -389,8 +459,6 @@ class Recorder:
         assert self.stream is not None
         self.stream.set_time("tick", sequence=int(tick))
         self.stream.set_time("sim_time", duration=float(t))
-        if self._last_time is None or int(tick) > self._last_time[0]:
-            self._last_time = (int(tick), float(t))  # the latest time: the final trajectory strips go there
 
     def log_static(self) -> None:
         """The map, the safe path, the rover body and the cameras, once (later calls do nothing)."""
@@ -424,7 +492,7 @@ class Recorder:
                 rr.LineStrips3D(
                     [_closed(h.outline(), 0.02) for h in sc.hazards],
                     colors=[HAZARD_COLOUR],
-                    radii=[0.15],
+                    radii=[-2.0],
                     labels=[f"{h.id} ({h.kind})" for h in sc.hazards],
                 ),
                 static=True,
@@ -498,13 +566,13 @@ class Recorder:
         log = self.stream.log
         log(
             "world/safe_path/reference",
-            rr.LineStrips3D([_lift(g.reference, 0.03)], colors=[REFERENCE_COLOUR], radii=[0.08], labels=[g.path_id]),
+            rr.LineStrips3D([_lift(g.reference, 0.03)], colors=[REFERENCE_COLOUR], radii=[-1.0], labels=[g.path_id]),
             static=True,
         )
         corridor = g.corridor
         rings = [_lift(np.asarray(corridor.exterior.coords), 0.03)]
         rings += [_lift(np.asarray(r.coords), 0.03) for r in corridor.interiors]
-        log("world/safe_path/corridor", rr.LineStrips3D(rings, colors=[CORRIDOR_COLOUR], radii=[0.06]), static=True)
+        log("world/safe_path/corridor", rr.LineStrips3D(rings, colors=[CORRIDOR_COLOUR], radii=[-1.5]), static=True)
         segments = list(g.segments)
         if segments:
             log(
@@ -512,7 +580,7 @@ class Recorder:
                 rr.LineStrips3D(
                     [_closed(s.hull, 0.03) for s in segments],
                     colors=[HULL_COLOUR],
-                    radii=[0.03],
+                    radii=[-0.75],
                     labels=[str(s.index) for s in segments],
                     show_labels=False,
                 ),
@@ -597,14 +665,12 @@ class Recorder:
         if ellipse is not None:
             stream.log(
                 "world/estimate/covariance",
-                rr.LineStrips3D([_lift(ellipse, 0.1)], colors=[ESTIMATE_COLOUR], radii=[0.03]),
+                rr.LineStrips3D([_lift(ellipse, 0.1)], colors=[ESTIMATE_COLOUR], radii=[-1.5]),
             )
 
-        self._truth_xy.append((x, y))
-        self._estimate_xy.append((ex, ey))
-        if self._ticks % self.trajectory_every == 0:
-            self._log_trajectory()
-        self._ticks += 1
+        # Above the fixes (z 0.15): seen from the map's eye, the tracks are drawn over the cloud of fixes.
+        self._log_track("truth", self._truth_xy, (x, y), 0.2, TRUTH_COLOUR)
+        self._log_track("estimate", self._estimate_xy, (ex, ey), 0.21, ESTIMATE_COLOUR)
 
         segment_index = command.segment if command is not None else None
         if segment_index != self._active_segment:
@@ -616,7 +682,7 @@ class Recorder:
                 stream.log(
                     "world/safe_path/active_hull",
                     rr.LineStrips3D(
-                        [_closed(hull, 0.05)], colors=[ACTIVE_HULL_COLOUR], radii=[0.1], labels=[str(segment_index)]
+                        [_closed(hull, 0.05)], colors=[ACTIVE_HULL_COLOUR], radii=[-2.5], labels=[str(segment_index)]
                     ),
                 )
 
@@ -633,24 +699,18 @@ class Recorder:
         if margin_m is not None:
             stream.log("metrics/margin_m", rr.Scalars(float(margin_m)))
 
-    def _log_trajectory(self, force: bool = False) -> None:
-        stream = self.stream
-        n = len(self._truth_xy)
-        if stream is None or n < 1 or (force and n == self._last_strip_len):
-            return
-        rr = self._rr
-        if force and self._last_time is not None:
-            self._set_time(*self._last_time)
-        self._last_strip_len = n
-        stride = -(-n // self.trajectory_max_points)
-        for name, points, z, colour in (
-            ("truth", self._truth_xy, 0.05, TRUTH_COLOUR),
-            ("estimate", self._estimate_xy, 0.06, ESTIMATE_COLOUR),
-        ):
-            p = np.asarray(points, dtype=float)
-            if stride > 1:
-                p = np.vstack([p[::stride], p[-1:]])
-            stream.log(f"world/trajectory/{name}", rr.LineStrips3D([_lift(p, z)], colors=[colour], radii=[0.05]))
+    def _log_track(
+        self, name: str, track: list[tuple[float, float]], xy: tuple[float, float], z: float, colour: tuple
+    ) -> None:
+        """One piece of a track per tick, from the previous point to ``xy`` (a dot at the first tick); the views
+        show every piece up to the cursor through their time ranges, so a tick costs the same at any length."""
+        assert self.stream is not None
+        previous = track[-1] if track else xy
+        track.append(xy)
+        self.stream.log(
+            f"world/trajectory/{name}",
+            self._rr.LineStrips3D([_lift([previous, xy], z)], colors=[colour], radii=[-2.0]),
+        )
 
     # ------------------------------------------------------------------------------------------
     def log_capture(
@@ -728,15 +788,14 @@ class Recorder:
         if isinstance(result.fix, Fix):
             fix = result.fix
             fx, fy = float(fix.x), float(fix.y)
-            self._fixes.append((fx, fy))
-            stream.log("world/fixes", rr.Points3D(_lift(self._fixes, 0.15), colors=[FIX_COLOUR], radii=[0.1]))
-            stream.log("world/fix", rr.Points3D([(fx, fy, 0.15)], colors=[FIX_COLOUR], radii=[0.25]))
+            # One point (and ellipse) per fix under world/fixes: the views' time ranges show them all so far.
+            stream.log("world/fixes", rr.Points3D([(fx, fy, 0.15)], colors=[FIX_COLOUR], radii=[-1.5]))
+            stream.log("world/fix", rr.Points3D([(fx, fy, 0.15)], colors=[FIX_COLOUR], radii=[-5.0]))
             ellipse = covariance_ellipse((fx, fy), fix.covariance)
             if ellipse is not None:
-                stream.log(
-                    "world/fix/covariance", rr.LineStrips3D([_lift(ellipse, 0.15)], colors=[FIX_COLOUR], radii=[0.04])
-                )
-            ids = ", ".join(lid for lid, _ in used)
+                strip = [_lift(ellipse, 0.15)]
+                stream.log("world/fix/covariance", rr.LineStrips3D(strip, colors=[FIX_COLOUR], radii=[-1.5]))
+                ids = ", ".join(lid for lid, _ in used)
             stream.log("log/lanbloc", rr.TextLog(f"fix ({fx:.2f}, {fy:.2f}) from {ids} [{mode}]", level="INFO"))
         else:
             stream.log("world/fix", rr.Clear(recursive=True))
@@ -758,7 +817,7 @@ class Recorder:
                 strip_labels.append(f"{lid} {range_m:.1f} m" if range_m is not None else lid)
         self.stream.log(
             "world/rover_to_landmarks",
-            self._rr.LineStrips3D(strips, colors=[USED_COLOUR], radii=[0.04], labels=strip_labels),
+            self._rr.LineStrips3D(strips, colors=[USED_COLOUR], radii=[-1.5], labels=strip_labels),
         )
 
     def _image(self, img: np.ndarray) -> Any:

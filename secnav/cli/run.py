@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-
 from pathlib import Path
 
 from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
