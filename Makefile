@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TRAIN_STAMP := $(VENV)/.installed-train
-GL_PKGS := libegl1 libopengl0 libgl1-mesa-dri
+GL_PKGS := libegl1 libopengl0 libgl1-mesa-dri mesa-vulkan-drivers libvulkan1
 export MUJOCO_GL ?= egl
 # OpenBLAS threads tiny LAPACK calls (L-BFGS-B) and stalls on a busy 2-core machine: one thread.
 export OPENBLAS_NUM_THREADS ?= 1
@@ -27,7 +27,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-# Headless OpenGL for MuJoCo's EGL renderer (Mesa's software rasteriser when there is no GPU).
+# Headless OpenGL for MuJoCo's EGL renderer, and Vulkan for the Rerun viewer's snapshots (`secnav snapshot`):
+# Mesa's software rasterisers (llvmpipe, lavapipe) when there is no GPU.
 gl:
 	@missing=""; for p in $(GL_PKGS); do \
 	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'install ok installed' || missing="$$missing $$p"; \
@@ -44,7 +45,9 @@ gl:
 # One closed-loop episode on the shortest safe path with the real pipeline at 640x480, recorded for Rerun.
 demo: setup
 	$(BIN)/secnav run --path pc1-p1 --record out/demo/episode.rrd --out out/demo
+	$(BIN)/secnav snapshot out/demo/episode.rrd --out out/demo/viewer.png
 	$(BIN)/secnav view out/demo/episode.rrd
+	@echo "viewer snapshot: out/demo/viewer.png   trajectory plot: out/demo/trajectory.png"
 
 test: setup setup-train
 	$(BIN)/python -m pytest -m "not slow" -q

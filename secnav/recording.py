@@ -53,12 +53,12 @@ Entity tree (world frame: x east, y north, z up, metres; ``[S]`` static, ``[T]``
                                       [T] the right image, once per capture
     world/estimate                    [T] Points3D + Arrows3D: the estimated position and heading, per tick
     world/estimate/covariance         [T] LineStrips3D: the 2-sigma ellipse of the (x, y) covariance
-    world/trajectory/truth            [T] LineStrips3D: the true track so far (re-logged every
-                                          ``trajectory_every`` ticks and at close, thinned to at most
-                                          ``trajectory_max_points`` points)
-    world/trajectory/estimate         [T] LineStrips3D: the estimated track so far (same schedule)
+    world/trajectory/truth            [T] LineStrips3D: one piece of the true track per tick, from the previous
+                                          tick's position to this one's (a dot at the first); the views
+                                          show every piece up to the cursor (their time ranges)
+    world/trajectory/estimate         [T] LineStrips3D: the same for the estimate
     world/guidance/predicted          [T] Points3D: guidance's predicted position, per tick with a command
-    world/fixes                       [T] Points3D: every LanBLoc fix so far (logged on each fix)
+    world/fixes                       [T] Points3D: one point per LanBLoc fix; shown up to the cursor
     world/fix                         [T] Points3D: the latest fix (cleared, recursively, on a failed capture)
     world/fix/covariance              [T] LineStrips3D: its 2-sigma ellipse
     world/rover_to_landmarks          [T] LineStrips3D: from the rover's true position (at mast height) to
@@ -71,15 +71,20 @@ Entity tree (world frame: x east, y north, z up, metres; ``[S]`` static, ``[T]``
 
 Blueprint (sent as the default, so "reset blueprint" in the viewer returns to it)
 ---------------------------------------------------------------------------------
-Left, 3/5 of the width: a 3-D view of ``world``. Right, top to bottom: tabs "Left camera" (2-D view of
-``world/rover/camera/left`` with its detections, depth excluded) and "Right camera"; tabs "Depth" (2-D view of
-``world/rover/camera/left/depth``) and "LanBLoc log" (``log``); a time series of ``metrics`` (errors); a time
-series of ``control`` (commands). The time panel opens on ``sim_time``.
+:func:`default_blueprint` (docs/recording.md shows it). Left half: "Map", a 3-D view of ``world`` seen from
+straight above the corridor (north up, framed on the corridor's bounds; no grid, no camera entities), and under
+it the time series "Position error (m)" (y 0..1), "Margin (m)" (y -0.5..margin+0.5) and tabs "Guidance",
+"Wheels", "LanBLoc log". Right half: "Rover", a 3-D view whose eye follows ``world/rover/body`` from behind and
+above the start pose (rover, camera frusta, depth cloud, sight lines), and under it tabs "Left camera" (image +
+detections, depth excluded) / "Right camera" beside "Depth". Both 3-D views show ``world/trajectory/*`` and
+``world/fixes`` from the start up to the cursor (per-entity time ranges); landmark labels are off in both (the
+sight lines name the landmarks in use), hazard labels only on the map. Blueprint and selection panels start
+collapsed, the time panel collapsed on ``sim_time``. Line widths are in UI points, so the map stays legible.
 
 Cost (measured, docs/recording.md): the static map and blueprint ~130 KiB; ~0.9 KiB and ~2 ms per tick; per
 640x480 capture a JPEG-80 pair ~73 KiB plus 50-120 KiB of float depth for three landmark boxes (the disparity
-exists only inside the boxes; ``depth_every``/``log_depth=False`` thin or drop it). Trajectory strips are
-re-logged whole, thinned to ``trajectory_max_points``, every ``trajectory_every`` ticks.
+exists only inside the boxes; ``depth_every``/``log_depth=False`` thin or drop it). A tick costs the same at
+any episode length: tracks and fixes are logged one piece at a time, never re-logged whole.
 """
 
 from __future__ import annotations
@@ -343,11 +348,6 @@ class Recorder:
         JPEG quality of the logged images; 0 or None logs raw RGB (about 15 times larger).
     recording_id
         A name or UUID for the recording (see :func:`make_recording_id`); None: random.
-    trajectory_every
-        Re-log the trajectory strips every this many ticks (and at close).
-    trajectory_max_points
-        Each re-logged strip keeps at most about this many points (every k-th point, and the latest), which
-        bounds the cost of a re-log; the recorder keeps every point.
     log_depth
         Log the depth image of captures that have a disparity.
     depth_every

@@ -183,8 +183,9 @@ def test_entities_and_counts(recorded):
     assert rows["metrics/ape_m", "Scalars:scalars"] == TICKS
     assert rows["control/v_desired", "Scalars:scalars"] == TICKS
     assert rows["world/guidance/predicted", "Points3D:positions"] == TICKS
-    # strips every 10 ticks (0, 10, 20) and once more at close for ticks 21-29
-    assert rows["world/trajectory/truth", "LineStrips3D:strips"] == 4
+    # one piece of track per tick (the views show them all up to the cursor through their time ranges)
+    assert rows["world/trajectory/truth", "LineStrips3D:strips"] == TICKS
+    assert rows["world/trajectory/estimate", "LineStrips3D:strips"] == TICKS
     # the active hull is re-logged when guidance moves on to the next segment
     assert rows["world/safe_path/active_hull", "LineStrips3D:strips"] == len(set(logged["segments"])) > 1
 
@@ -246,14 +247,14 @@ def test_view(tmp_path, monkeypatch, capsys):
     assert f"rerun {f}" in out and "--serve-web" in out
 
 
-def test_thinned_trajectory_and_depth_every(setup, sensors, tmp_path):
+def test_track_pieces_and_depth_every(setup, sensors, tmp_path):
     from rerun.chunk import RrdReader
 
     scenario, geometry, rig = setup
     path = tmp_path / "thin.rrd"
     pose = scenario.safe_paths[0].start_pose
     result = _with_disparity(sensors[0].observe(pose, np.random.default_rng(0), prior=pose))
-    with Recorder(scenario, geometry, rig, record_path=path, trajectory_max_points=4, depth_every=2) as rec:
+    with Recorder(scenario, geometry, rig, record_path=path, depth_every=2) as rec:
         for tick in range(TICKS):
             rec.log_tick(tick, 0.1 * tick, (tick, 0.0, 0.0), (tick, 0.5, 0.0))
         for tick in CAPTURE_TICKS:
@@ -268,11 +269,14 @@ def test_thinned_trajectory_and_depth_every(setup, sensors, tmp_path):
             batch = chunk.to_record_batch()
             ticks = batch.column("tick").to_pylist()
             strips += zip(ticks, batch.column("LineStrips3D:strips").to_pylist(), strict=True)
-    tick, last = max(strips, key=lambda ts: ts[0])  # the final re-log, at close: thinned, ending at the last point
-    assert tick == TICKS - 1
-    last = np.asarray(last[0])
-    assert len(last) <= 5
-    np.testing.assert_allclose(last[-1][:2], (TICKS - 1, 0.0))
+    strips.sort(key=lambda ts: ts[0])
+    assert [t for t, _ in strips] == list(range(TICKS))  # one piece per tick, each a single 2-point strip
+    pieces = np.asarray([np.asarray(strip[0])[:, :2] for _, strip in strips])
+    # the pieces join into the whole track: tick k's piece runs from point k-1 to point k (a dot at tick 0)
+    truth = np.column_stack([np.arange(TICKS), np.zeros(TICKS)])
+    np.testing.assert_allclose(pieces[:, 1], truth)
+    np.testing.assert_allclose(pieces[1:, 0], truth[:-1])
+    np.testing.assert_allclose(pieces[0, 0], truth[0])
 
 
 def _record_episode(scenario_file: Path, cfg, rrd: Path):
@@ -318,3 +322,21 @@ def test_a_rendered_episode_recording_matches_the_episode(tmp_path):
     assert rows["world/rover/camera/right", "EncodedImage:blob"] == s.captures
     assert rows["world/fixes", "Points3D:positions"] == s.fixes > 0
     assert rows["metrics/ape_m", "Scalars:scalars"] == s.ticks
+
+
+def test_map_eye_sees_the_bounds():
+    """The map's eye, a perspective camera of the assumed field of view, sees every corner of the bounds."""
+    from secnav.recording import MAP_FOV_Y_DEG, map_eye
+
+    bounds = (10.0, -20.0, 40.0, 60.0)
+    aspect = 1.2
+    eye = map_eye(bounds, aspect=aspect)
+    position, target = np.asarray(eye["position"]), np.asarray(eye["look_target"])
+    np.testing.assert_allclose(target, (25.0, 20.0, 0.0))
+    height = position[2]
+    half_y = math.tan(math.radians(MAP_FOV_Y_DEG) / 2)
+    for x in bounds[0::2]:
+        for y in bounds[1::2]:
+            dx, dy = abs(x - target[0]), abs(y - target[1])
+            assert dy / height <= half_y + 1e-9 and dx / height <= aspect * half_y + 1e-9
+    assert eye["eye_up"] == (0.0, 1.0, 0.0)  # north up
