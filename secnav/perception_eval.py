@@ -270,8 +270,9 @@ def evaluate(
     progress: bool = True,
 ) -> dict[str, Any]:
     """``eval-perception``: the survey's summary with the detector's mAP, written to ``out/perception.json``
-    (+ ``out/range_error.png``); returns what was written. ``scenario_file`` is recorded as given."""
+    (+ ``out/range_error.png``, ``out/fix_error.png``); returns what was written. ``scenario_file`` is recorded as given."""
     from secnav.files import atomic_write_text
+    from secnav.plots import plot_fix_error_along_paths
 
     if views < 1:
         raise ValueError(f"--views: {views} must be >= 1")
@@ -292,6 +293,8 @@ def evaluate(
     }
     atomic_write_text(out / "perception.json", json.dumps(result, indent=2) + "\n")
     plot_range_error(records, out / "range_error.png")
+    poses, fixes = [o.pose for o in outcomes], [o.fix_xy for o in outcomes]
+    plot_fix_error_along_paths(scenario, poses, fixes, out / "fix_error.png")
     return result
 
 

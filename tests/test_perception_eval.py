@@ -102,6 +102,7 @@ def test_cli_eval_and_calibrate(tmp_path):
     for key in ("map50", "map50_95", "range_error", "localization_rmse_x_m", "localization_rmse_y_m", "fix_rate"):
         assert key in data
     assert data["views"] == 4 and (out / "range_error.png").stat().st_size > 1000
+    assert (out / "fix_error.png").stat().st_size > 1000
     model = tmp_path / "sensor.json"
     proc = subprocess.run(
         [sys.executable, "-m", "secnav", "calibrate-sensor", "--views", "8", "--out", str(model), "--quiet"],

@@ -56,7 +56,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         scenario_file=args.scenario,
         progress=not args.quiet,
     )
-    print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}")
+    print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}, {out / 'fix_error.png'}")
     print(f"  mAP50 {result['map50']}, mAP50-95 {result['map50_95']} ({result['map_source']})")
     print(
         f"  fix rate {result['fix_rate']:.3f}, RMSE x {result['localization_rmse_x_m']} m, "

@@ -24,17 +24,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
         baseline_m=args.baseline,
         time_limit_s=args.time_limit,
     )
+    from secnav.episode import configure_scenario
+    from secnav.guidance.safe_path import build_safe_path
+
+    configured = configure_scenario(scenario, config)
+    path = configured.path(args.path) if args.path else configured.safe_paths[0]
+    geometry = build_safe_path(path)
     recorder = None
     if args.record or args.connect:
-        from secnav.episode import configure_scenario, rig_calibration
-        from secnav.guidance.safe_path import build_safe_path
+        from secnav.episode import rig_calibration
         from secnav.recording import Recorder
 
-        configured = configure_scenario(scenario, config)
-        path = configured.path(args.path) if args.path else configured.safe_paths[0]
         recorder = Recorder(
             configured,
-            build_safe_path(path),
+            geometry,
             rig_calibration(configured),
             record_path=args.record,
             connect=args.connect,
@@ -49,6 +52,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     out = write_outputs(result, args.out)
     s, m = result.summary, result.summary.metrics
+    from secnav.plots import plot_trajectory
+
+    title = f"{s.path} ({s.approach}, {s.perception}, seed {s.seed}): {s.status}, APE rmse {m.ape_rmse_m:.3f} m"
+    plot_trajectory(
+        configured, geometry, result.truth, result.estimate, result.fix, out / "trajectory.png", title=title
+    )
     rtf = f"{s.real_time_factor:.1f}x" if s.real_time_factor is not None else "-"
     print(
         f"{s.path} ({s.approach}, {s.perception}, seed {s.seed}): {s.status}, "
@@ -60,7 +69,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"APE rmse {m.ape_rmse_m:.3f} m, fixes {s.fixes}/{s.captures}, "
         f"{s.sim_time_s:.1f} s simulated in {s.wall_time_s:.1f} s ({rtf})"
     )
-    print(f"  {out / 'summary.json'}")
+    print(f"  {out / 'summary.json'}, {out / 'trajectory.png'}")
     if args.record:
         print(f"  {args.record}")
     return 0 if s.status == "goal" else 1

@@ -1,0 +1,174 @@
+"""Pictures of results, with matplotlib's Agg backend (headless, no display): PNGs written atomically.
+
+- :func:`plot_trajectory`: the map around an episode's path (``secnav run`` writes it as ``trajectory.png``):
+  corridor, hulls, reference, hazards, obstacles, landmarks, the true and estimated tracks and the fixes.
+- :func:`plot_fix_error_along_paths`: LanBLoc's fix error against the arc length along the safe paths
+  (``secnav eval-perception`` writes it as ``fix_error.png``), the views without a fix marked below the axis.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from secnav.description.catalog import scaled_footprint_radius_m
+from secnav.files import atomic_write_bytes
+
+if TYPE_CHECKING:
+    from secnav.description.scenario import Scenario
+    from secnav.guidance.safe_path import SafePathGeometry
+
+__all__ = ["plot_fix_error_along_paths", "plot_trajectory"]
+
+TRUTH = "#28c846"
+ESTIMATE = "#3c8cff"
+FIX = "#ff9600"
+HAZARD = "#e61e1e"
+CORRIDOR = "#00a0a0"
+PATH_CLASS_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd")
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")  # before pyplot: never a display backend, whatever the environment says
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: str | Path, dpi: int) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    _pyplot().close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _view_box(geometry: SafePathGeometry, points: Sequence[np.ndarray], pad_m: float) -> tuple[float, ...]:
+    """The corridor's bounds and every finite point given, padded by ``pad_m``."""
+    xmin, ymin, xmax, ymax = geometry.corridor.bounds
+    for p in points:
+        p = np.asarray(p, dtype=float).reshape(-1, 2)
+        p = p[np.all(np.isfinite(p), axis=1)]
+        if len(p):
+            xmin, ymin = min(xmin, p[:, 0].min()), min(ymin, p[:, 1].min())
+            xmax, ymax = max(xmax, p[:, 0].max()), max(ymax, p[:, 1].max())
+    return xmin - pad_m, ymin - pad_m, xmax + pad_m, ymax + pad_m
+
+
+def _draw_map(ax: Any, scenario: Scenario, geometry: SafePathGeometry, box: tuple[float, ...]) -> None:
+    """Corridor, hulls, reference, hazards, obstacles and the landmarks inside ``box`` (labelled)."""
+    from matplotlib.patches import Circle, Polygon
+
+    ext = np.asarray(geometry.corridor.exterior.coords)
+    ax.add_patch(Polygon(ext, closed=True, fc=CORRIDOR, alpha=0.12, ec=CORRIDOR, lw=1.2, label="corridor"))
+    for seg in geometry.segments:
+        ax.add_patch(Polygon(np.asarray(seg.hull), closed=True, fill=False, ec=CORRIDOR, lw=0.5, alpha=0.6))
+    ax.plot(*geometry.reference.T, color="grey", lw=0.8, ls="--", label="reference")
+    for i, h in enumerate(scenario.hazards):
+        label = "hazard" if i == 0 else None
+        ax.add_patch(Polygon(np.asarray(h.outline()), closed=True, fc=HAZARD, alpha=0.25, ec=HAZARD, label=label))
+    for i, o in enumerate(scenario.obstacles):
+        label = "obstacle" if i == 0 else None
+        ax.add_patch(Polygon(np.asarray(o.outline()), closed=True, fc="0.45", ec="0.2", lw=0.5, label=label))
+    xmin, ymin, xmax, ymax = box
+    shown = False
+    for lm in scenario.landmarks:
+        x, y = lm.position
+        if not (xmin <= x <= xmax and ymin <= y <= ymax):
+            continue
+        r = scaled_footprint_radius_m(lm.cls, lm.size)
+        ax.add_patch(Circle((x, y), r, fc="#8c564b", ec="k", lw=0.5, label=None if shown else "landmark"))
+        ax.text(x, y + r + 0.4, lm.id, ha="center", va="bottom", fontsize=7, clip_on=True)
+        shown = True
+
+
+def plot_trajectory(
+    scenario: Scenario,
+    geometry: SafePathGeometry,
+    truth: np.ndarray,
+    estimate: np.ndarray,
+    fixes: np.ndarray,
+    path: str | Path,
+    *,
+    title: str = "",
+    pad_m: float = 8.0,
+    dpi: int = 110,
+) -> Path:
+    """The map around the path with the true and estimated tracks and the fixes, as a PNG at ``path``.
+
+    ``truth``/``estimate``: ``(n, >=2)`` positions per tick; ``fixes``: ``(n, 2)`` with NaN where no fix came.
+    """
+    plt = _pyplot()
+    truth = np.asarray(truth, dtype=float)[:, :2]
+    estimate = np.asarray(estimate, dtype=float)[:, :2]
+    fixes = np.asarray(fixes, dtype=float).reshape(-1, 2)
+    fixes = fixes[np.all(np.isfinite(fixes), axis=1)]
+    box = _view_box(geometry, [truth, estimate], pad_m)
+    width, height = box[2] - box[0], box[3] - box[1]
+    fig_h = 7.0
+    fig_w = float(np.clip(fig_h * width / height + 1.5, 4.5, 12.0))
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h))
+    _draw_map(ax, scenario, geometry, box)
+    ax.scatter(fixes[:, 0], fixes[:, 1], s=5, color=FIX, alpha=0.6, lw=0, label=f"fixes ({len(fixes)})", zorder=3)
+    ax.plot(*truth.T, color=TRUTH, lw=1.6, label="truth", zorder=4)
+    ax.plot(*estimate.T, color=ESTIMATE, lw=1.0, label="estimate", zorder=5)
+    if len(truth):
+        ax.plot(*truth[0], "o", color="k", ms=4, zorder=6)
+        ax.plot(*truth[-1], "s", color="k", ms=4, zorder=6)
+    ax.set_xlim(box[0], box[2])
+    ax.set_ylim(box[1], box[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(title or geometry.path_id, fontsize=9)
+    ax.legend(loc="best", fontsize=7, framealpha=0.8)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def plot_fix_error_along_paths(
+    scenario: Scenario,
+    poses: Sequence[Sequence[float]],
+    fixes: Sequence[Sequence[float] | None],
+    path: str | Path,
+    *,
+    dpi: int = 110,
+) -> Path:
+    """Fix error (m) of each view against its arc length along the nearest safe path, one colour per path
+    class; views without a fix are ticks under the axis. Returns ``path``."""
+    from secnav.guidance.safe_path import build_safe_path
+
+    plt = _pyplot()
+    geos = [(p.path_class, build_safe_path(p)) for p in scenario.safe_paths]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    rows: dict[int, list[tuple[float, float | None]]] = {}
+    for pose, fix in zip(poses, fixes, strict=True):
+        xy = np.asarray(pose[:2], dtype=float)
+        (s, _), cls = min(((g.project(xy), c) for c, g in geos), key=lambda v: abs(v[0][1]))
+        err = None if fix is None else float(np.hypot(*(np.asarray(fix, dtype=float) - xy)))
+        rows.setdefault(cls, []).append((s, err))
+    top = 0.0
+    for cls in sorted(rows):
+        colour = PATH_CLASS_COLOURS[(cls - 1) % len(PATH_CLASS_COLOURS)]
+        ok = np.array([(s, e) for s, e in rows[cls] if e is not None]).reshape(-1, 2)
+        bad = np.array([s for s, e in rows[cls] if e is None])
+        n = len(rows[cls])
+        ax.scatter(ok[:, 0], ok[:, 1], s=8, color=colour, alpha=0.7, label=f"class {cls}: {len(ok)}/{n} fixes")
+        if len(bad):
+            ax.plot(bad, np.zeros_like(bad), "|", color=colour, ms=10, transform=ax.get_xaxis_transform())
+        if len(ok):
+            top = max(top, float(np.percentile(ok[:, 1], 99)))
+    ax.set_ylim(0.0, max(0.5, 1.1 * top))
+    ax.set_xlabel("arc length along the view's safe path (m)")
+    ax.set_ylabel("fix error (m)")
+    ax.set_title("LanBLoc fix error along the safe paths (ticks under the axis: views without a fix)", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
