@@ -270,7 +270,8 @@ def evaluate(
     progress: bool = True,
 ) -> dict[str, Any]:
     """``eval-perception``: the survey's summary with the detector's mAP, written to ``out/perception.json``
-    (+ ``out/range_error.png``, ``out/fix_error.png``); returns what was written. ``scenario_file`` is recorded as given."""
+    (+ ``out/range_error.png``, ``out/fix_error.png``); returns what was written. ``scenario_file`` is recorded
+    as given."""
     from secnav.files import atomic_write_text
     from secnav.plots import plot_fix_error_along_paths
 

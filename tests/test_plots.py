@@ -34,7 +34,7 @@ def test_trajectory_plot_draws_the_tracks_where_they_are(tmp_path):
     geometry = build_safe_path(scenario.safe_paths[0])
     s = np.linspace(0.0, geometry.length_m, 200)
     truth = np.array([geometry.point_at(v) for v in s])
-    estimate = truth + (3.0, 0.0)
+    estimate = truth + np.array([3.0, 0.0])
     fixes = np.full_like(truth, np.nan)
     fixes[::10] = truth[::10] + 0.2
     out = plot_trajectory(scenario, geometry, truth, estimate, fixes, tmp_path / "t.png")
