@@ -1,14 +1,15 @@
 """Every safe path of the battlefield, closed loop: the navigation targets per path and per path class.
 
     .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|both] [--perception rendered|model]
-        [--seeds 1] [--workers 2] [--resolution 640x480] [--paths ID,ID,...] [--out out/paths]
+        [--seeds 1] [--workers 2] [--resolution 640x480] [--paths ID,ID,...] [--out out/paths] [--quiet]
 
 Writes ``OUT/results.csv`` (one row per episode: the episode summary's fields) and ``OUT/tables.md``
 (per path class and approach: mean ADE, FDE, length error and APE RMSE, the worst inside fraction and
 margin, hazard intrusions, goals reached), and prints the table. Episodes run in parallel processes
 (joblib/loky); each worker seeds its episode from (scenario seed, episode seed) as every episode does, so
 the results do not depend on the number of workers. With rendered perception at 640x480 the 17 paths take
-~15 min on 2 cores.
+~15 min on 2 cores. Progress (secnav.progress): a bar with ETA on a terminal, a line every 10 s otherwise, as
+the episodes finish (in any order; the rows are put back in job order); none with ``--quiet``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from secnav.cli.common import parse_resolution
 from secnav.description.resources import DEFAULT_SCENARIO
 from secnav.description.scenario import load_scenario
 from secnav.files import atomic_write_text
+from secnav.progress import Progress
 
 FIELDS = (
     "path",
@@ -58,6 +60,7 @@ FIELDS = (
 
 
 def one(scenario_file: str, path_id: str, approach: str, perception: str, seed: int, resolution) -> dict:
+    """One episode's row of ``results.csv``."""
     from secnav.episode import EpisodeConfig, run_episode
     from secnav.perception.stereo import set_opencv_threads
 
@@ -90,6 +93,24 @@ def table(rows: list[dict]) -> str:
     return out.getvalue()
 
 
+def _indexed(k: int, *job) -> tuple[int, dict]:
+    return k, one(*job)
+
+
+def run_jobs(jobs: list[tuple[str, str, int]], args: argparse.Namespace) -> list[dict]:
+    """The episodes in parallel, rows in job order, with progress as they finish."""
+    results = Parallel(n_jobs=args.workers, return_as="generator_unordered")(
+        delayed(_indexed)(k, args.scenario, pid, ap, args.perception, seed, args.resolution)
+        for k, (pid, ap, seed) in enumerate(jobs)
+    )
+    rows: dict[int, dict] = {}
+    with Progress(len(jobs), "episodes", quiet=args.quiet) as bar:
+        for k, row in results:
+            rows[k] = row
+            bar.update(info=f"last {row['path']} {row['approach']}: {row['status']}")
+    return [rows[k] for k in range(len(jobs))]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
@@ -100,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resolution", type=parse_resolution, default=None)
     p.add_argument("--paths", default=None, help="comma-separated path ids (default: all)")
     p.add_argument("--out", default="out/paths")
+    p.add_argument("--quiet", action="store_true", help="no progress")
     args = p.parse_args(argv)
     scenario = load_scenario(args.scenario)
     ids = args.paths.split(",") if args.paths else [sp.id for sp in scenario.safe_paths]
@@ -108,10 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     approaches = ["ekf", "lanbloc"] if args.approach == "both" else [args.approach]
     jobs = [(pid, ap, seed) for pid in ids for ap in approaches for seed in range(args.seeds)]
     t0 = time.perf_counter()
-    print(f"{len(jobs)} episodes on {args.workers} workers ...", file=sys.stderr, flush=True)
-    rows = Parallel(n_jobs=args.workers, verbose=5)(
-        delayed(one)(args.scenario, pid, ap, args.perception, seed, args.resolution) for pid, ap, seed in jobs
-    )
+    if not args.quiet:
+        print(f"{len(jobs)} episodes on {args.workers} workers ...", file=sys.stderr, flush=True)
+    rows = run_jobs(jobs, args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO()

@@ -26,6 +26,7 @@ from typing import Any
 from secnav.description.resources import BUILD_DIR, DETECTOR_WEIGHTS
 from secnav.files import atomic_write_text
 from secnav.perception import offline
+from secnav.progress import Progress
 
 RUNS_DIR = BUILD_DIR / "detector-runs"
 
@@ -107,26 +108,40 @@ def _train(config: TrainingConfig, data_yaml: Path) -> Any:
     # Ultralytics sets torch's threads to cpu_count - 1 when it selects the CPU: a single thread on 2 cores,
     # about half the speed. All cores train here (workers=0: no dataloader processes compete).
     ul_torch_utils.NUM_THREADS = os.cpu_count() or 1
-    YOLO(config.model).train(
-        data=str(data_yaml.resolve()),
-        epochs=config.epochs,
-        time=config.hours,
-        imgsz=config.imgsz,
-        batch=config.batch,
-        nbs=config.batch,
-        cache="ram",
-        workers=0,
-        amp=False,
-        plots=False,
-        device="cpu",
-        seed=config.seed,
-        deterministic=True,
-        project=str(RUNS_DIR),
-        name=config.name,
-        exist_ok=True,
-        verbose=config.verbose,
-    )
+    model = YOLO(config.model)
+    bar = Progress(config.epochs, "epochs", quiet=not config.verbose)
+    model.add_callback("on_fit_epoch_end", lambda trainer: _epoch_done(bar, trainer))
+    with bar:
+        model.train(
+            data=str(data_yaml.resolve()),
+            epochs=config.epochs,
+            time=config.hours,
+            imgsz=config.imgsz,
+            batch=config.batch,
+            nbs=config.batch,
+            cache="ram",
+            workers=0,
+            amp=False,
+            plots=False,
+            device="cpu",
+            seed=config.seed,
+            deterministic=True,
+            project=str(RUNS_DIR),
+            name=config.name,
+            exist_ok=True,
+            verbose=config.verbose,
+        )
     return YOLO(str(RUNS_DIR / config.name / "weights" / "best.pt"))
+
+
+def _epoch_done(bar: Progress, trainer: Any) -> None:
+    """Ultralytics' end of an epoch (training and validation): one step. A time-limited run (``hours``) sets
+    its number of epochs from the first epoch's duration, so the total is read each time."""
+    bar.set_total(int(trainer.epochs))
+    fitness = getattr(trainer, "fitness", None)
+    map50 = (getattr(trainer, "metrics", None) or {}).get("metrics/mAP50(B)")
+    info = f"val mAP50 {map50:.3f}" if map50 is not None else (f"fitness {fitness:.3f}" if fitness else "")
+    bar.update(info=info)
 
 
 def _record(

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,6 +109,7 @@ def survey(
     from secnav.episode import rig_calibration
     from secnav.perception.lanbloc import LanBLoc
     from secnav.perception.visibility import Visibility, blockers_from_scenario
+    from secnav.progress import Progress
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
@@ -129,9 +129,8 @@ def survey(
     data = mujoco.MjData(world.model)
     records: list[dict[str, Any]] = []
     outcomes: list[ViewOutcome] = []
-    t_start = time.perf_counter()
-    with StereoRig(world.model) as rig:
-        for k, pose in enumerate(poses):
+    with StereoRig(world.model) as rig, Progress(views, "views", quiet=not progress) as bar:
+        for pose in poses:
             data.qpos[:] = start_qpos(world.model, scenario, pose)
             mujoco.mj_forward(world.model, data)
             t0 = time.perf_counter()
@@ -155,10 +154,7 @@ def survey(
                     timings,
                 )
             )
-            if progress and (k + 1) % max(1, views // 10) == 0:
-                rate = (k + 1) / (time.perf_counter() - t_start)
-                fixes = sum(o.fix_xy is not None for o in outcomes)
-                print(f"  {k + 1}/{views} views, {fixes} fixes, {rate:.1f} views/s", file=sys.stderr, flush=True)
+            bar.update(info=f"{sum(o.fix_xy is not None for o in outcomes)} fixes")
     return records, outcomes
 
 

@@ -8,17 +8,15 @@ writes run on a worker thread while the next view renders.
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal, TextIO
+from typing import Any, Literal
 
 import numpy as np
 
@@ -49,6 +47,7 @@ from secnav.datagen.scene_lighting import with_small_sky
 from secnav.description.camera import horizontal_fov_rad
 from secnav.description.scenario import Scenario, load_scenario
 from secnav.files import atomic_write_bytes, atomic_write_text
+from secnav.progress import Progress
 
 LABEL_RANGE_FACTOR = 1.5  # default label range: this times the camera's detection range (max_range_m)
 NOISE_MARGIN_PX = 32  # the noise bank is this much larger than an image, so each image cuts its own patch
@@ -74,7 +73,7 @@ def generate_dataset(
     seed: int = 0,
     split: Sequence[float] = DEFAULT_SPLIT,
     resolution: tuple[int, int] = (640, 480),
-    progress: bool | int = True,
+    progress: bool = True,
     overwrite: bool = False,
     pose_mix: Sequence[float] = POSE_MIX,
     label_range_m: float | Literal["auto"] | None = "auto",
@@ -95,7 +94,7 @@ def generate_dataset(
     resolution
         (width, height) of the images.
     progress
-        Print a line every ``progress`` images (``True``: about every 5 %, ``False``/0: never).
+        Show progress (:mod:`secnav.progress`: a bar on a terminal, a line every 10 s otherwise); False: none.
     label_range_m
         Landmarks farther than this from the camera are not labelled (skip reason ``too_far``): the
         detector serves LanBLoc, which uses landmarks within the camera's detection range only. ``"auto"``:
@@ -117,11 +116,12 @@ def generate_dataset(
     scenario = replace(scenario, camera=replace(scenario.camera, resolution=(width, height)))
     if label_range_m == "auto":
         label_range_m = LABEL_RANGE_FACTOR * scenario.camera.max_range_m
-    every = (max(1, round(n_images / 20)) if progress is True else int(progress)) if progress else 0
 
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
-        run, tally = _render_dataset(tmp, scenario, scenario_path, seed, split, counts, pose_mix, label_range_m, every)
+        run, tally = _render_dataset(
+            tmp, scenario, scenario_path, seed, split, counts, pose_mix, label_range_m, progress
+        )
         elapsed = time.perf_counter() - t_start
         doc = manifest(run, tally, elapsed)
         _write_records(tmp, out, tally, doc)
@@ -160,7 +160,7 @@ def _render_dataset(
     counts: dict[str, int],
     pose_mix: Sequence[float],
     label_range_m: float | None,
-    every: int,
+    progress: bool,
 ) -> tuple[DatasetRun, Tally]:
     """Render every image and label into ``tmp``; what was drawn, and the tallies for the records."""
     from secnav.world.build import build_world
@@ -174,12 +174,12 @@ def _render_dataset(
     noise_bank = np.random.default_rng(root.spawn(1)[0]).standard_normal(
         (height + NOISE_MARGIN_PX, width + NOISE_MARGIN_PX, 3), dtype=np.float32
     )
-    meter = _Progress(sum(counts.values()), every)
+    meter = Progress(sum(counts.values()), "images", quiet=not progress)
     tally = Tally()
     for s in SPLITS:
         (tmp / "images" / s).mkdir(parents=True)
         (tmp / "labels" / s).mkdir(parents=True)
-    with Labeller(world, width, height, label_range_m) as lab, _ImageWriter(noise_bank) as writer:
+    with Labeller(world, width, height, label_range_m) as lab, _ImageWriter(noise_bank) as writer, meter:
         scale = resolution_scale(width, height)
         for s in SPLITS:
             for i, child in enumerate(split_seqs[s].spawn(counts[s])):
@@ -197,7 +197,7 @@ def _render_dataset(
                     text,
                 )
                 tally.add(s, name, pose, look, view, lab.root_qpos)
-                meter.step(s)
+                meter.update(info=s)
         writer.finish()
         thresholds = lab.thresholds
     run = DatasetRun(scenario, scenario_path, seed, tuple(split), counts, thresholds, tuple(sampler.mix), hfov)
@@ -240,25 +240,6 @@ def _write_records(tmp: Path, out: Path, tally: Tally, doc: dict[str, Any]) -> N
     atomic_write_text(tmp / "boxes.csv", csv_text(BOX_COLUMNS, tally.box_rows))
     atomic_write_text(tmp / "data.yaml", data_yaml(out))
     atomic_write_text(tmp / "manifest.json", json.dumps(doc, indent=2) + "\n")
-
-
-class _Progress:
-    def __init__(self, total: int, every: int, stream: TextIO | None = None) -> None:
-        self.total, self.every, self.stream = total, every, stream
-        self.t0 = time.perf_counter()
-        self.done = 0
-
-    def step(self, split: str) -> None:
-        self.done += 1
-        if self.every and (self.done % self.every == 0 or self.done == self.total):
-            dt = time.perf_counter() - self.t0
-            rate = self.done / dt if dt > 0 else math.inf
-            eta = (self.total - self.done) / rate if rate > 0 else 0.0
-            print(
-                f"datagen: {self.done}/{self.total} images ({split}), {rate:.1f} img/s, ETA {eta:.0f} s",
-                file=self.stream or sys.stderr,
-                flush=True,
-            )
 
 
 def _prepare_out_dir(out: Path, overwrite: bool) -> None:
