@@ -135,13 +135,12 @@ def _train(config: TrainingConfig, data_yaml: Path) -> Any:
 
 
 def _epoch_done(bar: Progress, trainer: Any) -> None:
-    """Ultralytics' end of an epoch (training and validation): one step. A time-limited run (``hours``) sets
-    its number of epochs from the first epoch's duration, so the total is read each time."""
-    bar.set_total(int(trainer.epochs))
-    fitness = getattr(trainer, "fitness", None)
+    """Ultralytics' end of an epoch (training and validation). A time-limited run (``hours``) sets its number
+    of epochs from the epochs' durations, so the total is read each time."""
+    done = int(trainer.epoch) + 1  # the callback also runs after the final validation: count from the epoch
+    bar.set_total(max(int(trainer.epochs), done))
     map50 = (getattr(trainer, "metrics", None) or {}).get("metrics/mAP50(B)")
-    info = f"val mAP50 {map50:.3f}" if map50 is not None else (f"fitness {fitness:.3f}" if fitness else "")
-    bar.update(info=info)
+    bar.update(done - bar.n, info=f"val mAP50 {map50:.3f}" if map50 is not None else "")
 
 
 def _record(

@@ -336,7 +336,8 @@ def test_command_line(tmp_path, capsys):
     argv = ["dataset", "--scenario", str(PROVING_GROUND), "--images", "3", "--out", str(out), "--resolution", "160x120"]
     assert secnav_main([*argv, "--seed", "5", "--split", "1,1,1"]) == 0
     printed = capsys.readouterr()
-    assert "3 images (train 1, val 1, test 1)" in printed.out and "img/s" in printed.err  # progress on stderr
+    assert "3 images (train 1, val 1, test 1)" in printed.out
+    assert "images: 3/3 (100%)" in printed.err  # progress on stderr (secnav.progress lines: not a terminal)
     assert json.loads((out / "manifest.json").read_text())["seed"] == 5
     assert secnav_main(argv) == 2  # exists, not empty
     assert "error" in capsys.readouterr().err
