@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes.util
 import glob
+import io
 import os
 import signal
 import socket
@@ -141,13 +142,18 @@ def snapshot(
     time_s: float | None = None,
     size: tuple[int, int] = (1600, 900),
     timeout_s: float = 60.0,
+    colors: int | None = None,
 ) -> SnapshotInfo:
     """Screenshot of the viewer showing ``rrd`` with the cursor at ``time_s`` seconds of ``sim_time`` (None: end).
+
+    ``colors``: write a palette PNG of that many colours (2..256; about a fifth of the size, for docs).
 
     Raises :class:`SnapshotError` when the viewer cannot start or show the file, ``ValueError`` for a ``time_s``
     outside the recording's range, ``FileNotFoundError`` for a missing file.
     """
     rrd = Path(rrd).resolve()
+    if colors is not None and not 2 <= colors <= 256:
+        raise ValueError(f"--colors {colors} is outside 2..256")
     if not rrd.is_file():
         raise FileNotFoundError(f"no such recording: {rrd}")
     reason = vulkan_missing()
@@ -159,7 +165,7 @@ def snapshot(
     with open(log_path, "wb") as log:
         proc = _start_viewer(size, port, log)
         try:
-            info = _shoot(proc, port, rrd, Path(out_png), time_s, time.monotonic() + timeout_s)
+            info = _shoot(proc, port, rrd, Path(out_png), time_s, time.monotonic() + timeout_s, colors)
         except SnapshotError as err:
             tail = log_path.read_text(errors="replace").strip().splitlines()[-3:]
             raise SnapshotError(f"{err}; viewer log {log_path}: {' | '.join(tail)}") from err
@@ -169,8 +175,23 @@ def snapshot(
     return info
 
 
+def _palette(png: bytes, colors: int) -> bytes:
+    from PIL import Image
+
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    buf = io.BytesIO()
+    image.quantize(colors=colors, dither=Image.Dither.NONE).save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
 def _shoot(
-    proc: subprocess.Popen, port: int, rrd: Path, out_png: Path, time_s: float | None, deadline: float
+    proc: subprocess.Popen,
+    port: int,
+    rrd: Path,
+    out_png: Path,
+    time_s: float | None,
+    deadline: float,
+    colors: int | None,
 ) -> SnapshotInfo:
     client = _connect(proc, port, deadline)
     t_open = time.monotonic()
@@ -184,5 +205,5 @@ def _shoot(
     png = client.take_screenshot()
     if not png:
         raise SnapshotError("the viewer returned an empty screenshot")
-    atomic_write_bytes(out_png, png)
+    atomic_write_bytes(out_png, png if colors is None else _palette(png, colors))
     return SnapshotInfo(out_png, t, start, end, views, time.monotonic() - t_open)

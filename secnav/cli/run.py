@@ -97,7 +97,7 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
 
     out = args.out or str(Path(args.file).with_suffix(".png"))
     try:
-        info = snapshot(args.file, out, time_s=args.time, size=args.size)
+        info = snapshot(args.file, out, time_s=args.time, size=args.size, colors=args.colors)
     except (SnapshotError, FileNotFoundError) as err:
         raise CliError(str(err)) from err
     print(f"{info.path}  (sim_time {info.time_s:.1f} s of [{info.start_s:.1f}, {info.end_s:.1f}] s)")
@@ -129,4 +129,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time", type=float, default=None, help="sim_time in seconds (default: the end)")
     p.add_argument("--out", default=None, help="PNG to write (default: FILE with .png)")
     p.add_argument("--size", type=_parse_size, default=(1600, 900), help="viewer window WxH in points (1600x900)")
+    p.add_argument("--colors", type=int, default=None, help="palette PNG of N colours (2..256): smaller, for docs")
     p.set_defaults(func=_cmd_snapshot)
