@@ -840,21 +840,42 @@ class Recorder:
         return depth
 
 
-def view(path: str | Path) -> int:
+def web_command(path: str | Path, web_port: int = 9090, grpc_port: int = 9876) -> tuple[list[str], str]:
+    """The command that serves ``path`` to browsers (``rerun --serve-web``) and the URL a browser opens."""
+    cmd = [sys.executable, "-m", "rerun", "--serve-web", str(path), "--web-viewer-port", str(web_port)]
+    cmd += ["--port", str(grpc_port)]
+    url = f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}%2Fproxy"
+    return cmd, url
+
+
+def view(path: str | Path, *, web: bool = False, web_port: int = 9090, grpc_port: int = 9876) -> int:
     """``secnav view FILE.rrd``: open the recording in the Rerun viewer, or say how to where there is no display.
 
     With ``$DISPLAY`` or ``$WAYLAND_DISPLAY`` set, runs the viewer of the installed rerun-sdk
     (``python -m rerun FILE``) and returns its exit status when it closes. Otherwise prints one line on how to
-    open the file and returns 0. A missing file prints an error on stderr and returns 2.
+    open the file and returns 0. ``web``: serve the file to a browser instead (``rerun --serve-web``: the web
+    viewer over HTTP on ``web_port``, the data over gRPC on ``grpc_port``), print the URL, and run until
+    interrupted. A missing file prints an error on stderr and returns 2.
     """
     p = Path(path)
     if not p.is_file():
         print(f"secnav view: error: no such recording: {p}", file=sys.stderr)
         return 2
+    if web:
+        cmd, url = web_command(p, web_port, grpc_port)
+        print(f"serving {p} to browsers: open {url}")
+        print(
+            f"  from another machine: ssh -L {web_port}:localhost:{web_port} -L {grpc_port}:localhost:{grpc_port} HOST"
+        )
+        print("  Ctrl-C stops it", flush=True)
+        try:
+            return subprocess.call(cmd)
+        except KeyboardInterrupt:
+            return 0
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         return subprocess.call([sys.executable, "-m", "rerun", str(p)])
     print(
         f"no display here: open it with `rerun {p}` on a machine with a display, "
-        f"or serve it with `rerun --serve-web {p}` and open the printed URL in a browser"
+        f"or serve it to a browser with `secnav view --web {p}` (`rerun --serve-web {p}`)"
     )
     return 0

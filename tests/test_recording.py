@@ -340,3 +340,37 @@ def test_map_eye_sees_the_bounds():
             dx, dy = abs(x - target[0]), abs(y - target[1])
             assert dy / height <= half_y + 1e-9 and dx / height <= aspect * half_y + 1e-9
     assert eye["eye_up"] == (0.0, 1.0, 0.0)  # north up
+
+
+def test_web_view_serves_the_file(recorded):
+    """`secnav view --web`'s command: rerun serves the web viewer over HTTP and the recording over gRPC."""
+    import socket
+    import time
+    import urllib.request
+
+    from secnav.recording import web_command
+
+    path, _, _ = recorded
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    cmd, url = web_command(path, *ports)
+    assert url.startswith(f"http://127.0.0.1:{ports[0]}/?url=rerun%2Bhttp")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        page = b""
+        for _ in range(100):
+            try:
+                page = urllib.request.urlopen(url, timeout=2).read()
+                break
+            except OSError:
+                time.sleep(0.2)
+        assert b"Rerun" in page and b"<html" in page.lower()
+    finally:
+        import os
+        import signal
+
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=10)

@@ -78,7 +78,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from secnav.recording import view
 
-    return view(args.file)
+    return view(args.file, web=args.web, web_port=args.web_port, grpc_port=args.grpc_port)
+
+
+def positive_port(text: str) -> int:
+    """A TCP port, 1..65535."""
+    try:
+        v = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from err
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port {v} outside 1..65535")
+    return v
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -122,6 +133,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
     p.add_argument("file")
+    p.add_argument("--web", action="store_true", help="serve it to a browser (rerun --serve-web) and print the URL")
+    p.add_argument("--web-port", type=positive_port, default=9090, help="HTTP port of the web viewer (9090)")
+    p.add_argument("--grpc-port", type=positive_port, default=9876, help="gRPC port of the data (9876)")
     p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("snapshot", help="a screenshot of the Rerun viewer showing a recording at a given time")
