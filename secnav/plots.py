@@ -115,7 +115,7 @@ def plot_trajectory(
     fig, ax = plt.subplots(figsize=(fig_w, fig_h))
     _draw_map(ax, scenario, geometry, box)
     ax.scatter(fixes[:, 0], fixes[:, 1], s=5, color=FIX, alpha=0.6, lw=0, label=f"fixes ({len(fixes)})", zorder=3)
-    ax.plot(*truth.T, color=TRUTH, lw=3.5, alpha=0.8, label="truth", zorder=4)  # wide: the estimate lies on it
+    ax.plot(*truth.T, color=TRUTH, lw=3.5, label="truth", zorder=4)  # wide: the estimate lies on it
     ax.plot(*estimate.T, color=ESTIMATE, lw=1.0, label="estimate", zorder=5)
     if len(truth):
         ax.plot(*truth[0], "o", color="k", ms=4, zorder=6)
