@@ -162,17 +162,19 @@ def snapshot(
     port = _free_port()
     log_path = Path(out_png).with_suffix(".viewer.log")
     log_path.parent.mkdir(parents=True, exist_ok=True)
+    keep_log = False  # only a viewer that failed leaves its log, named in the error
     with open(log_path, "wb") as log:
         proc = _start_viewer(size, port, log)
         try:
-            info = _shoot(proc, port, rrd, Path(out_png), time_s, time.monotonic() + timeout_s, colors)
+            return _shoot(proc, port, rrd, Path(out_png), time_s, time.monotonic() + timeout_s, colors)
         except SnapshotError as err:
+            keep_log = True
             tail = log_path.read_text(errors="replace").strip().splitlines()[-3:]
             raise SnapshotError(f"{err}; viewer log {log_path}: {' | '.join(tail)}") from err
         finally:
             _stop_viewer(proc)
-    log_path.unlink(missing_ok=True)
-    return info
+            if not keep_log:
+                log_path.unlink(missing_ok=True)
 
 
 def _palette(png: bytes, colors: int) -> bytes:

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import signal
+import socket
 import subprocess
 import sys
+import time
+import urllib.request
 from collections import Counter
 from pathlib import Path
 
@@ -344,10 +349,6 @@ def test_map_eye_sees_the_bounds():
 
 def test_web_view_serves_the_file(recorded):
     """`secnav view --web`'s command: rerun serves the web viewer over HTTP and the recording over gRPC."""
-    import socket
-    import time
-    import urllib.request
-
     from secnav.recording import web_command
 
     path, _, _ = recorded
@@ -369,8 +370,5 @@ def test_web_view_serves_the_file(recorded):
                 time.sleep(0.2)
         assert b"Rerun" in page and b"<html" in page.lower()
     finally:
-        import os
-        import signal
-
-        os.killpg(proc.pid, signal.SIGTERM)
+        os.killpg(proc.pid, signal.SIGTERM)  # the python shim and the rerun binary it started
         proc.wait(timeout=10)

@@ -70,4 +70,4 @@ def test_a_time_outside_the_recording_is_refused(episode_rrd, tmp_path):
     rrd, summary = episode_rrd
     with pytest.raises(ValueError, match="outside the recording's sim_time range"):
         snapshot(rrd, tmp_path / "late.png", time_s=summary.sim_time_s + 100.0, size=(640, 400))
-    assert not (tmp_path / "late.png").exists()
+    assert list(tmp_path.iterdir()) == []  # no picture, no viewer log left behind
