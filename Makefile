@@ -35,10 +35,10 @@ gl:
 	done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ]; then \
-	    echo "installing headless GL:$$missing"; \
+	    echo "installing headless GL and Vulkan:$$missing"; \
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
 	  else \
-	    echo "headless GL libraries missing; run: sudo apt-get install -y --no-install-recommends$$missing"; \
+	    echo "headless GL/Vulkan libraries missing; run: sudo apt-get install -y --no-install-recommends$$missing"; \
 	  fi; \
 	fi
 
