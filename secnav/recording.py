@@ -258,7 +258,6 @@ def default_blueprint(geometry: SafePathGeometry | None = None, start_pose: Pose
     chase = {"tracking_entity": "world/rover/body"}  # an entity with something drawn: "world/rover" is not followed
     if start_pose is not None:
         chase |= chase_eye(start_pose)
-    margin = geometry.margin_m if geometry is not None else 3.0
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -270,25 +269,7 @@ def default_blueprint(geometry: SafePathGeometry | None = None, start_pose: Pose
                     line_grid=rrb.LineGrid3D(visible=False),
                     overrides=map_labels | history_overrides,
                 ),
-                rrb.Horizontal(
-                    rrb.TimeSeriesView(
-                        origin="metrics/ape_m", name="Position error (m)", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))
-                    ),
-                    rrb.TimeSeriesView(
-                        origin="metrics/margin_m",
-                        name="Margin (m)",
-                        axis_y=rrb.ScalarAxis(range=(-0.5, margin + 0.5)),
-                    ),
-                    rrb.Tabs(
-                        rrb.TimeSeriesView(
-                            origin="control", contents=["$origin/v_desired", "$origin/dtheta"], name="Guidance"
-                        ),
-                        rrb.TimeSeriesView(
-                            origin="control", contents=["$origin/wheel_left", "$origin/wheel_right"], name="Wheels"
-                        ),
-                        rrb.TextLogView(origin="log", name="LanBLoc log"),
-                    ),
-                ),
+                _time_series(rrb, geometry.margin_m if geometry is not None else 3.0),
                 row_shares=[3, 1],
             ),
             rrb.Vertical(
@@ -312,6 +293,21 @@ def default_blueprint(geometry: SafePathGeometry | None = None, start_pose: Pose
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline="sim_time", state="collapsed"),
+    )
+
+
+def _time_series(rrb: ModuleType, margin_m: float) -> Any:
+    """Errors (y 0..1 m), the margin to the corridor edge (y -0.5..margin + 0.5 m), commands and the log."""
+    return rrb.Horizontal(
+        rrb.TimeSeriesView(origin="metrics/ape_m", name="Position error (m)", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
+        rrb.TimeSeriesView(
+            origin="metrics/margin_m", name="Margin (m)", axis_y=rrb.ScalarAxis(range=(-0.5, margin_m + 0.5))
+        ),
+        rrb.Tabs(
+            rrb.TimeSeriesView(origin="control", contents=["$origin/v_desired", "$origin/dtheta"], name="Guidance"),
+            rrb.TimeSeriesView(origin="control", contents=["$origin/wheel_left", "$origin/wheel_right"], name="Wheels"),
+            rrb.TextLogView(origin="log", name="LanBLoc log"),
+        ),
     )
 
 
