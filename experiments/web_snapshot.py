@@ -8,9 +8,11 @@ Needs Debian's Chromium and playwright in a throwaway virtualenv (no browser dow
     .venv/bin/secnav view --web out/demo/episode.rrd &      # prints the URL
     /tmp/pw/bin/python experiments/web_snapshot.py URL docs/images/web_viewer_chromium.png
 
-It opens the URL in a 1600x900 page, waits ``--wait`` seconds (the viewer's WASM loads, then the recording
-streams in; Chromium's own ``--screenshot`` fires before the canvas draws), takes the screenshot and prints the
-page's console errors. Uses only the standard library and playwright (it runs outside the project's venv).
+It opens the URL in a 1600x900 page, waits ``--wait`` seconds (default 75: the viewer's WASM loads, then the
+recording streams in, slowly on SwiftShader; at 40 s the camera images had not arrived; Chromium's own
+``--screenshot`` fires before the canvas draws), takes the screenshot and prints the page's console errors
+(here: failed fetches of external resources, which the viewer survives; it falls back from WebGPU to WebGL).
+Uses only the standard library and playwright (it runs outside the project's venv).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("url")
     p.add_argument("out")
-    p.add_argument("--wait", type=float, default=40.0, help="seconds before the screenshot (40)")
+    p.add_argument("--wait", type=float, default=75.0, help="seconds before the screenshot (75)")
     p.add_argument("--chromium", default="/usr/bin/chromium")
     args = p.parse_args(argv)
     from playwright.sync_api import sync_playwright
