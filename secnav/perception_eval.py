@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,6 +109,7 @@ def survey(
     from secnav.episode import rig_calibration
     from secnav.perception.lanbloc import LanBLoc
     from secnav.perception.visibility import Visibility, blockers_from_scenario
+    from secnav.progress import Progress
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
@@ -129,9 +129,8 @@ def survey(
     data = mujoco.MjData(world.model)
     records: list[dict[str, Any]] = []
     outcomes: list[ViewOutcome] = []
-    t_start = time.perf_counter()
-    with StereoRig(world.model) as rig:
-        for k, pose in enumerate(poses):
+    with StereoRig(world.model) as rig, Progress(views, "views", quiet=not progress) as bar:
+        for pose in poses:
             data.qpos[:] = start_qpos(world.model, scenario, pose)
             mujoco.mj_forward(world.model, data)
             t0 = time.perf_counter()
@@ -155,10 +154,7 @@ def survey(
                     timings,
                 )
             )
-            if progress and (k + 1) % max(1, views // 10) == 0:
-                rate = (k + 1) / (time.perf_counter() - t_start)
-                fixes = sum(o.fix_xy is not None for o in outcomes)
-                print(f"  {k + 1}/{views} views, {fixes} fixes, {rate:.1f} views/s", file=sys.stderr, flush=True)
+            bar.update(info=f"{sum(o.fix_xy is not None for o in outcomes)} fixes")
     return records, outcomes
 
 
@@ -270,8 +266,10 @@ def evaluate(
     progress: bool = True,
 ) -> dict[str, Any]:
     """``eval-perception``: the survey's summary with the detector's mAP, written to ``out/perception.json``
-    (+ ``out/range_error.png``); returns what was written. ``scenario_file`` is recorded as given."""
+    (+ ``out/range_error.png``, ``out/fix_error.png``); returns what was written. ``scenario_file`` is recorded
+    as given."""
     from secnav.files import atomic_write_text
+    from secnav.plots import plot_fix_error_along_paths
 
     if views < 1:
         raise ValueError(f"--views: {views} must be >= 1")
@@ -292,6 +290,8 @@ def evaluate(
     }
     atomic_write_text(out / "perception.json", json.dumps(result, indent=2) + "\n")
     plot_range_error(records, out / "range_error.png")
+    poses, fixes = [o.pose for o in outcomes], [o.fix_xy for o in outcomes]
+    plot_fix_error_along_paths(scenario, poses, fixes, out / "fix_error.png")
     return result
 
 

@@ -1,10 +1,11 @@
-"""``secnav run`` (one closed-loop episode) and ``secnav view`` (open a recording)."""
+"""``secnav run`` (one closed-loop episode), ``secnav view`` (open a recording), ``secnav snapshot`` (picture it)."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from secnav.cli.common import add_scenario_argument, parse_resolution
+from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -23,17 +24,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
         baseline_m=args.baseline,
         time_limit_s=args.time_limit,
     )
+    from secnav.episode import configure_scenario
+    from secnav.guidance.safe_path import build_safe_path
+
+    configured = configure_scenario(scenario, config)
+    path = configured.path(args.path) if args.path else configured.safe_paths[0]
+    geometry = build_safe_path(path)
     recorder = None
     if args.record or args.connect:
-        from secnav.episode import configure_scenario, rig_calibration
-        from secnav.guidance.safe_path import build_safe_path
+        from secnav.episode import rig_calibration
         from secnav.recording import Recorder
 
-        configured = configure_scenario(scenario, config)
-        path = configured.path(args.path) if args.path else configured.safe_paths[0]
         recorder = Recorder(
             configured,
-            build_safe_path(path),
+            geometry,
             rig_calibration(configured),
             record_path=args.record,
             connect=args.connect,
@@ -48,6 +52,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     out = write_outputs(result, args.out)
     s, m = result.summary, result.summary.metrics
+    from secnav.plots import plot_trajectory
+
+    title = f"{s.path} ({s.approach}, {s.perception}, seed {s.seed}): {s.status}, APE rmse {m.ape_rmse_m:.3f} m"
+    plot_trajectory(
+        configured, geometry, result.truth, result.estimate, result.fix, out / "trajectory.png", title=title
+    )
     rtf = f"{s.real_time_factor:.1f}x" if s.real_time_factor is not None else "-"
     print(
         f"{s.path} ({s.approach}, {s.perception}, seed {s.seed}): {s.status}, "
@@ -59,7 +69,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"APE rmse {m.ape_rmse_m:.3f} m, fixes {s.fixes}/{s.captures}, "
         f"{s.sim_time_s:.1f} s simulated in {s.wall_time_s:.1f} s ({rtf})"
     )
-    print(f"  {out / 'summary.json'}")
+    print(f"  {out / 'summary.json'}, {out / 'trajectory.png'}")
     if args.record:
         print(f"  {args.record}")
     return 0 if s.status == "goal" else 1
@@ -68,7 +78,41 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from secnav.recording import view
 
-    return view(args.file)
+    return view(args.file, web=args.web, web_port=args.web_port, grpc_port=args.grpc_port)
+
+
+def positive_port(text: str) -> int:
+    """A TCP port, 1..65535."""
+    try:
+        v = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from err
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port {v} outside 1..65535")
+    return v
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` of the viewer window in logical points, each side in 320..4096."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected WxH such as 1600x900, got {text!r}") from err
+    if not (320 <= w <= 4096 and 320 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"size {w}x{h} outside 320..4096 points per side")
+    return w, h
+
+
+def _cmd_snapshot(args: argparse.Namespace) -> int:
+    from secnav.snapshot import SnapshotError, snapshot
+
+    out = args.out or str(Path(args.file).with_suffix(".png"))
+    try:
+        info = snapshot(args.file, out, time_s=args.time, size=args.size, colors=args.colors)
+    except (SnapshotError, FileNotFoundError) as err:
+        raise CliError(str(err)) from err
+    print(f"{info.path}  (sim_time {info.time_s:.1f} s of [{info.start_s:.1f}, {info.end_s:.1f}] s)")
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,4 +133,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
     p.add_argument("file")
+    p.add_argument("--web", action="store_true", help="serve it to a browser (rerun --serve-web) and print the URL")
+    p.add_argument("--web-port", type=positive_port, default=9090, help="HTTP port of the web viewer (9090)")
+    p.add_argument("--grpc-port", type=positive_port, default=9876, help="gRPC port of the data (9876)")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser("snapshot", help="a screenshot of the Rerun viewer showing a recording at a given time")
+    p.add_argument("file", help="the recording (.rrd)")
+    p.add_argument("--time", type=float, default=None, help="sim_time in seconds (default: the end)")
+    p.add_argument("--out", default=None, help="PNG to write (default: FILE with .png)")
+    p.add_argument("--size", type=_parse_size, default=(1600, 900), help="viewer window WxH in points (1600x900)")
+    p.add_argument("--colors", type=int, default=None, help="palette PNG of N colours (2..256): smaller, for docs")
+    p.set_defaults(func=_cmd_snapshot)
