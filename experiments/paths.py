@@ -1,21 +1,22 @@
 """Every safe path of the battlefield, closed loop: the navigation targets per path and per path class.
 
     .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|both] [--perception rendered|model]
-        [--seeds 1] [--workers 2] [--resolution 640x480] [--paths ID,ID,...] [--out out/paths] [--quiet]
+        [--seeds 1] [--backend loky|serial|ray] [--workers 2] [--address HOST:PORT] [--resolution 640x480]
+        [--paths ID,ID,...] [--out out/paths] [--quiet]
 
-Writes ``OUT/results.csv`` (one row per episode: the episode summary's fields) and ``OUT/tables.md``
-(per path class and approach: mean ADE, FDE, length error and APE RMSE, the worst inside fraction and
-margin, hazard intrusions, goals reached), and prints the table. Episodes run in parallel processes
-(joblib/loky); each worker seeds its episode from (scenario seed, episode seed) as every episode does, so
-the results do not depend on the number of workers. With rendered perception at 640x480 the 17 paths take
-~15 min on 2 cores. Progress (secnav.progress): a bar with ETA on a terminal, a line every 10 s otherwise, as
-the episodes finish (in any order; the rows are put back in job order); none with ``--quiet``.
+Runs on the sweep engine (:mod:`secnav.sweep`, docs/experiments.md): ``OUT/results.csv`` gets one row per
+episode as it finishes, an interrupted run resumes where it stopped when started again with the same options,
+and the finished file is the same whatever the backend or worker count (but ``wall_time_s``). Episode seeds are
+0 .. ``--seeds`` - 1, as ``secnav run --seed`` takes them, so any row can be rerun alone. Writes ``OUT/tables.md``
+(per path class and approach: mean ADE, FDE, length error and APE RMSE, the worst inside fraction and margin,
+hazard intrusions, goals reached) and prints the table. With rendered perception at 640x480 the 17 paths take
+~15 min on 2 cores. Progress (secnav.progress): a bar with ETA and the running mean ADE on a terminal, a line
+every 10 s otherwise; none with ``--quiet``.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import io
 import os
 import sys
@@ -25,50 +26,39 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
-from joblib import Parallel, delayed
 
-from secnav.cli.common import parse_resolution
+from secnav import sweep
+from secnav.cli.common import parse_resolution, positive_int
 from secnav.description.resources import DEFAULT_SCENARIO
 from secnav.description.scenario import load_scenario
 from secnav.files import atomic_write_text
 from secnav.progress import Progress
 
-FIELDS = (
-    "path",
-    "path_class",
-    "approach",
-    "perception",
-    "seed",
-    "status",
-    "reached_goal",
-    "inside_fraction",
-    "min_margin_m",
-    "hazard_intrusions",
-    "ade_m",
-    "fde_m",
-    "length_error_pct",
-    "ape_rmse_m",
-    "ape_mean_m",
-    "ape_max_m",
-    "fixes",
-    "captures",
-    "fix_rate",
-    "ticks",
-    "sim_time_s",
-    "wall_time_s",
-)
+
+def specs(args: argparse.Namespace) -> list[sweep.EpisodeSpec]:
+    """The episodes: every chosen path x approach x seed 0 .. n-1."""
+    scenario = load_scenario(args.scenario)
+    ids = args.paths.split(",") if args.paths else [sp.id for sp in scenario.safe_paths]
+    approaches = ["ekf", "lanbloc"] if args.approach == "both" else [args.approach]
+    return [
+        sweep.EpisodeSpec(
+            args.scenario, sp.id, sp.path_class, ap, args.perception, seed, seed, "physics", args.resolution
+        )
+        for sp in (scenario.path(pid) for pid in ids)
+        for ap in approaches
+        for seed in range(args.seeds)
+    ]
 
 
-def one(scenario_file: str, path_id: str, approach: str, perception: str, seed: int, resolution) -> dict:
-    """One episode's row of ``results.csv``."""
-    from secnav.episode import EpisodeConfig, run_episode
-    from secnav.perception.stereo import set_opencv_threads
-
-    set_opencv_threads(1)  # one core per worker
-    scenario = load_scenario(scenario_file)
-    cfg = EpisodeConfig(path_id=path_id, approach=approach, perception=perception, seed=seed, resolution=resolution)
-    s = run_episode(scenario, cfg, scenario_file=scenario_file).summary.to_dict()
-    return {k: s[k] for k in FIELDS}
+def _numbers(row: dict) -> dict:
+    """A results.csv row with its numbers as numbers."""
+    out = dict(row)
+    for k in ("ade_m", "fde_m", "length_error_pct", "ape_rmse_m", "inside_fraction", "min_margin_m", "fix_rate"):
+        out[k] = float(row[k])
+    out["hazard_intrusions"] = int(row["hazard_intrusions"])
+    out["reached_goal"] = str(row["reached_goal"]) == "True"
+    out["path_class"] = int(row["path_class"])
+    return out
 
 
 def table(rows: list[dict]) -> str:
@@ -77,6 +67,7 @@ def table(rows: list[dict]) -> str:
         "| class | approach | episodes | goal | ADE m | FDE m | length err % | APE rmse m | min inside | "
         "min margin m | intrusions | fix rate |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
+    rows = [_numbers(r) for r in rows]
     keys = sorted({(r["path_class"], r["approach"]) for r in rows})
     for cls, ap in [*keys, *sorted({("all", r["approach"]) for r in rows})]:
         sel = [r for r in rows if (cls == "all" or r["path_class"] == cls) and r["approach"] == ap]
@@ -93,22 +84,22 @@ def table(rows: list[dict]) -> str:
     return out.getvalue()
 
 
-def _indexed(k: int, *job) -> tuple[int, dict]:
-    return k, one(*job)
+def run(todo: list[sweep.EpisodeSpec], args: argparse.Namespace) -> list[dict]:
+    """The sweep with a progress bar (done, rate, ETA, the running mean ADE); rows in spec order."""
+    ade: list[float] = []
+    with Progress(len(todo), "episodes", quiet=args.quiet) as bar:
 
+        def report(done: int, total: int, row: dict) -> None:
+            ade.append(float(row["ade_m"]))
+            # ``done`` counts the rows a resumed sweep found already there: the bar jumps to it.
+            bar.update(
+                n=done - bar.n,
+                info=f"mean ADE {np.mean(ade):.3f} m; last {row['path']} {row['approach']}: {row['status']}",
+            )
 
-def run_jobs(jobs: list[tuple[str, str, int]], args: argparse.Namespace) -> list[dict]:
-    """The episodes in parallel, rows in job order, with progress as they finish."""
-    results = Parallel(n_jobs=args.workers, return_as="generator_unordered")(
-        delayed(_indexed)(k, args.scenario, pid, ap, args.perception, seed, args.resolution)
-        for k, (pid, ap, seed) in enumerate(jobs)
-    )
-    rows: dict[int, dict] = {}
-    with Progress(len(jobs), "episodes", quiet=args.quiet) as bar:
-        for k, row in results:
-            rows[k] = row
-            bar.update(info=f"last {row['path']} {row['approach']}: {row['status']}")
-    return [rows[k] for k in range(len(jobs))]
+        return sweep.run_sweep(
+            todo, Path(args.out) / "results.csv", args.backend, args.workers, args.address, progress=report
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,30 +107,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     p.add_argument("--approach", choices=["ekf", "lanbloc", "both"], default="ekf")
     p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
-    p.add_argument("--seeds", type=int, default=1)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seeds", type=positive_int, default=1, help="episodes per path and approach (seeds 0..N-1)")
+    p.add_argument("--backend", choices=sweep.BACKENDS, default="loky")
+    p.add_argument("--workers", type=positive_int, default=2)
+    p.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
     p.add_argument("--resolution", type=parse_resolution, default=None)
     p.add_argument("--paths", default=None, help="comma-separated path ids (default: all)")
     p.add_argument("--out", default="out/paths")
     p.add_argument("--quiet", action="store_true", help="no progress")
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario)
-    ids = args.paths.split(",") if args.paths else [sp.id for sp in scenario.safe_paths]
-    for pid in ids:
-        scenario.path(pid)
-    approaches = ["ekf", "lanbloc"] if args.approach == "both" else [args.approach]
-    jobs = [(pid, ap, seed) for pid in ids for ap in approaches for seed in range(args.seeds)]
+    todo = specs(args)
     t0 = time.perf_counter()
     if not args.quiet:
-        print(f"{len(jobs)} episodes on {args.workers} workers ...", file=sys.stderr, flush=True)
-    rows = run_jobs(jobs, args)
+        print(f"{len(todo)} episodes, backend {args.backend}, {args.workers} workers ...", file=sys.stderr, flush=True)
+    rows = run(todo, args)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=FIELDS, lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_text(out / "results.csv", buf.getvalue())
     md = table(rows)
     atomic_write_text(out / "tables.md", f"perception {args.perception}, seeds {args.seeds}\n\n{md}")
     print(md)

@@ -22,7 +22,10 @@ local one with ``workers`` CPUs is started). See docs/experiments.md.
 from __future__ import annotations
 
 import csv
+import dataclasses
+import hashlib
 import io
+import json
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -171,11 +174,34 @@ def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
     return tuple(str(row[k]) for k in ("scenario", "path", "approach", "perception", "world", "trial"))
 
 
-class ResultsFile:
-    """``results.csv`` of one sweep: resume from it, append to it row by row, sort it at the end."""
+def fingerprint(specs: Sequence[EpisodeSpec]) -> str:
+    """A digest of every field of every spec: a results file is resumed only by the sweep that made it."""
+    text = json.dumps([dataclasses.asdict(s) for s in specs], sort_keys=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
-    def __init__(self, path: str | Path) -> None:
+
+class ResultsFile:
+    """``results.csv`` of one sweep: resume from it, append to it row by row, sort it at the end.
+
+    Beside it, ``results.sweep.json`` holds the sweep's :func:`fingerprint`; a file of another sweep (other paths,
+    trials, resolution, time limit, ...) is refused rather than silently mixed in.
+    """
+
+    def __init__(self, path: str | Path, specs: Sequence[EpisodeSpec]) -> None:
         self.path = Path(path)
+        self.meta = self.path.with_suffix(".sweep.json")
+        digest = fingerprint(specs)
+        if self.path.exists():
+            recorded = (
+                json.loads(self.meta.read_text(encoding="utf-8")).get("fingerprint") if self.meta.exists() else None
+            )
+            if recorded != digest:
+                raise ValueError(
+                    f"{self.path}: holds the results of another sweep (fingerprint in {self.meta.name}: {recorded}); "
+                    "choose another output or delete it"
+                )
+        else:
+            atomic_write_text(self.meta, json.dumps({"fingerprint": digest, "episodes": len(specs)}, indent=2) + "\n")
         if self.path.exists():
             rows = read_rows(self.path)  # validates the columns
             if not self.path.read_text(encoding="utf-8").endswith("\n"):
@@ -268,7 +294,7 @@ def run_sweep(
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    file = ResultsFile(results)
+    file = ResultsFile(results, specs)
     done = file.done()
     todo = [s for s in specs if s.key not in done]
     count = len(specs) - len(todo)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import importlib.util
 import io
 import signal
@@ -125,6 +126,7 @@ def test_a_half_written_last_line_is_dropped(reference, tmp_path):
     out = tmp_path / "results.csv"
     lines = reference.read_text().splitlines(keepends=True)
     out.write_text("".join(lines[:3]) + lines[3][:17])  # two rows, then a row cut mid-way
+    out.with_suffix(".sweep.json").write_text(reference.with_suffix(".sweep.json").read_text())
     sweep.run_sweep(_specs(), out, backend="serial")
     assert _without_wall(out) == _without_wall(reference)
 
@@ -137,5 +139,12 @@ def test_bad_sweeps_are_refused(tmp_path):
         sweep.run_sweep(specs, tmp_path / "b.csv", backend="dask")
     foreign = tmp_path / "c.csv"
     foreign.write_text("a,b\n1,2\n")
-    with pytest.raises(ValueError, match="columns"):
+    with pytest.raises(ValueError, match="another sweep"):
         sweep.run_sweep(specs, foreign, backend="serial")
+    # The same file names, another sweep (a longer time limit): refused, not mixed.
+    other = tmp_path / "d.csv"
+    sweep.run_sweep(specs[:1], other, backend="serial")
+    longer = [dataclasses.replace(s, time_limit_s=TIME_LIMIT_S + 1) for s in specs[:1]]
+    with pytest.raises(ValueError, match="another sweep"):
+        sweep.run_sweep(longer, other, backend="serial")
+    assert len(sweep.read_rows(other)) == 1
