@@ -4,12 +4,16 @@
   corridor, hulls, reference, hazards, obstacles, landmarks, the true and estimated tracks and the fixes.
 - :func:`plot_fix_error_along_paths`: LanBLoc's fix error against the arc length along the safe paths
   (``secnav eval-perception`` writes it as ``fix_error.png``), the views without a fix marked below the axis.
+- :func:`plot_error_distributions`: box plots of the length error, ADE and FDE of a sweep's episodes per path class
+  and approach (``secnav experiment paper-tables`` writes it as ``errors.png``).
+- :func:`plot_ours_vs_paper`: grouped bars of our means (with 95 % intervals) beside a paper's values
+  (``paper_vs_ours.png``).
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,7 +26,7 @@ if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
     from secnav.guidance.safe_path import SafePathGeometry
 
-__all__ = ["plot_fix_error_along_paths", "plot_trajectory"]
+__all__ = ["plot_error_distributions", "plot_fix_error_along_paths", "plot_ours_vs_paper", "plot_trajectory"]
 
 TRUTH = "#28c846"
 ESTIMATE = "#3c8cff"
@@ -170,5 +174,93 @@ def plot_fix_error_along_paths(
     ax.set_title("LanBLoc fix error along the safe paths (ticks under the axis: views without a fix)", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(True, lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+Interval = tuple[float, float, float]
+"""A mean and its interval: (mean, low, high)."""
+
+ERROR_METRICS = (("length_error_pct", "length error (%)"), ("ade_m", "ADE (m)"), ("fde_m", "FDE (m)"))
+
+
+def plot_error_distributions(
+    rows: Sequence[Mapping[str, Any]],
+    path: str | Path,
+    *,
+    approaches: Sequence[str] = ("lanbloc", "ekf"),
+    dpi: int = 90,
+) -> Path:
+    """Box plots of each episode's length error, ADE and FDE (``results.csv`` rows), grouped by path class with
+    one box per approach, as a PNG at ``path``. Returns ``path``."""
+    plt = _pyplot()
+    classes = sorted({int(r["path_class"]) for r in rows})
+    fig, axes = plt.subplots(1, len(ERROR_METRICS), figsize=(10, 3.2))
+    width = 0.8 / max(1, len(approaches))
+    for ax, (metric, label) in zip(axes, ERROR_METRICS, strict=True):
+        for j, ap in enumerate(approaches):
+            mine = [r for r in rows if r["approach"] == ap]
+            data = [[float(r[metric]) for r in mine if int(r["path_class"]) == c] for c in classes]
+            keep = [i for i, d in enumerate(data) if d]
+            if not keep:
+                continue
+            pos = [i + 1 + (j - (len(approaches) - 1) / 2) * width for i in keep]
+            colour = PATH_CLASS_COLOURS[j % len(PATH_CLASS_COLOURS)]
+            box = ax.boxplot([data[i] for i in keep], positions=pos, widths=width * 0.9, patch_artist=True)
+            for patch in box["boxes"]:
+                patch.set(facecolor=colour, alpha=0.5)
+            ax.plot([], [], "s", color=colour, alpha=0.5, label=ap)
+        ax.set_xticks(range(1, len(classes) + 1), [f"class {c}" for c in classes])
+        ax.set_ylabel(label)
+        ax.grid(True, axis="y", lw=0.3, alpha=0.5)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("error per episode, by path class and approach", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def plot_ours_vs_paper(
+    panels: Sequence[tuple[str, Mapping[str, Mapping[str, Interval]], Mapping[str, Mapping[str, float]]]],
+    path: str | Path,
+    *,
+    dpi: int = 90,
+) -> Path:
+    """One panel per ``(y label, ours, paper)``: for each group label (e.g. a path class) and approach, our mean with
+    its interval ``ours[approach][label] = (mean, low, high)`` as a solid bar and ``paper[approach][label]`` as a
+    hatched bar beside it. Labels missing from one side are left out there. Returns ``path``."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.2), squeeze=False)
+    for ax, (ylabel, ours, paper) in zip(axes[0], panels, strict=True):
+        approaches = list(dict.fromkeys([*ours, *paper]))
+        labels = list(dict.fromkeys([k for ap in approaches for k in (*paper.get(ap, {}), *ours.get(ap, {}))]))
+        width = 0.8 / (2 * len(approaches))
+        for j, ap in enumerate(approaches):
+            colour = PATH_CLASS_COLOURS[j % len(PATH_CLASS_COLOURS)]
+            named: set[str] = set()  # one legend entry per approach and side
+
+            def legend(side: str, ap: str = ap, named: set[str] = named) -> str | None:
+                first = side not in named
+                named.add(side)
+                return f"{ap} {side}" if first else None
+
+            for k, label in enumerate(labels):
+                x = k + (2 * j - len(approaches) + 0.5) * width
+                if label in ours.get(ap, {}):
+                    m, lo, hi = ours[ap][label]
+                    ax.bar(x, m, width, color=colour, yerr=[[m - lo], [hi - m]], capsize=2, label=legend("ours"))
+                if label in paper.get(ap, {}):
+                    ax.bar(
+                        x + width,
+                        paper[ap][label],
+                        width,
+                        color="white",
+                        edgecolor=colour,
+                        hatch="//",
+                        label=legend("paper"),
+                    )
+        ax.set_xticks(range(len(labels)), labels)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, axis="y", lw=0.3, alpha=0.5)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path, dpi)

@@ -13,11 +13,11 @@ import sys
 from collections.abc import Sequence
 from importlib import metadata
 
-from secnav.cli import assets, battlefield, dataset, perception, scenes, train
+from secnav.cli import assets, battlefield, dataset, experiment, perception, scenes, train
 from secnav.cli import run as run_cmd
 from secnav.cli.common import CliError
 
-COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets, battlefield)
+COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets, battlefield, experiment)
 
 
 def package_version() -> str:

@@ -1,0 +1,65 @@
+"""``secnav experiment``: sweeps that reproduce the paper's results (``paper-tables``: its Tables I and II)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from secnav.cli.common import CliError, add_scenario_argument, positive_int
+
+
+def _paths(text: str) -> tuple[str, ...]:
+    ids = tuple(p.strip() for p in text.split(",") if p.strip())
+    if not ids:
+        raise argparse.ArgumentTypeError(f"expected comma-separated path ids such as pc1-p1,pc2-p1, got {text!r}")
+    return ids
+
+
+def _cmd_paper_tables(args: argparse.Namespace) -> int:
+    from secnav import sweep
+    from secnav.paper_tables import WORLDS, PaperTablesConfig, run_paper_tables
+
+    if args.world not in WORLDS:
+        raise CliError(f"--world {args.world}: not available yet (the kinematic world is future work); known: physics")
+    if args.seed < 0:
+        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    if args.backend not in sweep.BACKENDS:
+        raise CliError(f"--backend must be one of {', '.join(sweep.BACKENDS)}, got {args.backend!r}")
+    config = PaperTablesConfig(
+        scenario=args.scenario,
+        perception=args.perception,
+        trials=args.trials,
+        paths=args.paths,
+        seed=args.seed,
+        world=args.world,
+    )
+    t0 = time.perf_counter()
+    _, files = run_paper_tables(
+        config, args.out, backend=args.backend, workers=args.workers, address=args.address, quiet=args.quiet
+    )
+    if not args.quiet:
+        print(files["md"].read_text(encoding="utf-8"))
+    names = ", ".join(str(p) for p in files.values())
+    print(f"wrote {names} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr if args.quiet else sys.stdout)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("experiment", help="sweeps that reproduce the paper's results (docs/experiments.md)")
+    experiments = p.add_subparsers(dest="experiment", required=True)
+    t = experiments.add_parser(
+        "paper-tables", help="the paper's Tables I and II: both approaches on every path, per path class"
+    )
+    add_scenario_argument(t)
+    t.add_argument("--world", default="physics", help="the world the episodes run in (only physics today)")
+    t.add_argument("--perception", choices=["model", "rendered"], default="model")
+    t.add_argument("--trials", type=positive_int, default=1, help="episodes per path and approach (default 1)")
+    t.add_argument("--paths", type=_paths, default=None, help="comma-separated path ids (default: every safe path)")
+    t.add_argument("--backend", choices=["loky", "serial", "ray"], default="loky")
+    t.add_argument("--workers", type=positive_int, default=None, help="processes or Ray CPUs (default: every core)")
+    t.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
+    t.add_argument("--seed", type=int, default=0, help="sweep seed: trial seeds come from SeedSequence(seed)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar and no table on stdout")
+    t.add_argument("--out", default="out/paper-tables", help="output folder (default %(default)s)")
+    t.set_defaults(func=_cmd_paper_tables)

@@ -1,0 +1,338 @@
+"""The paper's Tables I and II reproduced: a sweep of both approaches on every safe path, tabulated per path class.
+
+Sapkota & Madria compare approach 1 (BMM+LanBLoc, our ``lanbloc``: the fix replaces the position) with approach 2
+(BMM+EKF+LanBLoc, our ``ekf``) on three path classes. Table I gives the percent error of the trajectory length per
+class and its mean, Table II the ADE and FDE averaged over the classes. :func:`run_paper_tables` runs the episodes
+through the sweep engine (:mod:`secnav.sweep`: resumable ``results.csv``) and writes, beside it,
+``tables.json`` (ours per class and approach, with Student-t 95 % intervals, and the paper's values),
+``tables.md`` (ours beside the paper's) and two small PNGs (docs/experiments.md, "paper-tables").
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from secnav import sweep
+from secnav.files import atomic_write_text
+
+APPROACHES = ("lanbloc", "ekf")
+"""Approach 1 and approach 2 of the paper, in its order."""
+
+APPROACH_NAMES = MappingProxyType({"lanbloc": "approach 1 (BMM+LanBLoc)", "ekf": "approach 2 (BMM+EKF+LanBLoc)"})
+METRICS = ("length_error_pct", "ade_m", "fde_m", "ape_rmse_m")
+"""The per-episode numbers summarised by a mean and its 95 % interval."""
+
+WORLDS = ("physics",)
+"""Worlds the episodes can run in; the kinematic world of the paper is future work."""
+
+
+@dataclass(frozen=True)
+class PaperValues:
+    """The numbers the paper reports, as printed there (rounded to two decimals)."""
+
+    source: str
+    length_error_pct: Mapping[str, Mapping[str, float]]  # approach -> "1" | "2" | "3" | "mean"
+    ade_m: Mapping[str, float]  # approach -> mean over the path classes
+    fde_m: Mapping[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "length_error_pct": {a: dict(v) for a, v in self.length_error_pct.items()},
+            "ade_m": dict(self.ade_m),
+            "fde_m": dict(self.fde_m),
+        }
+
+
+PAPER = PaperValues(
+    source=(
+        "Sapkota & Madria, Secure Navigation using Landmark-based Localization in a GPS-denied Environment: "
+        "Table I (percent error of the trajectory length per path class, and the mean of the classes) and "
+        "Table II (ADE and FDE, mean over all path classes); approach 1 = BMM+LanBLoc, approach 2 = BMM+EKF+LanBLoc"
+    ),
+    length_error_pct=MappingProxyType(
+        {
+            "lanbloc": MappingProxyType({"1": 9.93, "2": 11.23, "3": 10.31, "mean": 10.49}),
+            "ekf": MappingProxyType({"1": 5.76, "2": 7.42, "3": 6.35, "mean": 6.51}),
+        }
+    ),
+    ade_m=MappingProxyType({"lanbloc": 5.56, "ekf": 2.97}),
+    fde_m=MappingProxyType({"lanbloc": 5.99, "ekf": 3.27}),
+)
+
+
+@dataclass(frozen=True)
+class PaperTablesConfig:
+    """What the tables are made of. ``paths`` None: every safe path of the scenario."""
+
+    scenario: str
+    perception: str = "model"
+    trials: int = 1
+    paths: tuple[str, ...] | None = None
+    seed: int = 0
+    world: str = "physics"
+
+    def __post_init__(self) -> None:
+        if self.world not in WORLDS:
+            raise ValueError(f"world {self.world!r} is not available yet; known: {', '.join(WORLDS)}")
+        if self.perception not in ("model", "rendered"):
+            raise ValueError(f"perception must be model or rendered, got {self.perception!r}")
+        if self.trials < 1:
+            raise ValueError(f"trials must be >= 1, got {self.trials}")
+
+    def command(self, out: str | Path) -> str:
+        """The ``secnav`` command that makes these tables (the backend options do not change a row)."""
+        parts = ["secnav experiment paper-tables", f"--scenario {self.scenario}", f"--world {self.world}"]
+        parts += [f"--perception {self.perception}", f"--trials {self.trials}", f"--seed {self.seed}"]
+        if self.paths is not None:
+            parts.append(f"--paths {','.join(self.paths)}")
+        return " ".join([*parts, f"--out {out}"])
+
+
+def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:
+    """Mean and Student-t 95 % interval of the mean: ``t.ppf(0.975, n-1) * s / sqrt(n)`` either side.
+
+    One value gives the interval ``[mean, mean]`` (no spread to estimate). Returns ``(mean, low, high)``.
+    """
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        raise ValueError("mean_ci95 needs at least one value")
+    mean = float(x.mean())
+    if x.size == 1:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return mean, mean - half, mean + half
+
+
+def _summary(rows: Sequence[Mapping[str, str]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for m in METRICS:
+        mean, lo, hi = mean_ci95([float(r[m]) for r in rows])
+        out[m] = {"mean": mean, "ci95": [lo, hi]}
+    out["inside_share"] = float(np.mean([float(r["inside_fraction"]) == 1.0 for r in rows]))
+    out["goal_share"] = float(np.mean([str(r["reached_goal"]) == "True" for r in rows]))
+    out["episodes"] = len(rows)
+    return out
+
+
+def summarise(rows: Sequence[Mapping[str, str]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """``results.csv`` rows -> ``{class: {approach: summary}}`` for each path class present and ``"all"``."""
+    classes = sorted({int(r["path_class"]) for r in rows})
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for cls in [*map(str, classes), "all"]:
+        sel = [r for r in rows if cls == "all" or str(r["path_class"]) == cls]
+        out[cls] = {ap: _summary([r for r in sel if r["approach"] == ap]) for ap in APPROACHES}
+        out[cls] = {ap: s for ap, s in out[cls].items() if s["episodes"]}
+    return out
+
+
+def mean_of_classes(classes: Mapping[str, Mapping[str, Any]], approach: str, metric: str) -> float:
+    """The mean of the per-class means (the paper's "mean" column), over the numbered classes present."""
+    values = [v[approach][metric]["mean"] for k, v in classes.items() if k != "all" and approach in v]
+    return float(np.mean(values))
+
+
+def _finite(obj: Any) -> Any:
+    """NaN and infinities as JSON null (strict JSON has no NaN)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def tables_dict(rows: Sequence[Mapping[str, str]], config: PaperTablesConfig, command: str) -> dict[str, Any]:
+    """The content of ``tables.json``."""
+    return {
+        "classes": summarise(rows),
+        "paper": PAPER.to_dict(),
+        "world": config.world,
+        "perception": config.perception,
+        "trials": config.trials,
+        "command": command,
+    }
+
+
+def _pm(stat: Mapping[str, Any], digits: int) -> str:
+    lo, hi = stat["ci95"]
+    return f"{stat['mean']:.{digits}f} ± {(hi - lo) / 2:.{digits}f}"
+
+
+def _table_i(classes: Mapping[str, Any]) -> list[str]:
+    lines = [
+        "| path class | approach 1 ours | approach 1 paper | approach 2 ours | approach 2 paper |",
+        "|---|---|---|---|---|",
+    ]
+    for cls in [k for k in classes if k != "all"]:
+        cells = []
+        for ap in APPROACHES:
+            ours = _pm(classes[cls][ap]["length_error_pct"], 2) if ap in classes[cls] else "–"
+            cells += [ours, f"{PAPER.length_error_pct[ap].get(cls, float('nan')):.2f}"]
+        lines.append(f"| {cls} | " + " | ".join(cells) + " |")
+    means = [f"{mean_of_classes(classes, ap, 'length_error_pct'):.2f}" for ap in APPROACHES]
+    lines.append(
+        f"| mean of the classes | {means[0]} | {PAPER.length_error_pct['lanbloc']['mean']:.2f} | {means[1]} | "
+        f"{PAPER.length_error_pct['ekf']['mean']:.2f} |"
+    )
+    pooled = [_pm(classes["all"][ap]["length_error_pct"], 2) for ap in APPROACHES]
+    lines.append(f"| all episodes | {pooled[0]} | | {pooled[1]} | |")
+    return lines
+
+
+def _table_ii(classes: Mapping[str, Any]) -> list[str]:
+    lines = [
+        "| approach | metric | ours, mean of the classes | ours, all episodes | paper |",
+        "|---|---|---|---|---|",
+    ]
+    for ap in APPROACHES:
+        for metric, paper in (("ade_m", PAPER.ade_m), ("fde_m", PAPER.fde_m)):
+            name = "ADE m" if metric == "ade_m" else "FDE m"
+            lines.append(
+                f"| {APPROACH_NAMES[ap]} | {name} | {mean_of_classes(classes, ap, metric):.2f} | "
+                f"{_pm(classes['all'][ap][metric], 2)} | {paper[ap]:.2f} |"
+            )
+    return lines
+
+
+def _extra_table(classes: Mapping[str, Any]) -> list[str]:
+    lines = [
+        "| path class | approach | episodes | APE RMSE m | inside share | goal share |",
+        "|---|---|---|---|---|---|",
+    ]
+    for cls, by_ap in classes.items():
+        for ap, s in by_ap.items():
+            lines.append(
+                f"| {cls} | {ap} | {s['episodes']} | {_pm(s['ape_rmse_m'], 3)} | {s['inside_share']:.3f} | "
+                f"{s['goal_share']:.3f} |"
+            )
+    return lines
+
+
+def tables_markdown(tables: Mapping[str, Any]) -> str:
+    """``tables.md``: Table I and Table II, ours beside the paper's, and what the paper does not report."""
+    classes = tables["classes"]
+    caption = (
+        f"World `{tables['world']}`, perception `{tables['perception']}`, {tables['trials']} trial(s) per path and "
+        f"approach. Ours: mean ± half-width of the Student-t 95 % interval of the mean over the episodes. "
+        f"Command: `{tables['command']}`. Paper: {PAPER.source}."
+    )
+    parts = [
+        "# The paper's Tables I and II",
+        "",
+        caption,
+        "",
+        "## Table I: percent error of the trajectory length",
+        "",
+        *_table_i(classes),
+        "",
+        "## Table II: ADE and FDE",
+        "",
+        *_table_ii(classes),
+        "",
+        "## Also measured (not in the paper)",
+        "",
+        "APE RMSE: the estimate against the true track; inside share: episodes that never left the corridor; "
+        "goal share: episodes that ended within the goal radius.",
+        "",
+        *_extra_table(classes),
+        "",
+    ]
+    return "\n".join(parts)
+
+
+def write_tables(rows: Sequence[Mapping[str, str]], config: PaperTablesConfig, out: str | Path) -> dict[str, Path]:
+    """``tables.json``, ``tables.md``, ``errors.png`` and ``paper_vs_ours.png`` in ``out``; returns the files."""
+    from secnav.plots import plot_error_distributions, plot_ours_vs_paper
+
+    out = Path(out)
+    tables = tables_dict(rows, config, config.command(out))
+    files = {
+        "json": atomic_write_text(out / "tables.json", json.dumps(_finite(tables), indent=2) + "\n"),
+        "md": atomic_write_text(out / "tables.md", tables_markdown(tables)),
+    }
+    files["errors_png"] = plot_error_distributions(rows, out / "errors.png", approaches=APPROACHES)
+    files["paper_png"] = plot_ours_vs_paper(_comparison_panels(tables["classes"]), out / "paper_vs_ours.png")
+    return files
+
+
+def _comparison_panels(classes: Mapping[str, Any]) -> list[tuple[str, dict, dict]]:
+    """Table I per class (ours with its interval) and the mean of the classes; Table II's ADE and FDE."""
+    length_ours: dict[str, dict[str, tuple[float, float, float]]] = {}
+    length_paper: dict[str, dict[str, float]] = {}
+    table_ii_ours: dict[str, dict[str, tuple[float, float, float]]] = {}
+    table_ii_paper: dict[str, dict[str, float]] = {}
+    for ap in APPROACHES:
+        length_ours[ap] = {}
+        for cls, by_ap in classes.items():
+            if cls != "all" and ap in by_ap:
+                stat = by_ap[ap]["length_error_pct"]
+                length_ours[ap][f"class {cls}"] = (stat["mean"], *stat["ci95"])
+        moc = mean_of_classes(classes, ap, "length_error_pct")
+        length_ours[ap]["mean"] = (moc, moc, moc)
+        length_paper[ap] = {("mean" if k == "mean" else f"class {k}"): v for k, v in PAPER.length_error_pct[ap].items()}
+        table_ii_ours[ap] = {}
+        for metric, name in (("ade_m", "ADE"), ("fde_m", "FDE")):
+            moc = mean_of_classes(classes, ap, metric)
+            table_ii_ours[ap][name] = (moc, moc, moc)
+        table_ii_paper[ap] = {"ADE": PAPER.ade_m[ap], "FDE": PAPER.fde_m[ap]}
+    return [
+        ("Table I: length error (%)", length_ours, length_paper),
+        ("Table II: mean of the classes (m)", table_ii_ours, table_ii_paper),
+    ]
+
+
+RowCallback = Callable[[int, int, dict[str, Any]], None]
+
+
+def _progress_reporter(total: int, quiet: bool) -> tuple[Any, RowCallback]:
+    """A :class:`~secnav.progress.Progress` bar and the sweep callback that moves it, showing running means."""
+    from secnav.progress import Progress
+
+    bar = Progress(total, "episodes", quiet=quiet)
+    seen: dict[str, list[float]] = {ap: [] for ap in APPROACHES}
+
+    def report(done: int, _total: int, row: dict[str, Any]) -> None:
+        seen[row["approach"]].append(float(row["length_error_pct"]))
+        means = ", ".join(f"{ap} {np.mean(v):.2f}" for ap, v in seen.items() if v)
+        # ``done`` counts the rows a resumed sweep found already there: the bar jumps to it.
+        bar.update(n=done - bar.n, info=f"mean length error % {means}; last {row['path']} {row['approach']}")
+
+    return bar, report
+
+
+def run_paper_tables(
+    config: PaperTablesConfig,
+    out: str | Path,
+    *,
+    backend: str = "loky",
+    workers: int | None = None,
+    address: str | None = None,
+    quiet: bool = False,
+) -> tuple[list[dict[str, str]], dict[str, Path]]:
+    """Run (or resume) the sweep into ``out/results.csv`` and write the tables; returns the rows and the files."""
+    specs = sweep.expand_grid(
+        config.scenario,
+        config.paths,
+        approaches=APPROACHES,
+        perceptions=(config.perception,),
+        trials=config.trials,
+        seed=config.seed,
+    )
+    out = Path(out)
+    bar, report = _progress_reporter(len(specs), quiet)
+    with bar:
+        rows = sweep.run_sweep(specs, out / "results.csv", backend, workers, address, progress=report)
+    files = {"results": out / "results.csv", **write_tables(rows, config, out)}
+    return rows, files
