@@ -175,11 +175,17 @@ def _table_i(classes: Mapping[str, Any]) -> list[str]:
         "| path class | approach 1 ours | approach 1 paper | approach 2 ours | approach 2 paper |",
         "|---|---|---|---|---|",
     ]
-    for cls in [k for k in classes if k != "all"]:
+    # Every class of ours or the paper's: a class the sweep left out still shows the paper's number.
+    numbered = sorted(
+        {*(k for k in classes if k != "all"), *(k for k in PAPER.length_error_pct["ekf"] if k != "mean")}, key=int
+    )
+    for cls in numbered:
         cells = []
         for ap in APPROACHES:
-            ours = _pm(classes[cls][ap]["length_error_pct"], 2) if ap in classes[cls] else "–"
-            cells += [ours, f"{PAPER.length_error_pct[ap].get(cls, float('nan')):.2f}"]
+            mine = classes.get(cls, {})
+            ours = _pm(mine[ap]["length_error_pct"], 2) if ap in mine else "–"
+            paper = PAPER.length_error_pct[ap].get(cls)
+            cells += [ours, "–" if paper is None else f"{paper:.2f}"]
         lines.append(f"| {cls} | " + " | ".join(cells) + " |")
     means = [f"{mean_of_classes(classes, ap, 'length_error_pct'):.2f}" for ap in APPROACHES]
     lines.append(
