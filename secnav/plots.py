@@ -260,7 +260,8 @@ def plot_ours_vs_paper(
                     )
         ax.set_xticks(range(len(labels)), labels)
         ax.set_ylabel(ylabel)
+        ax.set_ylim(top=ax.get_ylim()[1] * 1.35)  # room for the legend above the bars
         ax.grid(True, axis="y", lw=0.3, alpha=0.5)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, ncols=2, loc="upper center")
     fig.tight_layout()
     return _save(fig, path, dpi)

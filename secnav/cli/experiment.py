@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 
 from secnav.cli.common import CliError, add_scenario_argument, positive_int
@@ -17,15 +16,12 @@ def _paths(text: str) -> tuple[str, ...]:
 
 
 def _cmd_paper_tables(args: argparse.Namespace) -> int:
-    from secnav import sweep
     from secnav.paper_tables import WORLDS, PaperTablesConfig, run_paper_tables
 
     if args.world not in WORLDS:
         raise CliError(f"--world {args.world}: not available yet (the kinematic world is future work); known: physics")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
-    if args.backend not in sweep.BACKENDS:
-        raise CliError(f"--backend must be one of {', '.join(sweep.BACKENDS)}, got {args.backend!r}")
     config = PaperTablesConfig(
         scenario=args.scenario,
         perception=args.perception,
@@ -38,10 +34,8 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
     _, files = run_paper_tables(
         config, args.out, backend=args.backend, workers=args.workers, address=args.address, quiet=args.quiet
     )
-    if not args.quiet:
-        print(files["md"].read_text(encoding="utf-8"))
-    names = ", ".join(str(p) for p in files.values())
-    print(f"wrote {names} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr if args.quiet else sys.stdout)
+    print(files["md"].read_text(encoding="utf-8"))
+    print(f"wrote {', '.join(str(p) for p in files.values())} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 
@@ -56,10 +50,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--perception", choices=["model", "rendered"], default="model")
     t.add_argument("--trials", type=positive_int, default=1, help="episodes per path and approach (default 1)")
     t.add_argument("--paths", type=_paths, default=None, help="comma-separated path ids (default: every safe path)")
-    t.add_argument("--backend", choices=["loky", "serial", "ray"], default="loky")
+    t.add_argument("--backend", choices=["loky", "serial", "ray"], default="loky", help="where the episodes run")
     t.add_argument("--workers", type=positive_int, default=None, help="processes or Ray CPUs (default: every core)")
     t.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
     t.add_argument("--seed", type=int, default=0, help="sweep seed: trial seeds come from SeedSequence(seed)")
-    t.add_argument("--quiet", action="store_true", help="no progress bar and no table on stdout")
+    t.add_argument("--quiet", action="store_true", help="no progress (the tables still go to stdout)")
     t.add_argument("--out", default="out/paper-tables", help="output folder (default %(default)s)")
     t.set_defaults(func=_cmd_paper_tables)
