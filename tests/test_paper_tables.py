@@ -133,3 +133,20 @@ def test_another_world_is_refused_in_one_line(capsys, tmp_path):
     assert not (tmp_path / "results.csv").exists()
     with pytest.raises(ValueError, match="kinematic"):
         PaperTablesConfig(scenario=str(BATTLEFIELD), world="kinematic")
+
+
+def test_the_comparison_bars_stand_where_the_values_are(tmp_path):
+    from PIL import Image
+
+    from secnav.plots import PATH_CLASS_COLOURS, plot_ours_vs_paper
+
+    colour = np.array([int(PATH_CLASS_COLOURS[0][i : i + 2], 16) for i in (1, 3, 5)], dtype=float)
+
+    def share(height: float) -> float:
+        ours = {"lanbloc": {"class 1": (height, height - 0.5, height + 0.5)}}
+        plot_ours_vs_paper([("y", ours, {"lanbloc": {"class 1": 10.0}})], tmp_path / "bars.png")
+        image = np.asarray(Image.open(tmp_path / "bars.png").convert("RGB"), dtype=float)
+        return float((np.abs(image - colour).max(axis=2) < 30).mean())
+
+    # Our solid bar grows with our value against the same paper bar (the paper's is hatched, mostly white).
+    assert 0.0 < share(2.0) < share(8.0)
