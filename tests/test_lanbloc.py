@@ -141,8 +141,9 @@ def test_view_azimuth_is_the_direction_to_the_prior_in_the_landmark_frame():
     assert off.view_azimuth([t1], POSE) is None
 
 
-def test_locate_recovers_the_pose_from_exact_measurements_among_decoys():
-    ident = LandmarkIdentifier(DATABASE, BOUNDS)
+@pytest.mark.parametrize("method", ["trilateration", "resection"])
+def test_locate_recovers_the_pose_from_exact_measurements_among_decoys(method):
+    ident = LandmarkIdentifier(DATABASE, BOUNDS, LanBLocConfig(fix_method=method))
     near = DATABASE[:4]
     dets = [detect(lm, 100.0 + 100 * k) for k, lm in enumerate(near)]
     measured = [seen_from(POSE, lm) for lm in near]
@@ -185,6 +186,22 @@ def test_heading_leaves_out_boxes_cut_by_the_side_border():
     right_edge = [detect(lm, 600.0) for lm in near]  # x2 = 640: every box cut, so all are used
     all_cut = ident.locate(right_edge, measured, [ident.candidates(d.cls, POSE) for d in right_edge], 640)
     assert all_cut.heading == without.heading
+
+
+def test_resection_uses_the_ranges_only_of_boxes_cut_by_the_side_border():
+    ident = LandmarkIdentifier(DATABASE, BOUNDS, LanBLocConfig(fix_method="resection"))
+    near = DATABASE[:4]
+    dets = [detect(lm, x1) for lm, x1 in zip(near, (0.0, 150.0, 300.0, 450.0), strict=True)]  # t1 at the border
+    measured = [seen_from(POSE, lm, 0.06 if k == 0 else 0.0) for k, lm in enumerate(near)]
+    candidates = [ident.candidates(d.cls, POSE) for d in dets]
+    with_border = ident.locate(dets, measured, candidates, image_width=640)
+    assert with_border.fix.method == "resection" and with_border.fix.chi2 == pytest.approx(0.0, abs=1e-9)
+    assert math.dist(with_border.fix.position, POSE[:2]) < 1e-6
+    assert math.remainder(with_border.heading - POSE[2], math.tau) == pytest.approx(0.0, abs=1e-9)
+    assert with_border.heading_sigma == pytest.approx(math.sqrt(with_border.fix.pose_covariance[2, 2]))
+    # Without the image width the biased bearing (0.06 rad, 14 sigma) counts: t1 is left out as the outlier.
+    without = ident.locate(dets, measured, candidates, image_width=None)
+    assert without.fix.excluded == "t1" and math.dist(without.fix.position, POSE[:2]) < 1e-6
 
 
 def test_no_fix_still_names_unambiguous_landmarks():

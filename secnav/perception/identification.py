@@ -11,9 +11,12 @@ LanBLoc's last steps (see :mod:`secnav.perception.lanbloc`), run the same way on
 - the assignment whose landmark layout best matches the measured ranges and bearings (a 2-D rigid fit, RMS
   residual) wins; observations that fit no layout are set aside down to :attr:`LanBLocConfig.min_landmarks`,
   and a layout that fits no assignment within :attr:`LanBLocConfig.identity_gate_m` gives "no fix";
-- trilateration (:func:`secnav.perception.trilateration.trilaterate`) starts from the layout fit's position;
-- the heading: each used landmark's world bearing minus its measured bearing is a sample; their weighted
-  circular mean is reported with its standard deviation.
+- the fix, by :attr:`LanBLocConfig.fix_method`: ``"trilateration"`` (the paper's, the default:
+  :func:`secnav.perception.trilateration.trilaterate` from the ranges, started from the layout fit's position;
+  then the heading: each used landmark's world bearing minus its measured bearing is a sample, their weighted
+  circular mean is reported with its standard deviation) or ``"resection"``
+  (:func:`secnav.perception.resection.resect`: position and heading from ranges and bearings together, started
+  from the layout fit's pose, with a χ² test and leave-one-out of one inconsistent landmark).
 """
 
 from __future__ import annotations
@@ -27,6 +30,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from secnav.perception.detector import Detection
+from secnav.perception.resection import (
+    DEFAULT_ALPHA,
+    DEFAULT_BEARING_SIGMA_RAD,
+    RangeBearingMeasurement,
+    ResectionFix,
+    resect,
+)
 from secnav.perception.results import LandmarkObservation
 from secnav.perception.stereo import NoRange, RangeBearing
 from secnav.perception.trilateration import Bounds, Fix, NoFix, RangeMeasurement, trilaterate
@@ -35,6 +45,7 @@ if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
 
 Prior = tuple[float, float, float]  # x, y, heading
+FIX_METHODS = ("trilateration", "resection")
 
 
 @dataclass(frozen=True)
@@ -63,6 +74,10 @@ class LanBLocConfig:
     detection range plus room for the prior's error); ``max_assignments`` caps the identity search;
     ``min_score`` drops weaker detections; ``min_range_sigma_m`` floors each range's sigma;
     ``use_view_azimuth`` passes the direction a lone candidate is seen from to the stereo range.
+    ``fix_method`` ``"trilateration"`` (the paper's) or ``"resection"`` (ranges and bearings together); for
+    resection, ``bearing_sigma_rad`` is each bearing's standard deviation (default: the measured one, see
+    :data:`secnav.perception.resection.DEFAULT_BEARING_SIGMA_RAD`) and ``resection_alpha`` the χ² test's
+    false-alarm probability (None: no test).
     """
 
     min_landmarks: int = 3
@@ -74,6 +89,17 @@ class LanBLocConfig:
     min_score: float = 0.25
     min_range_sigma_m: float = 0.05
     use_view_azimuth: bool = True
+    fix_method: str = "trilateration"
+    bearing_sigma_rad: float = DEFAULT_BEARING_SIGMA_RAD
+    resection_alpha: float | None = DEFAULT_ALPHA
+
+    def __post_init__(self) -> None:
+        if self.fix_method not in FIX_METHODS:
+            raise ValueError(f"fix_method: {self.fix_method!r} is not one of {', '.join(FIX_METHODS)}")
+        if not (math.isfinite(self.bearing_sigma_rad) and self.bearing_sigma_rad > 0):
+            raise ValueError(f"bearing_sigma_rad: {self.bearing_sigma_rad} must be finite and > 0")
+        if self.resection_alpha is not None and not (0.0 < self.resection_alpha < 1.0):
+            raise ValueError(f"resection_alpha: {self.resection_alpha} must be in (0, 1) or None")
 
     @classmethod
     def for_detection_range(cls, max_range_m: float) -> LanBLocConfig:
@@ -248,8 +274,11 @@ class LandmarkIdentifier:
         detections: Sequence[Detection],
         measured: Sequence[RangeBearing | NoRange],
         candidates: Sequence[Sequence[LandmarkRef]],
+        image_width: float | None = None,
     ) -> tuple[Fix | NoFix, dict[int, LandmarkRef], list[int]]:
-        """Identity, then trilateration, on the ranged detections (``measured`` from the body origin).
+        """Identity, then the fix (:attr:`LanBLocConfig.fix_method`), on the ranged detections (``measured`` from
+        the body origin). ``image_width``: resection leaves out the bearings of boxes cut by the image's side
+        border (biased towards the image); None: every bearing is used.
 
         Returns the fix, the identities (observation index -> landmark) and the observations used.
         """
@@ -280,7 +309,10 @@ class LandmarkIdentifier:
         ids = dict(zip(ranged, combo, strict=True))
         # The layout fit's translation is a position from bearings and ranges together: it starts the range-only
         # refinement on the right side of a near-collinear layout (see trilaterate's ``hint``).
-        _, _, origin = rigid_fit(body_xy[keep], np.array([lm.position for lm in combo], dtype=float))
+        _, angle, origin = rigid_fit(body_xy[keep], np.array([lm.position for lm in combo], dtype=float))
+        if cfg.fix_method == "resection":
+            start = (float(origin[0]), float(origin[1]), angle)
+            return self._resect(detections, measured, ids, ranged, start, image_width), ids, ranged
         meas = [
             RangeMeasurement(
                 ids[i].id, ids[i].position, measured[i].range_m, max(measured[i].sigma_m, cfg.min_range_sigma_m)
@@ -296,6 +328,25 @@ class LandmarkIdentifier:
         )
         return fix, ids, ranged
 
+    def _resect(
+        self,
+        detections: Sequence[Detection],
+        measured: Sequence[RangeBearing | NoRange],
+        ids: dict[int, LandmarkRef],
+        ranged: list[int],
+        start: Prior,
+        image_width: float | None,
+    ) -> Fix | NoFix:
+        cfg = self.config
+        meas = []
+        for i in ranged:
+            box = detections[i].box
+            cut = image_width is not None and not (box[0] > 1.0 and box[2] < image_width - 1.0)
+            sigma = max(measured[i].sigma_m, cfg.min_range_sigma_m)
+            rng = RangeMeasurement(ids[i].id, ids[i].position, measured[i].range_m, sigma)
+            meas.append(RangeBearingMeasurement(rng, measured[i].bearing_rad, None if cut else cfg.bearing_sigma_rad))
+        return resect(meas, start, self.bounds, min_landmarks=cfg.min_landmarks, alpha=cfg.resection_alpha)
+
     def locate(
         self,
         detections: Sequence[Detection],
@@ -309,7 +360,7 @@ class LandmarkIdentifier:
         other is left (their bearing is biased towards the image: the ray through the visible part); None:
         use every landmark of the fix (the sensor model's boxes are never cut).
         """
-        fix, ids, ranged = self.identify_and_fix(detections, measured, candidates)
+        fix, ids, ranged = self.identify_and_fix(detections, measured, candidates, image_width)
         used = set(fix.landmarks) if isinstance(fix, Fix) else set()
         if not ids:  # unambiguous classes still get their identity for reporting
             ids = {i: c[0] for i, c in enumerate(candidates) if len(c) == 1}
@@ -319,6 +370,8 @@ class LandmarkIdentifier:
         )
         if not isinstance(fix, Fix):
             return IdentifiedFix(fix, observations, None, None)
+        if isinstance(fix, ResectionFix):  # the heading is part of the solution
+            return IdentifiedFix(fix, observations, fix.heading, fix.heading_sigma)
         pairs = [(ids[i], measured[i]) for i in ranged if ids[i].id in used]
         if image_width is not None:
             inner = [

@@ -20,6 +20,9 @@ One call of :class:`LanBLoc` runs, on the pair and nothing else (no MuJoCo here)
    bearing is a heading sample; their circular mean is reported with its standard deviation. Landmarks whose
    box touches the image's side border are left out while any other is left.
 
+With ``LanBLocConfig(fix_method="resection")`` steps 5-6 are one: the pose from ranges and bearings together
+(:func:`secnav.perception.resection.resect`; bearings of boxes cut by the side border left out).
+
 Steps 1 (one detection per class) and 4-6 are :class:`~secnav.perception.identification.LandmarkIdentifier`'s,
 which the sensor model shares; steps 2-3 are :func:`secnav.perception.stereo.ranges_for_detections`.
 
@@ -30,20 +33,34 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from secnav.perception import stereo
-from secnav.perception.detector import Detector
+from secnav.perception.detector import Detection, Detector
 from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier, LandmarkRef, Prior
 from secnav.perception.results import LanBLocResult
 from secnav.perception.rig import RigCalibration
-from secnav.perception.stereo import LandmarkSize, RangeBearing, StereoConfig
+from secnav.perception.stereo import LandmarkSize, NoRange, RangeBearing, StereoConfig
 from secnav.perception.trilateration import Bounds
 
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Measured:
+    """Steps 1-3 of one call: the detections, their candidates, ranges and bearings, timings, disparity."""
+
+    detections: list[Detection]
+    candidates: list[list[LandmarkRef]]
+    measured: list[RangeBearing | NoRange]  # from the rover's reference point
+    image_width: int
+    timings: dict[str, float]
+    disparity: np.ndarray | None
+    elapsed_s: float  # wall time of steps 1-3 together
 
 
 class LanBLoc:
@@ -113,8 +130,8 @@ class LanBLoc:
             raise ValueError(f"landmarks {resized} override their class's height; pass landmark_sizes fitted for them")
         return cls(identifier.landmarks, identifier.bounds, rig, config=identifier.config, **kwargs)
 
-    def __call__(self, left: np.ndarray, right: np.ndarray, prior: Prior | None = None) -> LanBLocResult:
-        """Localise from one rectified stereo pair; ``prior`` (x, y, heading) narrows the identity search."""
+    def measure(self, left: np.ndarray, right: np.ndarray, prior: Prior | None = None) -> Measured:
+        """Steps 1-3 (detect, disparity, ranges) on one rectified stereo pair."""
         ident = self.identifier
         t0 = time.perf_counter()
         detections = ident.best_per_class(self.detector(left))
@@ -134,21 +151,24 @@ class LanBLoc:
             rb.from_body_origin(self.rig.camera_xy_body) if isinstance(rb, RangeBearing) else rb
             for rb in stereo_ranges.ranges
         ]
-        t2 = time.perf_counter()
-        located = ident.locate(detections, measured, candidates, image_width=left.shape[1])
-        t3 = time.perf_counter()
-        timings = {
-            "detect": t1 - t0,
-            "disparity": stereo_ranges.disparity_s,
-            "ranges": stereo_ranges.ranges_s,
-            "trilateration": t3 - t2,
-            "total": t3 - t0,
-        }
-        return LanBLocResult(
-            located.fix,
-            located.observations,
-            located.heading,
-            located.heading_sigma,
-            timings,
-            disparity=stereo_ranges.merged_disparity(),
+        timings = {"detect": t1 - t0, "disparity": stereo_ranges.disparity_s, "ranges": stereo_ranges.ranges_s}
+        elapsed = time.perf_counter() - t0
+        return Measured(
+            detections, candidates, measured, left.shape[1], timings, stereo_ranges.merged_disparity(), elapsed
         )
+
+    def locate(self, m: Measured, identifier: LandmarkIdentifier | None = None) -> LanBLocResult:
+        """Steps 4-6 on :meth:`measure`'s output, with this pipeline's identifier or another (e.g. another
+        :attr:`LanBLocConfig.fix_method` on the same measurements)."""
+        ident = identifier or self.identifier
+        t2 = time.perf_counter()
+        located = ident.locate(m.detections, m.measured, m.candidates, image_width=m.image_width)
+        t3 = time.perf_counter()
+        timings = {**m.timings, "trilateration": t3 - t2, "total": m.elapsed_s + (t3 - t2)}
+        return LanBLocResult(
+            located.fix, located.observations, located.heading, located.heading_sigma, timings, disparity=m.disparity
+        )
+
+    def __call__(self, left: np.ndarray, right: np.ndarray, prior: Prior | None = None) -> LanBLocResult:
+        """Localise from one rectified stereo pair; ``prior`` (x, y, heading) narrows the identity search."""
+        return self.locate(self.measure(left, right, prior))

@@ -50,13 +50,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 from scipy.optimize import minimize
 
 Point = tuple[float, float]
 Bounds = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
+M = TypeVar("M")
 NoFixCode = Literal["too_few", "collinear", "ill_conditioned", "inconsistent", "no_solution"]
 
 DEFAULT_COLLINEARITY_TOL = 0.05
@@ -280,7 +281,7 @@ def trilaterate(
         On invalid arguments, or one landmark id given at two different positions.
     """
     _check_arguments(bounds, min_landmarks, collinearity_tol, max_residual_m)
-    used = _one_per_landmark(measurements)
+    used = one_per_landmark(measurements)
     ids = tuple(m.landmark_id for m in used)
     n = len(used)
     if n < min_landmarks:
@@ -404,8 +405,12 @@ def _fix_at(
     )
 
 
-def _one_per_landmark(measurements: Iterable[RangeMeasurement]) -> list[RangeMeasurement]:
-    best: dict[str, RangeMeasurement] = {}
+def one_per_landmark(measurements: Iterable[M]) -> list[M]:
+    """Each landmark id once, the measurement with the smallest ``sigma_m`` (ties: the first), in input order.
+
+    Works on anything with ``landmark_id``, ``position`` and ``sigma_m`` (also resection's measurements).
+    """
+    best: dict[str, M] = {}
     for m in measurements:
         seen = best.get(m.landmark_id)
         if seen is None:
