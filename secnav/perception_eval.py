@@ -12,7 +12,10 @@ compared with MuJoCo's ground truth:
   reference point to the landmark's axis, bearing error, the sigma the pipeline reported;
 - every view gives the fix error (x, y), or the reason there was no fix, and LanBLoc's stage timings.
 
-``eval-perception`` summarises it in ``perception.json`` (+ a plot of range error against range);
+``eval-perception`` summarises it in ``perception.json`` (+ a plot of range error against range); with
+``--fix-method both`` the same measurements of each view (one detection and stereo pass) are located by
+trilateration and by resection (:mod:`secnav.perception.resection`), and each method's localisation figures are
+reported under ``fix_methods``;
 ``calibrate-sensor`` fits the sensor model (:func:`secnav.perception.sensor_model.fit_sensor_model`) and
 writes ``sim/assets/sensor_model.json``. Views are independent; the random draws come from one seeded
 Generator, so the same seed gives the same views.
@@ -32,6 +35,7 @@ import numpy as np
 from secnav.description.camera import range_bins
 from secnav.description.geometry import wrap_angle
 from secnav.description.scenario import Scenario
+from secnav.perception.identification import FIX_METHODS
 
 if TYPE_CHECKING:
     from secnav.perception.detector import Detector
@@ -48,6 +52,7 @@ class ViewOutcome:
     heading: float | None
     landmarks_used: int
     timings: dict[str, float]
+    excluded: str | None = None  # the landmark resection's outlier test left out
 
 
 def sample_poses(scenario: Scenario, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
@@ -96,6 +101,9 @@ def score_view(pose: tuple[float, float, float], result: LanBLocResult, visibili
     return records
 
 
+FIX_METHOD_CHOICES = {"trilateration": ("trilateration",), "resection": ("resection",), "both": FIX_METHODS}
+
+
 def survey(
     scenario: Scenario,
     views: int,
@@ -104,9 +112,39 @@ def survey(
     progress: bool = True,
 ) -> tuple[list[dict[str, Any]], list[ViewOutcome]]:
     """Render ``views`` poses, run LanBLoc, return (per-visible-landmark records, per-view outcomes)."""
+    records, outcomes = survey_by_method(scenario, views, seed, detector, progress)
+    return records, outcomes["trilateration"]
+
+
+def _outcome(pose: tuple[float, float, float], result: LanBLocResult, render_s: float) -> ViewOutcome:
+    return ViewOutcome(
+        pose,
+        result.fix.position if result.ok else None,
+        None if result.ok else result.fix.reason,
+        result.heading,
+        len(result.landmarks_used),
+        {"render_pair": render_s, **{k: float(v) for k, v in result.timings.items()}},
+        getattr(result.fix, "excluded", None),
+    )
+
+
+def survey_by_method(
+    scenario: Scenario,
+    views: int,
+    seed: int = 0,
+    detector: Detector | None = None,
+    progress: bool = True,
+    fix_methods: tuple[str, ...] = ("trilateration",),
+) -> tuple[list[dict[str, Any]], dict[str, list[ViewOutcome]]]:
+    """:func:`survey` with each of ``fix_methods`` run on the same measurements of every view: (records of the
+    first method, method -> per-view outcomes). Identity comes before the fix, so the records do not depend on it.
+    """
+    import dataclasses
+
     import mujoco
 
     from secnav.episode import rig_calibration
+    from secnav.perception.identification import LandmarkIdentifier
     from secnav.perception.lanbloc import LanBLoc
     from secnav.perception.visibility import Visibility, blockers_from_scenario
     from secnav.progress import Progress
@@ -117,6 +155,10 @@ def survey(
     poses = sample_poses(scenario, views, rng)
     rig_cal = rig_calibration(scenario)
     lanbloc = LanBLoc.from_scenario(scenario, rig=rig_cal, detector=detector)
+    identifiers = {
+        m: LandmarkIdentifier(lanbloc.landmarks, lanbloc.bounds, dataclasses.replace(lanbloc.config, fix_method=m))
+        for m in fix_methods
+    }
     # The same visibility rule as the sensor model at run time (its defaults).
     visibility = Visibility(
         lanbloc.landmarks,
@@ -128,7 +170,7 @@ def survey(
     world = build_world(scenario)
     data = mujoco.MjData(world.model)
     records: list[dict[str, Any]] = []
-    outcomes: list[ViewOutcome] = []
+    outcomes: dict[str, list[ViewOutcome]] = {m: [] for m in fix_methods}
     with StereoRig(world.model) as rig, Progress(views, "views", quiet=not progress) as bar:
         for pose in poses:
             data.qpos[:] = start_qpos(world.model, scenario, pose)
@@ -141,20 +183,13 @@ def survey(
                 pose[1] + float(rng.normal(0, 0.5)),
                 pose[2] + float(rng.normal(0, math.radians(2.0))),
             )
-            result = lanbloc(left, right, prior=prior)
-            records += score_view(pose, result, visibility)
-            timings = {"render_pair": render_s, **{k2: float(v) for k2, v in result.timings.items()}}
-            outcomes.append(
-                ViewOutcome(
-                    pose,
-                    result.fix.position if result.ok else None,
-                    None if result.ok else result.fix.reason,
-                    result.heading,
-                    len(result.landmarks_used),
-                    timings,
-                )
-            )
-            bar.update(info=f"{sum(o.fix_xy is not None for o in outcomes)} fixes")
+            measured = lanbloc.measure(left, right, prior=prior)
+            for k, (method, ident) in enumerate(identifiers.items()):
+                result = lanbloc.locate(measured, ident)
+                if k == 0:
+                    records += score_view(pose, result, visibility)
+                outcomes[method].append(_outcome(pose, result, render_s))
+            bar.update(info=" ".join(f"{m} {sum(o.fix_xy is not None for o in v)}" for m, v in outcomes.items()))
     return records, outcomes
 
 
@@ -204,6 +239,20 @@ def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dic
         "landmarks_per_fix": round(float(np.mean([o.landmarks_used for o in fixed])), 3) if fixed else None,
         "latency_median_ms": latency,
         "views": len(outcomes),
+    }
+
+
+def localization_figures(outcomes: list[ViewOutcome]) -> dict[str, Any]:
+    """One fix method's figures for ``perception.json``'s ``fix_methods``: RMSE per axis, median, p95, max,
+    heading RMSE, fix rate, no-fix reasons, landmarks per fix, views where an outlier was left out."""
+    s = summarize([], outcomes)
+    keys = ("localization_rmse_x_m", "localization_rmse_y_m", "localization_median_m", "localization_p95_m")
+    keys += ("localization_max_m", "heading_rmse_deg", "fix_rate", "no_fix_reasons", "landmarks_per_fix")
+    fix_ms = [1e3 * o.timings["trilateration"] for o in outcomes if "trilateration" in o.timings]
+    return {
+        **{k: s[k] for k in keys},
+        "outlier_excluded": sum(o.excluded is not None for o in outcomes),
+        "fix_latency_median_ms": round(float(np.median(fix_ms)), 3) if fix_ms else None,
     }
 
 
@@ -264,23 +313,31 @@ def evaluate(
     *,
     scenario_file: str,
     progress: bool = True,
+    fix_method: str = "trilateration",
 ) -> dict[str, Any]:
     """``eval-perception``: the survey's summary with the detector's mAP, written to ``out/perception.json``
     (+ ``out/range_error.png``, ``out/fix_error.png``); returns what was written. ``scenario_file`` is recorded
-    as given."""
+    as given. ``fix_method`` ``"trilateration"``, ``"resection"`` or ``"both"``: the top-level localisation
+    figures and the plot are the first method's, ``fix_methods`` has each method's."""
     from secnav.files import atomic_write_text
     from secnav.plots import plot_fix_error_along_paths
 
     if views < 1:
         raise ValueError(f"--views: {views} must be >= 1")
+    if fix_method not in FIX_METHOD_CHOICES:
+        raise ValueError(f"--fix-method: {fix_method!r} is not one of {', '.join(FIX_METHOD_CHOICES)}")
+    methods = FIX_METHOD_CHOICES[fix_method]
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # mAP first: ultralytics imports torchvision, which segfaults once MuJoCo has an EGL context (the survey's).
     detector_scores = detector_map(weights, data)
-    records, outcomes = survey(scenario, views, seed, detector, progress=progress)
+    records, by_method = survey_by_method(scenario, views, seed, detector, progress, methods)
+    outcomes = by_method[methods[0]]
     result = {
         **detector_scores,
         **summarize(records, outcomes),
+        "fix_method": methods[0],
+        "fix_methods": {m: localization_figures(v) for m, v in by_method.items()},
         "resolution": list(scenario.camera.resolution),
         "baseline_m": scenario.camera.baseline_m,
         "seed": seed,

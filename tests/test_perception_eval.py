@@ -11,8 +11,9 @@ import pytest
 from conftest import BATTLEFIELD
 
 from secnav.description.scenario import load_scenario
+from secnav.perception.identification import FIX_METHODS
 from secnav.perception.sensor_model import load_sensor_model
-from secnav.perception_eval import ViewOutcome, sample_poses, summarize, survey
+from secnav.perception_eval import ViewOutcome, localization_figures, sample_poses, summarize, survey, survey_by_method
 
 SCENARIO = load_scenario(BATTLEFIELD)
 
@@ -46,6 +47,21 @@ def test_survey_compares_with_ground_truth(surveyed):
     assert fixed
     for o in fixed:
         assert math.dist(o.fix_xy, o.pose[:2]) < 2.0
+
+
+def test_both_fix_methods_run_on_the_same_measurements(surveyed):
+    records, by_method = survey_by_method(SCENARIO, 6, seed=3, progress=False, fix_methods=FIX_METHODS)
+    assert set(by_method) == {"trilateration", "resection"}
+    # The default survey is the trilateration half of it: same views, same records, same fixes.
+    assert json.dumps(records) == json.dumps(surveyed[0]) and [o.fix_xy for o in by_method["trilateration"]] == [
+        o.fix_xy for o in surveyed[1]
+    ]
+    for tri, res in zip(by_method["trilateration"], by_method["resection"], strict=True):
+        assert tri.pose == res.pose
+        if res.fix_xy is not None:
+            assert math.dist(res.fix_xy, res.pose[:2]) < 2.0
+    figs = localization_figures(by_method["resection"])
+    assert 0 < figs["fix_rate"] <= 1 and figs["outlier_excluded"] >= 0
 
 
 def test_summary_has_the_contract_keys(surveyed):

@@ -16,7 +16,7 @@ from shapely.geometry import Point as SPoint
 
 from secnav.description.geometry import Blockers
 from secnav.description.rover_geometry import left_camera_xy
-from secnav.perception.identification import LandmarkRef
+from secnav.perception.identification import LanBLocConfig, LandmarkRef
 from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import (
     Observation,
@@ -432,6 +432,21 @@ def test_zero_noise_gives_exact_fix(exact_model, battlefield):
             x1, y1, x2, y2 = o.detection.box
             assert 0 <= x1 < x2 <= 640 and 0 <= y1 < y2 <= 480
     assert fixes >= 30
+
+
+def test_resection_option_gives_the_exact_pose_also_where_trilateration_refuses(battlefield, rig):
+    config = dataclasses.replace(
+        LanBLocConfig.for_detection_range(battlefield.camera.max_range_m), fix_method="resection"
+    )
+    model = SensorModel(battlefield, EXACT, rig, config=config)
+    poses = [p for p in path_poses(battlefield, 40, seed=21, heading_sd=0.2) if len(model.visible(p)) >= 3]
+    assert len(poses) >= 15
+    for pose in poses:
+        res = model.observe(pose, np.random.default_rng(0), prior=pose)
+        assert isinstance(res.fix, Fix) and res.fix.method == "resection", res.fix
+        assert math.dist(res.fix.position, pose[:2]) < 1e-6
+        assert math.remainder(res.heading - pose[2], math.tau) == pytest.approx(0.0, abs=1e-9)
+        assert res.heading_sigma == pytest.approx(math.sqrt(res.fix.pose_covariance[2, 2]))
 
 
 def test_noise_statistics_follow_the_parameters(battlefield, rig):

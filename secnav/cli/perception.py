@@ -55,6 +55,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         out,
         scenario_file=args.scenario,
         progress=not args.quiet,
+        fix_method=args.fix_method,
     )
     print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}, {out / 'fix_error.png'}")
     print(f"  mAP50 {result['map50']}, mAP50-95 {result['map50_95']} ({result['map_source']})")
@@ -69,6 +70,12 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                 f"detected {b['detected_share']:.2f}"
             )
     print(f"  latency (median ms): {result['latency_median_ms']}")
+    for method, f in result["fix_methods"].items():
+        print(
+            f"  {method:>13}: fix rate {f['fix_rate']:.3f}, RMSE x {f['localization_rmse_x_m']} m, "
+            f"y {f['localization_rmse_y_m']} m, p95 {f['localization_p95_m']} m, heading RMSE "
+            f"{f['heading_rmse_deg']} deg, outlier left out {f['outlier_excluded']}"
+        )
     return 0
 
 
@@ -96,6 +103,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common_args(p, 300)
     p.add_argument("--out", default="out/perception")
     p.add_argument("--data", default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)")
+    p.add_argument(
+        "--fix-method",
+        choices=("trilateration", "resection", "both"),
+        default="trilateration",
+        help="how LanBLoc turns identified landmarks into a fix: the paper's trilateration (default), resection "
+        "from ranges and bearings, or both on the same views",
+    )
     p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("calibrate-sensor", help="fit the model-perception sensor model from rendered views")
