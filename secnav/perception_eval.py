@@ -53,6 +53,7 @@ class ViewOutcome:
     landmarks_used: int
     timings: dict[str, float]
     excluded: str | None = None  # the landmark resection's outlier test left out
+    covariance: tuple[tuple[float, float], tuple[float, float]] | None = None  # the fix's 2x2 (x, y), m²
 
 
 def sample_poses(scenario: Scenario, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
@@ -125,6 +126,7 @@ def _outcome(pose: tuple[float, float, float], result: LanBLocResult, render_s: 
         len(result.landmarks_used),
         {"render_pair": render_s, **{k: float(v) for k, v in result.timings.items()}},
         getattr(result.fix, "excluded", None),
+        tuple(map(tuple, result.fix.covariance.tolist())) if result.ok else None,
     )
 
 
@@ -249,8 +251,17 @@ def localization_figures(outcomes: list[ViewOutcome]) -> dict[str, Any]:
     keys = ("localization_rmse_x_m", "localization_rmse_y_m", "localization_median_m", "localization_p95_m")
     keys += ("localization_max_m", "heading_rmse_deg", "fix_rate", "no_fix_reasons", "landmarks_per_fix")
     fix_ms = [1e3 * o.timings["trilateration"] for o in outcomes if "trilateration" in o.timings]
+    # NEES of the position: e' P^-1 e with P the fix's reported covariance; a consistent one averages 2.
+    nees = [
+        float(e @ np.linalg.solve(np.array(o.covariance), e))
+        for o in outcomes
+        if o.fix_xy is not None and o.covariance is not None
+        for e in [np.subtract(o.fix_xy, o.pose[:2])]
+    ]
     return {
         **{k: s[k] for k in keys},
+        "nees_xy_mean": round(float(np.mean(nees)), 3) if nees else None,
+        "nees_xy_median": round(float(np.median(nees)), 3) if nees else None,
         "outlier_excluded": sum(o.excluded is not None for o in outcomes),
         "fix_latency_median_ms": round(float(np.median(fix_ms)), 3) if fix_ms else None,
     }

@@ -61,7 +61,20 @@ def test_both_fix_methods_run_on_the_same_measurements(surveyed):
         if res.fix_xy is not None:
             assert math.dist(res.fix_xy, res.pose[:2]) < 2.0
     figs = localization_figures(by_method["resection"])
-    assert 0 < figs["fix_rate"] <= 1 and figs["outlier_excluded"] >= 0
+    assert 0 < figs["fix_rate"] <= 1 and figs["outlier_excluded"] >= 0 and figs["nees_xy_mean"] > 0
+
+
+def test_localization_figures_against_hand_computed_nees():
+    cov = ((4.0, 0.0), (0.0, 1.0))
+    outcomes = [
+        ViewOutcome((0.0, 0.0, 0.0), (2.0, 1.0), None, 0.0, 3, {"trilateration": 0.002}, None, cov),  # 1 + 1
+        ViewOutcome((0.0, 0.0, 0.0), (0.0, 2.0), None, 0.0, 4, {"trilateration": 0.004}, "L2", cov),  # 0 + 4
+        ViewOutcome((1.0, 1.0, 0.0), None, "ranges and bearings are inconsistent (chi2 99)", None, 0, {}),
+    ]
+    f = localization_figures(outcomes)
+    assert f["nees_xy_mean"] == 3.0 and f["nees_xy_median"] == 3.0
+    assert f["outlier_excluded"] == 1 and f["fix_rate"] == round(2 / 3, 4) and f["fix_latency_median_ms"] == 3.0
+    assert f["no_fix_reasons"] == {"ranges and bearings are inconsistent": 1}
 
 
 def test_summary_has_the_contract_keys(surveyed):
@@ -107,8 +120,9 @@ def test_summary_against_hand_computed_figures():
 
 def test_cli_eval_and_calibrate(tmp_path):
     out = tmp_path / "perc"
+    cmd = [sys.executable, "-m", "secnav", "eval-perception", "--views", "4", "--out", str(out), "--quiet"]
     proc = subprocess.run(
-        [sys.executable, "-m", "secnav", "eval-perception", "--views", "4", "--out", str(out), "--quiet"],
+        [*cmd, "--fix-method", "both"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -118,6 +132,8 @@ def test_cli_eval_and_calibrate(tmp_path):
     for key in ("map50", "map50_95", "range_error", "localization_rmse_x_m", "localization_rmse_y_m", "fix_rate"):
         assert key in data
     assert data["views"] == 4 and (out / "range_error.png").stat().st_size > 1000
+    assert data["fix_method"] == "trilateration" and set(data["fix_methods"]) == {"trilateration", "resection"}
+    assert "resection" in proc.stdout
     assert (out / "fix_error.png").stat().st_size > 1000
     model = tmp_path / "sensor.json"
     proc = subprocess.run(
