@@ -225,3 +225,12 @@ def test_property_noiseless_pose_is_recovered_from_a_nearby_start(x, y, th, n, s
     assert isinstance(fix, ResectionFix)
     assert math.hypot(fix.x - x, fix.y - y) < 1e-5 and abs(angle_diff(fix.heading, th)) < 1e-7
     assert np.all(np.linalg.eigvalsh(fix.pose_covariance) > 0)
+
+
+def test_fixes_compare_by_heading_too():
+    meas = measure(POSE, LAYOUTS["spread"])
+    a, b = resect(meas, POSE, MAP), resect(meas, POSE, MAP)
+    assert a == b and hash(a) == hash(b)
+    turned = [RangeBearingMeasurement(m.range, m.bearing_rad + 1e-3, m.bearing_sigma_rad) for m in meas]
+    other = resect(turned, POSE, MAP)
+    assert other != a

@@ -26,7 +26,9 @@ With ``LanBLocConfig(fix_method="resection")`` steps 5-6 are one: the pose from 
 Steps 1 (one detection per class) and 4-6 are :class:`~secnav.perception.identification.LandmarkIdentifier`'s,
 which the sensor model shares; steps 2-3 are :func:`secnav.perception.stereo.ranges_for_detections`.
 
-The result carries per-stage wall times (``detect``, ``disparity``, ``ranges``, ``trilateration``).
+The result carries per-stage wall times (``detect``, ``disparity``, ``ranges``, ``trilateration``: the fix stage,
+whichever the fix method). :meth:`LanBLoc.measure` (steps 1-3) and :meth:`LanBLoc.locate` (the rest) can be called
+apart, e.g. to locate the same measurements with two fix methods.
 """
 
 from __future__ import annotations

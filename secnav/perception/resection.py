@@ -114,6 +114,11 @@ class ResectionFix(Fix):
     def pose(self) -> tuple[float, float, float]:
         return (self.x, self.y, self.heading)
 
+    def _scalars(self) -> tuple:
+        # Fix's equality and hash, with the heading and the 3x3 covariance too.
+        extra = (self.heading, self.heading_sigma, self.dof, self.excluded, self.pose_covariance.tobytes())
+        return (*super()._scalars(), *extra)
+
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
