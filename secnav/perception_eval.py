@@ -35,7 +35,6 @@ import numpy as np
 from secnav.description.camera import range_bins
 from secnav.description.geometry import wrap_angle
 from secnav.description.scenario import Scenario
-from secnav.perception.identification import FIX_METHODS
 
 if TYPE_CHECKING:
     from secnav.perception.detector import Detector
@@ -102,7 +101,12 @@ def score_view(pose: tuple[float, float, float], result: LanBLocResult, visibili
     return records
 
 
-FIX_METHOD_CHOICES = {"trilateration": ("trilateration",), "resection": ("resection",), "both": FIX_METHODS}
+# Both methods: trilateration first, so its figures stay the top-level ones (LanBLocConfig's fix_method values).
+FIX_METHOD_CHOICES = {
+    "trilateration": ("trilateration",),
+    "resection": ("resection",),
+    "both": ("trilateration", "resection"),
+}
 
 
 def survey(
@@ -137,9 +141,11 @@ def survey_by_method(
     detector: Detector | None = None,
     progress: bool = True,
     fix_methods: tuple[str, ...] = ("trilateration",),
+    bearing_sigma_rad: float | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, list[ViewOutcome]]]:
     """:func:`survey` with each of ``fix_methods`` run on the same measurements of every view: (records of the
     first method, method -> per-view outcomes). Identity comes before the fix, so the records do not depend on it.
+    ``bearing_sigma_rad`` replaces resection's bearing sigma (None: :class:`LanBLocConfig`'s default).
     """
     import dataclasses
 
@@ -157,8 +163,11 @@ def survey_by_method(
     poses = sample_poses(scenario, views, rng)
     rig_cal = rig_calibration(scenario)
     lanbloc = LanBLoc.from_scenario(scenario, rig=rig_cal, detector=detector)
+    base = lanbloc.config
+    if bearing_sigma_rad is not None:
+        base = dataclasses.replace(base, bearing_sigma_rad=bearing_sigma_rad)
     identifiers = {
-        m: LandmarkIdentifier(lanbloc.landmarks, lanbloc.bounds, dataclasses.replace(lanbloc.config, fix_method=m))
+        m: LandmarkIdentifier(lanbloc.landmarks, lanbloc.bounds, dataclasses.replace(base, fix_method=m))
         for m in fix_methods
     }
     # The same visibility rule as the sensor model at run time (its defaults).
@@ -325,12 +334,15 @@ def evaluate(
     scenario_file: str,
     progress: bool = True,
     fix_method: str = "trilateration",
+    bearing_sigma_deg: float | None = None,
 ) -> dict[str, Any]:
     """``eval-perception``: the survey's summary with the detector's mAP, written to ``out/perception.json``
     (+ ``out/range_error.png``, ``out/fix_error.png``); returns what was written. ``scenario_file`` is recorded
     as given. ``fix_method`` ``"trilateration"``, ``"resection"`` or ``"both"``: the top-level localisation
-    figures and the plot are the first method's, ``fix_methods`` has each method's."""
+    figures and the plot are the first method's, ``fix_methods`` has each method's. ``bearing_sigma_deg``:
+    resection's bearing sigma (None: the default, recorded as used)."""
     from secnav.files import atomic_write_text
+    from secnav.perception.resection import DEFAULT_BEARING_SIGMA_RAD
     from secnav.plots import plot_fix_error_along_paths
 
     if views < 1:
@@ -338,17 +350,21 @@ def evaluate(
     if fix_method not in FIX_METHOD_CHOICES:
         raise ValueError(f"--fix-method: {fix_method!r} is not one of {', '.join(FIX_METHOD_CHOICES)}")
     methods = FIX_METHOD_CHOICES[fix_method]
+    if bearing_sigma_deg is not None and not (math.isfinite(bearing_sigma_deg) and bearing_sigma_deg > 0):
+        raise ValueError(f"--bearing-sigma-deg: {bearing_sigma_deg} must be finite and > 0")
+    sigma_rad = None if bearing_sigma_deg is None else math.radians(bearing_sigma_deg)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     # mAP first: ultralytics imports torchvision, which segfaults once MuJoCo has an EGL context (the survey's).
     detector_scores = detector_map(weights, data)
-    records, by_method = survey_by_method(scenario, views, seed, detector, progress, methods)
+    records, by_method = survey_by_method(scenario, views, seed, detector, progress, methods, sigma_rad)
     outcomes = by_method[methods[0]]
     result = {
         **detector_scores,
         **summarize(records, outcomes),
         "fix_method": methods[0],
         "fix_methods": {m: localization_figures(v) for m, v in by_method.items()},
+        "resection_bearing_sigma_deg": bearing_sigma_deg or round(math.degrees(DEFAULT_BEARING_SIGMA_RAD), 4),
         "resolution": list(scenario.camera.resolution),
         "baseline_m": scenario.camera.baseline_m,
         "seed": seed,

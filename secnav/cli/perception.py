@@ -56,6 +56,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         scenario_file=args.scenario,
         progress=not args.quiet,
         fix_method=args.fix_method,
+        bearing_sigma_deg=args.bearing_sigma_deg,
     )
     print(f"perception: {out / 'perception.json'}, {out / 'range_error.png'}, {out / 'fix_error.png'}")
     print(f"  mAP50 {result['map50']}, mAP50-95 {result['map50_95']} ({result['map_source']})")
@@ -109,6 +110,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="trilateration",
         help="how LanBLoc turns identified landmarks into a fix: the paper's trilateration (default), resection "
         "from ranges and bearings, or both on the same views",
+    )
+    p.add_argument(
+        "--bearing-sigma-deg",
+        type=float,
+        default=None,
+        help="resection's bearing standard deviation in degrees (default 0.25, see docs/perception.md)",
     )
     p.set_defaults(func=_cmd_eval)
 

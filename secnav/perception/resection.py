@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.stats import chi2 as chi2_dist
+from scipy.special import chdtri  # the χ² inverse survival function, without importing scipy.stats
 
 from secnav.perception.trilateration import Bounds, Fix, NoFix, RangeMeasurement, one_per_landmark
 
@@ -259,7 +259,7 @@ def resect(
         return NoFix(f"need at least {min_landmarks} landmarks, got {n} ({', '.join(a.ids)})", a.ids, "too_few")
     q, chi2, j, nfev = _solve(a, q0, bounds)
     excluded = None
-    if alpha is not None and chi2 > chi2_dist.isf(alpha, a.dof):
+    if alpha is not None and chi2 > chdtri(a.dof, alpha):
         if n - 1 < max(min_landmarks, 3):
             return NoFix(_inconsistent(chi2, a.dof, "too few landmarks to tell which is wrong"), a.ids, "inconsistent")
         best = None
@@ -270,7 +270,7 @@ def resect(
             if best is None or ck < best[1]:
                 best = (qk, ck, jk, sub, a.ids[k])
         qk, ck, jk, sub, dropped = best
-        if ck > chi2_dist.isf(alpha, sub.dof):
+        if ck > chdtri(sub.dof, alpha):
             return NoFix(_inconsistent(chi2, a.dof, "no single landmark explains it"), a.ids, "inconsistent")
         q, chi2, j, a, excluded = qk, ck, jk, sub, dropped
     return _fix_at(q, chi2, j, a, nfev, q0, excluded)
