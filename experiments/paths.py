@@ -1,6 +1,6 @@
 """Every safe path of the battlefield, closed loop: the navigation targets per path and per path class.
 
-    .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|both] [--perception rendered|model]
+    .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|ekf-landmarks|both|all] [--perception rendered|model]
         [--seeds 1] [--backend loky|serial|ray] [--workers 2] [--address HOST:PORT] [--resolution 640x480]
         [--paths ID,ID,...] [--out out/paths] [--quiet]
 
@@ -39,7 +39,8 @@ def specs(args: argparse.Namespace) -> list[sweep.EpisodeSpec]:
     """The episodes: every chosen path x approach x seed 0 .. n-1."""
     scenario = load_scenario(args.scenario)
     ids = args.paths.split(",") if args.paths else [sp.id for sp in scenario.safe_paths]
-    approaches = ["ekf", "lanbloc"] if args.approach == "both" else [args.approach]
+    groups = {"both": ["ekf", "lanbloc"], "all": ["ekf", "lanbloc", "ekf-landmarks"]}
+    approaches = groups.get(args.approach, [args.approach])
     return [
         sweep.EpisodeSpec(
             args.scenario, sp.id, sp.path_class, ap, args.perception, seed, seed, "physics", args.resolution
@@ -105,7 +106,7 @@ def run(todo: list[sweep.EpisodeSpec], args: argparse.Namespace) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
-    p.add_argument("--approach", choices=["ekf", "lanbloc", "both"], default="ekf")
+    p.add_argument("--approach", choices=["ekf", "lanbloc", "ekf-landmarks", "both", "all"], default="ekf")
     p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
     p.add_argument("--seeds", type=positive_int, default=1, help="episodes per path and approach (seeds 0..N-1)")
     p.add_argument("--backend", choices=sweep.BACKENDS, default="loky")

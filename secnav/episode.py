@@ -38,6 +38,8 @@ from secnav.description.resources import SENSOR_MODEL
 from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import SafePath, Scenario
 from secnav.env import EnvConfig, RoverEnvironment, Sensor, make_env, true_pose
+from secnav.estimation.estimators import APPROACHES as ESTIMATOR_APPROACHES
+from secnav.estimation.estimators import EstimatorConfig
 from secnav.files import atomic_write_text
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
 from secnav.metrics import PathMetrics, path_metrics
@@ -53,7 +55,7 @@ if TYPE_CHECKING:
     from secnav.recording import Recorder
 
 PERCEPTIONS = ("rendered", "model")
-APPROACHES = ("ekf", "lanbloc")
+APPROACHES = ESTIMATOR_APPROACHES  # "ekf", "lanbloc", "ekf-landmarks": secnav.estimation.estimators's
 
 
 @dataclass(frozen=True)
@@ -358,6 +360,9 @@ def _result(
 
 def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
     d = asdict(config)
+    if config.approach != "ekf-landmarks":  # settings the approach does not read: summaries stay as before
+        for k in EstimatorConfig.LANDMARK_FIELDS:
+            d["navigator"]["estimator"].pop(k)
     d["resolution"] = list(scenario.camera.resolution)
     d["baseline_m"] = scenario.camera.baseline_m
     d["capture_hz"] = scenario.camera.rate_hz

@@ -11,7 +11,8 @@ One tick:
 2. estimator predict with the motion model (control = last commanded speed, measured heading change), then
    the encoder speed update (:mod:`secnav.estimation.estimators`);
 3. on a capture tick: LanBLoc on the pair (``rendered``) or the sensor model's fix (``model``), then the
-   estimator's correction (approach ``ekf``: EKF update; ``lanbloc``: the fix replaces the position);
+   estimator's correction (approach ``ekf``: EKF update; ``lanbloc``: the fix replaces the position;
+   ``ekf-landmarks``: an EKF update per landmark the fix used, its range and bearing against the map);
 4. guidance (:class:`secnav.guidance.controller.Guidance`, the paper's safety check) and the wheel controller.
 
 Safety stop: with no accepted fix for ``max_fix_age_s`` the rover commands zero speed and reports
@@ -29,12 +30,15 @@ from typing import Any
 import numpy as np
 
 from secnav.description.scenario import Scenario
-from secnav.estimation.estimators import EstimatorConfig, make_estimator
+from secnav.estimation.estimators import APPROACHES, EstimatorConfig, make_estimator
+from secnav.estimation.landmark_model import LandmarkMeasurement
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
 from secnav.guidance.safe_path import SafePathGeometry
+from secnav.perception.identification import landmark_refs
 from secnav.perception.lanbloc import LanBLoc
 from secnav.perception.results import LanBLocResult
+from secnav.perception.stereo import RangeBearing
 from secnav.perception.trilateration import Fix
 
 Status = str  # "running" | "goal" | "no_fix"
@@ -42,7 +46,7 @@ Status = str  # "running" | "goal" | "no_fix"
 
 @dataclass(frozen=True)
 class NavigatorConfig:
-    approach: str = "ekf"  # "ekf" (paper approach 2) or "lanbloc" (approach 1)
+    approach: str = "ekf"  # "ekf" (paper approach 2), "lanbloc" (approach 1) or "ekf-landmarks" (tight EKF)
     # No accepted fix for this long: stop safely. Wheel odometry and the gyro keep the estimate within
     # ~0.3 m over such a gap on the battlefield (measured), a tenth of the 4 m margin.
     max_fix_age_s: float = 30.0
@@ -50,8 +54,8 @@ class NavigatorConfig:
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
 
     def __post_init__(self) -> None:
-        if self.approach not in ("ekf", "lanbloc"):
-            raise ValueError(f"approach must be 'ekf' or 'lanbloc', got {self.approach!r}")
+        if self.approach not in APPROACHES:
+            raise ValueError(f"approach must be one of {APPROACHES}, got {self.approach!r}")
         if not self.max_fix_age_s > 0:
             raise ValueError(f"max_fix_age_s must be > 0, got {self.max_fix_age_s}")
 
@@ -106,6 +110,8 @@ class Navigator:
         self.guidance = Guidance(geometry, self.limits, self.dt, self.config.guidance)
         rv = scenario.rover
         self.wheels = WheelController(rv.wheel_radius_m, rv.track_m, self.limits, self.dt)
+        self._map = landmark_refs(scenario)  # the database; the model sensor's lm_index counts in this order
+        self._map_xy = {lm.id: lm.position for lm in self._map}
         self.reset()
 
     def reset(self) -> None:
@@ -141,8 +147,9 @@ class Navigator:
             fix = self._localize(observation, log)
             if fix is not None:
                 xy, cov, heading, heading_sigma = fix
+                landmarks = self._landmarks(observation, log) if self.config.approach == "ekf-landmarks" else ()
                 t1 = time.perf_counter()
-                res = self.estimator.correct(xy, cov, heading, heading_sigma)
+                res = self.estimator.correct(xy, cov, heading, heading_sigma, landmarks)
                 log.timings["estimate"] += time.perf_counter() - t1
                 log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
                 self.fixes += 1
@@ -192,4 +199,20 @@ class Navigator:
             np.asarray(observation["fix_cov"], dtype=float),
             (None if math.isnan(heading) else heading),
             (None if math.isnan(hs) else hs),
+        )
+
+    def _landmarks(self, observation: Mapping[str, Any], log: TickLog) -> tuple[LandmarkMeasurement, ...]:
+        """The landmarks this frame's fix used, with range and bearing from the reference point, against the map."""
+        if log.result is not None:  # rendered: the navigator's own LanBLoc result
+            return tuple(
+                LandmarkMeasurement(self._map_xy[o.landmark_id], m.range_m, m.bearing_rad, m.sigma_m)
+                for o in log.result.observations
+                if o.used and o.landmark_id is not None and isinstance(m := o.measurement, RangeBearing)
+            )
+        n = int(observation["lm_count"])  # model: the sensor's padded per-landmark entries
+        keys = ("lm_index", "lm_range_m", "lm_bearing_rad", "lm_sigma_m")
+        idx, rng, brg, sig = (np.asarray(observation[k]) for k in keys)
+        return tuple(
+            LandmarkMeasurement(self._map[int(idx[i])].position, float(rng[i]), float(brg[i]), float(sig[i]))
+            for i in range(n)
         )

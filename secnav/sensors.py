@@ -4,7 +4,10 @@
   (H, W, 3) uint8 pair rendered on capture ticks (and held in between). The navigator runs LanBLoc on it.
 - :class:`ModelSensor` (``model``): the statistical LanBLoc model fed with the true pose, standing in for
   rendering and the real pipeline; observation ``fix_ok``, ``fix_xy``, ``fix_cov``, ``fix_heading``,
-  ``fix_heading_sigma`` (False and NaN on ticks without a fix, and on every non-capture tick).
+  ``fix_heading_sigma`` (False and NaN on ticks without a fix, and on every non-capture tick); and the landmarks
+  that fix used, for ``ekf-landmarks``, in arrays padded to the map's size N: ``lm_count`` (how many are
+  filled), ``lm_index`` (N,) (each one's index in the landmark database, -1 in the padding), ``lm_range_m``,
+  ``lm_bearing_rad`` (from the rover's reference point) and ``lm_sigma_m`` (the reported range sigma; NaN pads).
 
 Both satisfy the :class:`secnav.env.Sensor` protocol: an observation spec, observation entries per tick, the
 wall time they spend (``timings``) and a ``close``.
@@ -23,6 +26,7 @@ from dm_env import specs
 from secnav.env import true_pose
 from secnav.perception.results import LanBLocResult
 from secnav.perception.sensor_model import SensorModel
+from secnav.perception.stereo import RangeBearing
 from secnav.world.stereo_rig import StereoRig
 
 
@@ -77,6 +81,7 @@ class ModelSensor:
     def __init__(self, sensor_model: SensorModel, rng: np.random.Generator) -> None:
         self.sensor_model = sensor_model
         self._rng = rng.spawn(1)[0]
+        self._index = {lm.id: i for i, lm in enumerate(sensor_model.landmarks)}
         self._model_s = 0.0
         self.last_result: LanBLocResult | None = None
 
@@ -91,6 +96,8 @@ class ModelSensor:
             "fix_cov": specs.Array((2, 2), np.float64, "fix_cov"),
             "fix_heading": specs.Array((), np.float64, "fix_heading"),
             "fix_heading_sigma": specs.Array((), np.float64, "fix_heading_sigma"),
+            "lm_count": specs.Array((), np.int64, "lm_count"),
+            **{k: specs.Array((len(self._index),), dt, k) for k, dt in _LM_ARRAYS.items()},
         }
 
     def reset(self, physics: dm_mujoco.Physics) -> None:
@@ -104,10 +111,28 @@ class ModelSensor:
             # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
             self.last_result = self.sensor_model.observe(pose, self._rng, prior=pose)
             self._model_s += time.perf_counter() - t0
-        return _fix_entries(self.last_result)
+        return {**_fix_entries(self.last_result), **_landmark_entries(self.last_result, self._index)}
 
     def close(self) -> None:
         pass
+
+
+_LM_ARRAYS = {"lm_index": np.int64, "lm_range_m": np.float64, "lm_bearing_rad": np.float64, "lm_sigma_m": np.float64}
+
+
+def _landmark_entries(result: LanBLocResult | None, index: Mapping[str, int]) -> dict[str, np.ndarray]:
+    """The landmarks the fix used (identified and ranged), padded to the map's size."""
+    n = len(index)
+    out = {k: np.full(n, -1 if dt is np.int64 else np.nan, dtype=dt) for k, dt in _LM_ARRAYS.items()}
+    used = []
+    if result is not None and result.ok:
+        used = [o for o in result.observations if o.used and o.landmark_id is not None and o.landmark_id in index]
+        used = [o for o in used if isinstance(o.measurement, RangeBearing)]
+    for i, o in enumerate(used[:n]):
+        m = o.measurement
+        out["lm_index"][i] = index[o.landmark_id]
+        out["lm_range_m"][i], out["lm_bearing_rad"][i], out["lm_sigma_m"][i] = m.range_m, m.bearing_rad, m.sigma_m
+    return {"lm_count": np.int64(min(len(used), n)), **out}
 
 
 def _fix_entries(result: LanBLocResult | None) -> dict[str, np.ndarray]:

@@ -119,7 +119,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="drive one closed-loop episode along a safe path")
     add_scenario_argument(p)
     p.add_argument("--path", default=None, help="safe path id (default: the first)")
-    p.add_argument("--approach", choices=["ekf", "lanbloc"], default="ekf")
+    p.add_argument("--approach", choices=["ekf", "lanbloc", "ekf-landmarks"], default="ekf")
     p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")

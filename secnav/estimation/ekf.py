@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
+from secnav.estimation.landmark_model import landmark_h, landmark_jacobian, range_bearing_residual
 from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, jacobian_state, step, wrap_angle
 
 __all__ = ["H_POSITION", "H_SPEED", "ExtendedKalmanFilter", "UpdateResult"]
@@ -150,6 +151,24 @@ class ExtendedKalmanFilter:
     def update_speed(self, v: float, variance: float, *, gated: bool = True) -> UpdateResult:
         """Fuse a speed measurement (wheel odometry), ``h(x) = v``, with the given variance."""
         return self.update_generic([v], [[variance]], _speed, _speed_jacobian, gated=gated)
+
+    def update_landmark(
+        self, landmark_xy: ArrayLike, range_m: float, bearing_rad: float, R: ArrayLike, *, gated: bool = True
+    ) -> UpdateResult:
+        """Fuse one mapped landmark's range and bearing (the tightly coupled update), gated on its own.
+
+        ``h(x)`` and its Jacobian are :mod:`secnav.estimation.landmark_model`'s; the bearing residual is wrapped.
+        ``R`` is the 2 x 2 covariance of ``[range, bearing]``; the gate is ``chi2.ppf(gate_probability, 2)``.
+        """
+        lm = np.asarray(landmark_xy, dtype=float).reshape(2).copy()
+        return self.update_generic(
+            [range_m, bearing_rad],
+            R,
+            lambda x: landmark_h(x, lm),
+            lambda x: landmark_jacobian(x, lm),
+            residual=range_bearing_residual,
+            gated=gated,
+        )
 
     def update_generic(
         self,

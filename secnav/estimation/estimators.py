@@ -1,9 +1,12 @@
-"""The paper's two navigation estimators behind one interface.
+"""The paper's two navigation estimators, and a tightly coupled third, behind one interface.
 
 - :class:`EkfEstimator` (approach 2, BMM + EKF + LanBLoc): the EKF on the battlefield motion model predicts
   every control tick and fuses each LanBLoc fix (position with the fix's own covariance, gated by chi-square).
 - :class:`FixEstimator` (approach 1, BMM + LanBLoc): the motion model dead-reckons between fixes and the latest
   fix replaces the position outright.
+- :class:`LandmarkEkfEstimator` (``ekf-landmarks``, beyond the paper): the same EKF, but instead of the fix it
+  fuses each identified landmark's range and bearing against the map (known data association from LanBLoc's
+  identification), each gated on its own; the bearings are what keeps the heading, so no separate heading.
 
 Both use the same odometry, which is what the rover's sensors give every tick (the choice the paper leaves
 open, "velocity from the measurement sensor"):
@@ -20,11 +23,13 @@ open, "velocity from the measurement sensor"):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from secnav.estimation.ekf import ExtendedKalmanFilter, UpdateResult
+from secnav.estimation.landmark_model import LandmarkMeasurement
 from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V, step, wrap_angle
 
 
@@ -53,6 +58,16 @@ class EstimatorConfig:
     # any kind took APE rmse from 0.24 m to 1.11 m (it jumped to a streak of bad fixes).
     max_consecutive_rejections: int = 10
     reinit_spread_m: float = 1.0
+    # ekf-landmarks: the bearing's sigma. The fitted sensor model (sim/assets/sensor_model.json) has 0.021 rad
+    # below 20 m, 0.005 at 20-40 m and 0.003 at 40-60 m (near landmarks: the axis is estimated from the visible
+    # surface, whose centre wanders with the view): the largest, so no landmark is over-trusted; far ones then
+    # count for less than they could. The range's sigma is the one the pipeline reports, floored like
+    # LanBLocConfig.min_range_sigma_m.
+    landmark_bearing_sigma_rad: float = 0.02
+    landmark_range_sigma_floor_m: float = 0.05
+
+    LANDMARK_FIELDS = ("landmark_bearing_sigma_rad", "landmark_range_sigma_floor_m")
+    """Used by ``ekf-landmarks`` only (a summary of another approach leaves them out: its config stays as it was)."""
 
     def noise(self) -> ProcessNoise:
         s = self.process_sigma_xy
@@ -93,8 +108,14 @@ class EkfEstimator:
             self.filter.update_speed(odometry_speed, self.config.odometry_speed_sigma**2, gated=False)
 
     def correct(
-        self, xy: tuple[float, float], cov: np.ndarray, heading: float | None, heading_sigma: float | None
+        self,
+        xy: tuple[float, float],
+        cov: np.ndarray,
+        heading: float | None,
+        heading_sigma: float | None,
+        landmarks: Sequence[LandmarkMeasurement] = (),
     ) -> UpdateResult:
+        """Fuse the fix (and its heading); ``landmarks`` is ignored (the paper's approach 2 uses the fix)."""
         z, R = np.asarray(xy, dtype=float), np.asarray(cov, dtype=float)
         res = self.filter.update(z, R)
         if not res.accepted:
@@ -163,13 +184,81 @@ class FixEstimator:
             self.x[V] = odometry_speed
 
     def correct(
-        self, xy: tuple[float, float], cov: np.ndarray, heading: float | None, heading_sigma: float | None
+        self,
+        xy: tuple[float, float],
+        cov: np.ndarray,
+        heading: float | None,
+        heading_sigma: float | None,
+        landmarks: Sequence[LandmarkMeasurement] = (),
     ) -> UpdateResult:
+        """The fix replaces the position (and its heading the heading); ``landmarks`` is ignored."""
         self.x[0], self.x[1] = xy
         self._cov = np.asarray(cov, dtype=float).copy()
         if self.config.fuse_heading and heading is not None:
             self.x[THETA] = wrap_angle(heading)
         return UpdateResult(accepted=True, nis=math.nan, gate=math.inf)
+
+
+class LandmarkEkfEstimator(EkfEstimator):
+    """``ekf-landmarks``: the EKF updated with each identified landmark's range and bearing, not with the fix.
+
+    Prediction, the odometry speed update, the initial covariance and the process noise are approach 2's
+    (:class:`EkfEstimator`), so the two differ only in the correction. Each landmark is one 2-D update
+    (:meth:`~secnav.estimation.ekf.ExtendedKalmanFilter.update_landmark`), applied in the order given, with
+    ``R = diag(max(sigma_m, floor)^2, bearing_sigma^2)`` and its own chi-square gate: a misidentified landmark
+    is dropped while the others of the frame still count. The frame counts as accepted if any landmark was.
+
+    Recovery as approach 2's: after ``max_consecutive_rejections`` frames with every landmark gated whose fix
+    innovations agree (the filter is off, not the landmarks), the position is re-initialised to the frame's fix.
+    """
+
+    name = "ekf-landmarks"
+
+    def __init__(self, start: tuple[float, float, float], limits: MotionLimits, config: EstimatorConfig) -> None:
+        super().__init__(start, limits, config)
+        self.last_landmark_results: tuple[UpdateResult, ...] = ()
+
+    def correct(
+        self,
+        xy: tuple[float, float],
+        cov: np.ndarray,
+        heading: float | None,
+        heading_sigma: float | None,
+        landmarks: Sequence[LandmarkMeasurement] = (),
+    ) -> UpdateResult:
+        """Fuse every landmark of the frame; returns accepted = any landmark accepted, nis = their mean NIS."""
+        c = self.config
+        z, R_fix = np.asarray(xy, dtype=float), np.asarray(cov, dtype=float)
+        innovation = z - self.filter.x[:2]  # before any update: the evidence that the filter is off
+        results = []
+        for lm in landmarks:
+            sr = max(float(lm.sigma_m), c.landmark_range_sigma_floor_m)
+            R = np.diag([sr * sr, c.landmark_bearing_sigma_rad**2])
+            results.append(self.filter.update_landmark(lm.position, lm.range_m, lm.bearing_rad, R))
+        self.last_landmark_results = tuple(results)
+        gate = self.filter.gate(2)
+        nis = float(np.mean([r.nis for r in results])) if results else math.nan
+        accepted = any(r.accepted for r in results)
+        if accepted:
+            self.rejected_in_a_row = 0
+            self._rejected_innovations.clear()
+        elif results:
+            self.rejected_in_a_row += 1
+            self._rejected_innovations.append(innovation)
+            recent = np.array(self._rejected_innovations[-c.max_consecutive_rejections :])
+            if (
+                self.rejected_in_a_row > c.max_consecutive_rejections
+                and float(np.sqrt(recent.var(axis=0).sum())) < c.reinit_spread_m
+            ):
+                self._reinitialise(z, R_fix)
+                self.rejected_in_a_row = 0
+                self._rejected_innovations.clear()
+                accepted = True
+        return UpdateResult(accepted=accepted, nis=nis, gate=gate)
+
+
+APPROACHES = ("ekf", "lanbloc", "ekf-landmarks")
+"""``ekf``: paper approach 2; ``lanbloc``: approach 1; ``ekf-landmarks``: the tightly coupled EKF."""
 
 
 def make_estimator(
@@ -180,4 +269,6 @@ def make_estimator(
         return EkfEstimator(start, limits, config)
     if approach == "lanbloc":
         return FixEstimator(start, limits, config)
-    raise ValueError(f"approach must be 'ekf' or 'lanbloc', got {approach!r}")
+    if approach == "ekf-landmarks":
+        return LandmarkEkfEstimator(start, limits, config)
+    raise ValueError(f"approach must be one of {APPROACHES}, got {approach!r}")
