@@ -116,6 +116,30 @@ def test_model_sensor_fixes_the_true_position_on_capture_ticks_only():
     assert fixes > 0
 
 
+def test_model_sensor_lists_the_landmarks_its_fix_used():
+    """lm_* entries: the used observations of the sensor's own result, by database index, padded to the map."""
+    env = _env(PROVING_GROUND, "model")
+    sensor = env.task.sensor
+    ids = [lm.id for lm in sensor.sensor_model.landmarks]
+    ts, seen = env.reset(), 0
+    for _ in range(20):
+        obs, result = ts.observation, sensor.last_result
+        n = int(obs["lm_count"])
+        assert obs["lm_index"].shape == (len(ids),) and (obs["lm_index"][n:] == -1).all()
+        assert np.isnan(obs["lm_range_m"][n:]).all()
+        used = [o for o in result.observations if o.used] if result is not None and result.ok else []
+        assert n == len(used)
+        for k, o in enumerate(used):
+            assert ids[obs["lm_index"][k]] == o.landmark_id
+            assert obs["lm_range_m"][k] == o.measurement.range_m
+            assert obs["lm_bearing_rad"][k] == o.measurement.bearing_rad
+            assert obs["lm_sigma_m"][k] == o.measurement.sigma_m
+        seen += n
+        ts = env.step(np.array([3.0, 3.2]))
+    env.close()
+    assert seen > 0
+
+
 def test_model_sensor_leaves_the_gyro_noise_as_it_is():
     """The sensor model draws from its own child generator: the gyro's draws are the same with or without it."""
 

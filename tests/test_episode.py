@@ -66,6 +66,26 @@ def test_ekf_beats_latest_fix_on_ade():
     assert np.mean(ade["ekf"]) < np.mean(ade["lanbloc"]), ade
 
 
+def test_ekf_landmarks_model_perception_reaches_the_goal():
+    s = run_episode(SCENARIO, EpisodeConfig(path_id=SHORT, perception="model", approach="ekf-landmarks")).summary
+    assert_safe_arrival(s)
+    assert s.approach == "ekf-landmarks" and s.metrics.ape_rmse_m < 0.5
+    assert s.config["navigator"]["estimator"]["landmark_bearing_sigma_rad"] > 0  # its settings are recorded
+
+
+def test_ekf_landmarks_rendered_short_stays_inside():
+    cfg = EpisodeConfig(
+        path_id=SHORT, perception="rendered", approach="ekf-landmarks", resolution=(320, 240), time_limit_s=6.0
+    )
+    res = run_episode(SCENARIO, cfg)
+    assert res.inside.all() and res.summary.fixes > 0
+    assert res.summary.metrics.ape_max_m < 1.0
+
+
+def test_paper_approaches_summaries_leave_out_the_landmark_settings(model_run):
+    assert "landmark_bearing_sigma_rad" not in model_run.summary.config["navigator"]["estimator"]
+
+
 def _stable(summary: EpisodeSummary) -> dict:
     d = summary.to_dict()
     return {k: v for k, v in d.items() if k not in ("wall_time_s", "real_time_factor", "timings_s")}
