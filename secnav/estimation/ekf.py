@@ -2,7 +2,8 @@
 
 In filterpy's style: explicit ``predict`` and ``update`` calls, the filter's working matrices kept as attributes
 for inspection (``y``, ``S``, ``K``, ``x_prior``, ...), and measurement models injected as functions
-(``update_generic``), so wheel odometry (``h(x) = v``) can be fused beside the LanBLoc position fixes.
+(``update_generic``), so wheel odometry (``h(x) = v``) can be fused beside the LanBLoc position fixes, and a
+mapped landmark's range and bearing (``update_landmark``, :mod:`secnav.estimation.landmark_model`) instead of them.
 
 State ``x = [x, y, theta, v]``, control ``u = [v_desired, dtheta]``. One cycle, as in the paper's equations
 predicted_state, residual_cov, kalman_gain and state_update:
