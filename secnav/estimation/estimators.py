@@ -118,25 +118,35 @@ class EkfEstimator:
         """Fuse the fix (and its heading); ``landmarks`` is ignored (the paper's approach 2 uses the fix)."""
         z, R = np.asarray(xy, dtype=float), np.asarray(cov, dtype=float)
         res = self.filter.update(z, R)
-        if not res.accepted:
-            self.rejected_in_a_row += 1
-            self._rejected_innovations.append(np.asarray(self.filter.y, dtype=float).copy())
-            recent = np.array(self._rejected_innovations[-self.config.max_consecutive_rejections :])
-            if (
-                self.rejected_in_a_row > self.config.max_consecutive_rejections
-                and float(np.sqrt(recent.var(axis=0).sum())) < self.config.reinit_spread_m
-            ):
-                self._reinitialise(z, R)
-                res = UpdateResult(accepted=True, nis=res.nis, gate=res.gate)
+        if not res.accepted and self._rejected(np.asarray(self.filter.y, dtype=float).copy(), z, R):
+            res = UpdateResult(accepted=True, nis=res.nis, gate=res.gate)
         if res.accepted:
-            self.rejected_in_a_row = 0
-            self._rejected_innovations.clear()
+            self._clear_rejections()
         if res.accepted and self.config.fuse_heading and heading is not None:
             var = max(heading_sigma or 0.0, self.config.heading_sigma_floor_rad) ** 2
             self.filter.update_generic(
                 [heading], [[var]], lambda x: x[THETA : THETA + 1], _heading_jacobian, residual=_heading_residual
             )
         return res
+
+    def _rejected(self, innovation: np.ndarray, z: np.ndarray, R: np.ndarray) -> bool:
+        """Count a frame the gate refused. When more than ``max_consecutive_rejections`` in a row have innovations
+        that agree (spread below ``reinit_spread_m``), the filter is off, not the fixes: re-initialise to the fix
+        ``z, R`` and return True."""
+        c = self.config
+        self.rejected_in_a_row += 1
+        self._rejected_innovations.append(innovation)
+        recent = np.array(self._rejected_innovations[-c.max_consecutive_rejections :])
+        if self.rejected_in_a_row > c.max_consecutive_rejections and float(np.sqrt(recent.var(axis=0).sum())) < (
+            c.reinit_spread_m
+        ):
+            self._reinitialise(z, R)
+            return True
+        return False
+
+    def _clear_rejections(self) -> None:
+        self.rejected_in_a_row = 0
+        self._rejected_innovations.clear()
 
     def _reinitialise(self, z: np.ndarray, R: np.ndarray) -> None:
         """Position := the fix, its covariance := the fix's; the position's correlations are dropped."""
@@ -239,21 +249,10 @@ class LandmarkEkfEstimator(EkfEstimator):
         gate = self.filter.gate(2)
         nis = float(np.mean([r.nis for r in results])) if results else math.nan
         accepted = any(r.accepted for r in results)
+        if not accepted and results and self._rejected(innovation, z, R_fix):
+            accepted = True
         if accepted:
-            self.rejected_in_a_row = 0
-            self._rejected_innovations.clear()
-        elif results:
-            self.rejected_in_a_row += 1
-            self._rejected_innovations.append(innovation)
-            recent = np.array(self._rejected_innovations[-c.max_consecutive_rejections :])
-            if (
-                self.rejected_in_a_row > c.max_consecutive_rejections
-                and float(np.sqrt(recent.var(axis=0).sum())) < c.reinit_spread_m
-            ):
-                self._reinitialise(z, R_fix)
-                self.rejected_in_a_row = 0
-                self._rejected_innovations.clear()
-                accepted = True
+            self._clear_rejections()
         return UpdateResult(accepted=accepted, nis=nis, gate=gate)
 
 
