@@ -40,7 +40,9 @@ from secnav.description.scenario import SafePath, Scenario
 from secnav.env import EnvConfig, RoverEnvironment, Sensor, make_env, true_pose
 from secnav.estimation.estimators import APPROACHES as ESTIMATOR_APPROACHES
 from secnav.estimation.estimators import EstimatorConfig
+from secnav.estimation.motion import MotionLimits
 from secnav.files import atomic_write_text
+from secnav.guidance.controller import GuidanceConfig, path_corners
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
 from secnav.metrics import PathMetrics, path_metrics
 from secnav.navigator import Navigator, NavigatorConfig
@@ -353,16 +355,20 @@ def _result(
         path_length_m=path.length_m,
         wall_time_s=time.perf_counter() - wall0,
         timings_s={"setup": setup_s, **trace.stage},
-        config=_config_dict(config, scenario),
+        config=_config_dict(config, scenario, geometry),
     )
     return EpisodeResult(summary, t_arr, truth_arr, est_arr, fix_arr, inside)
 
 
-def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
+def _config_dict(config: EpisodeConfig, scenario: Scenario, geometry: SafePathGeometry) -> dict[str, Any]:
     d = asdict(config)
     if config.approach != "ekf-landmarks":  # settings the approach does not read: summaries stay as before
         for k in EstimatorConfig.LANDMARK_FIELDS:
             d["navigator"]["estimator"].pop(k)
+    guidance = config.navigator.guidance
+    if not path_corners(geometry.reference, MotionLimits.from_limits(scenario.rover.limits), guidance):
+        for k in GuidanceConfig.CORNER_FIELDS:  # likewise on a path without corners (every battlefield path)
+            d["navigator"]["guidance"].pop(k)
     d["resolution"] = list(scenario.camera.resolution)
     d["baseline_m"] = scenario.camera.baseline_m
     d["capture_hz"] = scenario.camera.rate_hz

@@ -30,16 +30,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
 from secnav.estimation import motion
 from secnav.estimation.motion import MotionLimits
+from secnav.guidance.corners import Corner, CornerTracker, find_corners
 from secnav.guidance.hull import point_in_convex_polygon
 from secnav.guidance.safe_path import SafePathGeometry
 
-Mode = Literal["follow", "correct", "stop"]
+Mode = Literal["follow", "correct", "pivot", "stop"]
 
 
 @dataclass(frozen=True)
@@ -56,12 +57,21 @@ class GuidanceConfig:
     goal_tolerance_m: float = 0.15  # the command becomes 0 within this arc length of the end
     stopped_speed: float = 0.02  # m/s: below this the rover counts as stopped
     max_backtrack_m: float = 2.0  # the projection searches no further back than this from the last progress
+    # Corners (secnav/guidance/corners.py): where the path turns more sharply than the rover can round at cruise.
+    corner_tolerance_m: float = 0.1  # how far a rounded corner may swing off the vertex; well inside a 0.5 m margin
+    corner_rate_fraction: float = 0.8  # of m, the heading rate a rounded corner is planned with: headroom to steer
+    pivot_align_rad: float = 0.05  # a pivot in place ends within this of the outgoing edge's heading
+
+    # Read only where a path has corners: the summaries of paths without any stay as they were.
+    CORNER_FIELDS: ClassVar[tuple[str, ...]] = ("corner_tolerance_m", "corner_rate_fraction", "pivot_align_rad")
 
     def __post_init__(self) -> None:
-        for name in ("lookahead_m", "cruise_fraction", "heading_gain", "horizon_s", "goal_tolerance_m"):
+        positive = ("lookahead_m", "cruise_fraction", "heading_gain", "horizon_s", "goal_tolerance_m")
+        for name in (*positive, "corner_tolerance_m", "pivot_align_rad"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"GuidanceConfig.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("cruise_fraction", "correction_speed_fraction", "min_speed_fraction", "stop_decel_fraction"):
+        fractions = ("cruise_fraction", "correction_speed_fraction", "min_speed_fraction", "stop_decel_fraction")
+        for name in (*fractions, "corner_rate_fraction"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"GuidanceConfig.{name} must be in (0, 1], got {getattr(self, name)}")
 
@@ -80,6 +90,19 @@ class GuidanceCommand:
     s: float  # progress along the reference, m
 
 
+def path_corners(reference: np.ndarray, limits: MotionLimits, config: GuidanceConfig) -> tuple[Corner, ...]:
+    """The corners of a reference that guidance tracks specially (:func:`secnav.guidance.corners.find_corners`)."""
+    cruise = config.cruise_fraction * limits.v_max
+    return find_corners(
+        reference,
+        tolerance_m=config.corner_tolerance_m,
+        max_rate=limits.m,
+        rate_fraction=config.corner_rate_fraction,
+        cruise=cruise,
+        pivot_below=config.min_speed_fraction * cruise,  # slower than the slowest turning cruise: turn in place
+    )
+
+
 class Guidance:
     """The paper's guidance on one safe path; call once per control tick with the estimated state."""
 
@@ -94,11 +117,20 @@ class Guidance:
         self._ref = ref
         self._s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ref, axis=0), axis=1))])
         self.length = float(self._s[-1])
+        cfg = self.config
+        self.corners = CornerTracker(
+            path_corners(ref, limits, cfg),
+            lookahead_m=cfg.lookahead_m,
+            stop_decel=cfg.stop_decel_fraction * limits.d,
+            arrive_m=cfg.goal_tolerance_m,
+            align_rad=cfg.pivot_align_rad,
+        )
         self.reset()
 
     def reset(self) -> None:
         self.segment = 0
         self.progress = 0.0
+        self.corners.reset()
 
     def point_at(self, s: float) -> np.ndarray:
         s = min(max(s, 0.0), self.length)
@@ -132,14 +164,23 @@ class Guidance:
         target = self.point_at(s + cfg.lookahead_m)
         if s + cfg.lookahead_m >= self.length:
             target = self.point_at(self.length)
-        v_des, dtheta, err = self._steer(xy, theta, target, remaining)
-        predicted = self._predict(state, v_des, dtheta, err, remaining)
+        advice = self.corners(xy, theta, s)
+        mode: Mode = "follow"
+        if advice is not None and advice.pivot_error is not None:  # turn in place at a sharp corner
+            v_des, dtheta, err, mode = 0.0, self._turn(advice.pivot_error), advice.pivot_error, "pivot"
+        else:
+            if advice is not None and advice.target is not None:
+                target = advice.target
+            v_des, dtheta, err = self._steer(xy, theta, target, remaining)
+            if advice is not None:
+                v_des = min(v_des, advice.speed_cap)
+        stop_in = remaining if advice is None else min(remaining, advice.stop_in_m)
+        predicted = self._predict(state, v_des, dtheta, err, stop_in)
         hulls = self.geometry.segments
         nxt = self.segment + 1 if self.segment + 1 < len(hulls) else None
         safe = point_in_convex_polygon(predicted, hulls[self.segment].hull) or (
             nxt is not None and point_in_convex_polygon(predicted, hulls[nxt].hull)
         )
-        mode: Mode = "follow"
         if not safe:
             # ComputeNewControlInput: head for the next hull's centroid, slower.
             centroid = np.asarray(hulls[nxt if nxt is not None else self.segment].centroid, dtype=float)
@@ -154,15 +195,20 @@ class Guidance:
         cfg, lim = self.config, self.limits
         heading = math.atan2(target[1] - xy[1], target[0] - xy[0])
         err = float(motion.wrap_angle(heading - theta))
-        bound = lim.m * self.dt
-        dtheta = min(max(cfg.heading_gain * err * self.dt, -bound), bound)
+        dtheta = self._turn(err)
         cruise = cfg.cruise_fraction * lim.v_max
         v_des = cruise * max(cfg.min_speed_fraction, math.cos(err))
         v_des = min(v_des, math.sqrt(2.0 * cfg.stop_decel_fraction * lim.d * max(remaining, 0.0)))
         return v_des, dtheta, err
 
+    def _turn(self, err: float) -> float:
+        """The heading change this tick for a heading error: proportional, within the maneuverability."""
+        bound = self.limits.m * self.dt
+        return min(max(self.config.heading_gain * err * self.dt, -bound), bound)
+
     def _predict(self, state: np.ndarray, v_des: float, dtheta: float, err: float, remaining: float) -> np.ndarray:
-        # The roll-out ends where the rover will stop: at the goal (beyond it the last hull's cap ends).
+        # The roll-out ends where the rover will stop: at the goal (beyond it the last hull's cap ends) or at a
+        # corner it pivots at (``remaining`` is then the distance to that vertex).
         s = np.asarray(state, dtype=float).copy()
         left, travelled = abs(err), 0.0
         for _ in range(max(1, round(self.config.horizon_s / self.dt))):
