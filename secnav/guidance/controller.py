@@ -20,6 +20,14 @@ next hull)". What this module fills in, each choice a field of :class:`GuidanceC
    (``mode="correct"``): the centroid lies on the reference, deep inside both hulls.
 4. **Goal.** Within ``goal_tolerance_m`` of the end (by the estimate's arc length), the command is zero
    speed (``mode="stop"``); ``done`` once the estimated speed is below ``stopped_speed``.
+5. **Corners** (beyond the paper; :mod:`secnav.guidance.corners`). At a vertex sharper than the rover can
+   round within ``corner_tolerance_m`` at cruise, the speed follows a braking curve to the corner's speed and
+   the target stays on the incoming edge's line; a rounded corner is then turned at its speed towards the
+   outgoing line, and at a pivot corner the rover stops on the vertex and turns in place (``mode="pivot"``:
+   zero speed, the heading-rate controller on the outgoing edge's heading) until within ``pivot_align_rad``.
+   The safety check of 3. judges these commands as any other (its roll-out ends at a pivot vertex as at the
+   goal). Paths whose vertices the rover rounds at cruise (every battlefield path) are guided exactly as
+   without this step.
 
 :class:`WheelController` turns ``(v_desired, dtheta)`` into left/right wheel speeds for the MuJoCo
 actuators: body rate ``omega = dtheta / dt`` within ``m``, speed within ``[0, v_max]``, then the
