@@ -169,3 +169,19 @@ def test_closed_loop_stays_inside_the_safe_path_at_the_corners(path_id):
         off = max(line.distance(Point(p)) for p in res.truth[near, :2])
         assert off < 0.5 * geo.margin_m, f"{off:.2f} m off the reference at the corner {v}"
     assert s.metrics.ade_m <= 0.3
+
+
+def test_tracker_pivots_once_and_skips_a_corner_the_estimate_jumped_past():
+    geo = build_safe_path(CORNERS.path("c90"))
+    first, second = (c.s for c in path_corners(geo.reference, LIMITS, CFG))
+    g = Guidance(geo, LIMITS, DT)
+    at_vertex = np.array([50.0 - 0.05, 10.0, 0.0, 0.0])  # on the first vertex, heading east; next edge is north
+    cmd = g(at_vertex)
+    assert cmd.mode == "pivot" and cmd.v_desired == 0.0 and cmd.dtheta > 0
+    # A fix pulls the estimate 0.5 m back: still pivoting (the pivot ends on the heading, not on the position).
+    assert g(np.array([49.5, 10.0, 0.3, 0.0])).mode == "pivot"
+    assert g(np.array([49.5, 10.0, math.pi / 2, 0.0])).mode == "follow"  # aligned: carry on
+    # An estimate that lands past the second vertex by more than the look-ahead does not turn back to pivot.
+    beyond = geo.point_at(second + CFG.lookahead_m + 1.0)
+    cmd = g(np.array([beyond[0], beyond[1], 0.0, 1.0]))
+    assert cmd.mode != "pivot" and g.corners.next == 2 and first < second
