@@ -13,7 +13,7 @@ curvature bound). Following the arc at heading rate ``rate_fraction * m`` allows
 ``v = rate_fraction * m * R`` there. A vertex is a **corner** when that speed is below the cruise speed:
 elsewhere the rover already rounds the vertex within the tolerance at cruise, and guidance is unchanged.
 (The battlefield's Chaikin-rounded paths turn at most 13 degrees per vertex on 11 m edges: ``R`` = 16 m,
-``v`` = 13 m/s, so none of their vertices is a corner and their episodes are the same as before.)
+``v`` = 10 m/s, so none of their vertices is a corner and their episodes are the same as before.)
 
 **What the rover does.** Approaching a corner the speed follows the braking curve to the corner's speed
 (``sqrt(v_c^2 + 2 a_stop s_left)``, the deceleration the goal stop uses), and the pure-pursuit target stays
