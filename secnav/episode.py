@@ -34,16 +34,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from secnav.description.faults import FaultSpec
 from secnav.description.resources import SENSOR_MODEL
 from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import SafePath, Scenario
 from secnav.env import EnvConfig, RoverEnvironment, Sensor, make_env, true_pose
 from secnav.estimation.estimators import APPROACHES as ESTIMATOR_APPROACHES
 from secnav.estimation.estimators import EstimatorConfig
+from secnav.faults import FaultInjector, FaultPlan
 from secnav.files import atomic_write_text
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
 from secnav.metrics import PathMetrics, path_metrics
 from secnav.navigator import Navigator, NavigatorConfig
+from secnav.perception.detection_faults import FaultyDetector
 from secnav.perception.lanbloc import LanBLoc
 from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import SensorModel, load_sensor_model
@@ -72,6 +75,7 @@ class EpisodeConfig:
     goal_radius_m: float = 1.0  # reached_goal: the true end point within this of the reference's end
     sensor_model: str | None = None  # sensor-model parameter file (model perception); None: the committed one
     navigator: NavigatorConfig = field(default_factory=NavigatorConfig)
+    faults: tuple[FaultSpec, ...] = ()  # injected besides the scenario's own `faults:` (docs/faults.md)
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:
@@ -110,6 +114,7 @@ class EpisodeSummary:
     wall_time_s: float
     timings_s: Mapping[str, float]
     config: Mapping[str, Any]  # EpisodeConfig as JSON gives it back, with the scenario's camera and timing
+    faults: tuple[Mapping[str, Any], ...] = ()  # secnav.faults.FaultInjector.summary(): what each fault did
 
     @property
     def fix_rate(self) -> float:
@@ -141,6 +146,7 @@ class EpisodeSummary:
             "real_time_factor": round(rtf, 3) if rtf is not None else None,
             "timings_s": {k: round(v, 4) for k, v in self.timings_s.items()},
             "config": self.config,
+            **({"faults": list(self.faults)} if self.faults else {}),  # only with faults: clean runs stay as before
         }
 
 
@@ -209,29 +215,58 @@ def run_episode(
     cruise = config.navigator.guidance.cruise_fraction * scenario.rover.limits.v_max
     time_limit = config.time_limit_s or 2.0 * path.length_m / cruise + 60.0
     rng = np.random.default_rng(np.random.SeedSequence([scenario.seed, config.seed]))
-    world = build_world(scenario)
-    localizer, sensor = _perception(scenario, config, world, rng, detector)
+    faults = (*scenario.faults, *config.faults)
+    plan = None
+    world_scenario, extend = scenario, None
+    if faults:
+        plan = FaultPlan(scenario, faults, geometry, cruise, rig_calibration(scenario).horizontal_fov_rad)
+        world_scenario, extend = plan.world_scenario(scenario), plan.extend_spec
+    world = build_world(world_scenario, extend=extend)
+    localizer, sensor = _perception(scenario, config, world, rng, detector, plan)
     env = make_env(scenario, EnvConfig(path_id=path.id, time_limit_s=time_limit), rng, world, sensor)
     navigator = Navigator(scenario, geometry, path.start_pose, localizer, config.navigator)
     setup_s = time.perf_counter() - wall0
+    injector = sensor if isinstance(sensor, FaultInjector) else None
     try:
-        trace = _drive(env, sensor, navigator, geometry, recorder, progress)
+        trace = _drive(env, sensor, navigator, geometry, recorder, progress, injector)
     finally:
         env.close()
         if recorder is not None:
             recorder.close()
-    return _result(trace, scenario, config, path, geometry, navigator.fixes, scenario_file, setup_s, wall0)
+    result = _result(trace, scenario, config, path, geometry, navigator.fixes, scenario_file, setup_s, wall0)
+    if injector is not None:
+        result.summary = dataclasses.replace(result.summary, faults=tuple(injector.summary()))
+    return result
 
 
 def _perception(
-    scenario: Scenario, config: EpisodeConfig, world: World, rng: np.random.Generator, detector: Detector | None
+    scenario: Scenario,
+    config: EpisodeConfig,
+    world: World,
+    rng: np.random.Generator,
+    detector: Detector | None,
+    plan: FaultPlan | None = None,
 ) -> tuple[LanBLoc | None, Sensor]:
-    """The navigator's localizer (None: the sensor delivers fixes) and the rover's sensor for the perception."""
-    rig = rig_calibration(scenario)
+    """The navigator's localizer (None: the sensor delivers fixes) and the rover's sensor for the perception.
+
+    With faults the sensor is a :class:`~secnav.faults.FaultInjector` around the perception's own, and the
+    rendered pipeline's detector goes through its detector faults. The model sensor spawns its generator first.
+    """
+    rig = rig_calibration(scenario)  # the rover's calibration, whatever the true rig (baseline_error)
     if config.perception == "rendered":
-        return LanBLoc.from_scenario(scenario, rig=rig, detector=detector), RenderedStereo(world.model)
+        sensor: Sensor = RenderedStereo(world.model)
+        if plan is None:
+            return LanBLoc.from_scenario(scenario, rig=rig, detector=detector), sensor
+        injector = FaultInjector(plan, world, sensor, rng)
+        if detector is None:
+            from secnav.perception.detector import OnnxDetector
+
+            detector = OnnxDetector()
+        faulty = FaultyDetector(detector, injector.edit_detections)
+        return LanBLoc.from_scenario(scenario, rig=rig, detector=faulty), injector
     params = load_sensor_model(config.sensor_model or SENSOR_MODEL)
-    return None, ModelSensor(SensorModel(scenario, params, rig), rng)
+    sensor = ModelSensor(SensorModel(scenario, params, rig), rng)
+    return None, (sensor if plan is None else FaultInjector(plan, world, sensor, rng))
 
 
 def _drive(
@@ -241,6 +276,7 @@ def _drive(
     geometry: SafePathGeometry,
     recorder: Recorder | None,
     progress: Callable[[str], None] | None,
+    injector: FaultInjector | None = None,
 ) -> _Trace:
     """``timestep = env.step(navigator.act(timestep.observation))`` until the navigator or the env ends it."""
     trace = _Trace()
@@ -253,6 +289,7 @@ def _drive(
     sensor_at_start = dict(sensor.timings)  # what the reset's observation cost is not the loop's
     step_s = 0.0
     tick = 0
+    logged = 0  # fault events already sent to the recording
     next_report = 10.0
     while True:
         obs = timestep.observation
@@ -270,6 +307,8 @@ def _drive(
         if recorder is not None:
             t0 = time.perf_counter()
             _record_tick(recorder, tick, t, truth, navigator, obs, sensor, geometry)
+            if injector is not None:
+                logged = _record_faults(recorder, tick, injector, logged)
             stage["recording"] += time.perf_counter() - t0
         if progress is not None and t >= next_report:
             s = log.command.s if log.command is not None else 0.0
@@ -320,6 +359,13 @@ def _record_tick(
         recorder.log_capture(tick, t, obs.get("left"), obs.get("right"), result=result, truth=truth)
 
 
+def _record_faults(recorder: Recorder, tick: int, injector: FaultInjector, logged: int) -> int:
+    """The fault events since the last tick, to the recording; returns how many are logged now."""
+    for ev in injector.events[logged:]:
+        recorder.log_fault_event(tick, ev.t, ev.fault, ev.name, ev.text, ev.point)
+    return len(injector.events)
+
+
 def _result(
     trace: _Trace,
     scenario: Scenario,
@@ -360,6 +406,9 @@ def _result(
 
 def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
     d = asdict(config)
+    d.pop("faults")  # clean runs' summaries stay as before; with faults, their canonical strings
+    if config.faults:
+        d["faults"] = [f.canonical for f in config.faults]
     if config.approach != "ekf-landmarks":  # settings the approach does not read: summaries stay as before
         for k in EstimatorConfig.LANDMARK_FIELDS:
             d["navigator"]["estimator"].pop(k)

@@ -143,7 +143,8 @@ class Navigator:
         self._prev_angles = angles
         log.timings["estimate"] = time.perf_counter() - t0
 
-        if bool(observation["capture"]):
+        # A lost frame (the `drop` fault, docs/faults.md) is a capture tick that brought no new pair.
+        if bool(observation["capture"]) and not bool(observation.get("frame_lost", False)):
             fix = self._localize(observation, log)
             if fix is not None:
                 xy, cov, heading, heading_sigma = fix

@@ -68,6 +68,10 @@ Entity tree (world frame: x east, y north, z up, metres; ``[S]`` static, ``[T]``
     metrics/ape_m, metrics/margin_m   [T] Scalars: absolute position error, signed margin to the corridor edge
     log/lanbloc                       [T] TextLog per capture with a result: INFO for a fix, WARN with the
                                           no-fix reason otherwise
+    log/faults                        [T] TextLog (WARN) per fault event: "[name] what it did" (docs/faults.md)
+    world/faults/<i>_<name>           [T] Points3D, magenta, label = the event: where fault i acted (a moved
+                                          landmark's true position, a decoy, the rover after a kidnap, the
+                                          slip patch's centre); only with faults
 
 Blueprint (sent as the default, so "reset blueprint" in the viewer returns to it)
 ---------------------------------------------------------------------------------
@@ -131,6 +135,7 @@ _RECORDING_NAMESPACE = uuid.uuid5(uuid.NAMESPACE_URL, "https://github.com/secnav
 TRUTH_COLOUR = (40, 200, 70)
 ESTIMATE_COLOUR = (60, 140, 255)
 FIX_COLOUR = (255, 150, 0)
+FAULT_COLOUR = (230, 0, 200)  # magenta: nothing else on the map has it
 HAZARD_COLOUR = (230, 30, 30)
 OBSTACLE_COLOUR = (130, 130, 130)
 TERRAIN_COLOUR = (96, 92, 70)
@@ -775,6 +780,34 @@ class Recorder:
             ),
         )
         return used
+
+    def log_fault_event(
+        self,
+        tick: int,
+        t: float,
+        index: int,
+        name: str,
+        text: str,
+        point: Sequence[float] | None = None,
+    ) -> None:
+        """One event of fault ``index`` (``secnav.faults.FaultEvent``): a WARN line under ``log/faults`` and, when
+        it happened somewhere, a marked point under ``world/faults/<index>_<name>`` (the latest one shown)."""
+        if self.stream is None:
+            return
+        rr = self._rr
+        self._set_time(tick, t)
+        self.stream.log("log/faults", rr.TextLog(f"[{name}] {text}", level="WARN"))
+        if point is not None:
+            self.stream.log(
+                f"world/faults/{index}_{name}",
+                rr.Points3D(
+                    [(float(point[0]), float(point[1]), 0.5)],
+                    colors=[FAULT_COLOUR],
+                    radii=[-7.0],
+                    labels=[f"{name}: {text}"],
+                    show_labels=True,
+                ),
+            )
 
     def _log_fix(self, result: LanBLocResult, used: list[tuple[str, float | None]]) -> None:
         stream = self.stream

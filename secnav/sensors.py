@@ -24,6 +24,7 @@ from dm_control import mujoco as dm_mujoco
 from dm_env import specs
 
 from secnav.env import true_pose
+from secnav.perception.detection_faults import DetectionEdit
 from secnav.perception.results import LanBLocResult
 from secnav.perception.sensor_model import SensorModel
 from secnav.perception.stereo import RangeBearing
@@ -84,6 +85,8 @@ class ModelSensor:
         self._index = {lm.id: i for i, lm in enumerate(sensor_model.landmarks)}
         self._model_s = 0.0
         self.last_result: LanBLocResult | None = None
+        # Detector faults (secnav.faults) applied to the model's detections; None: none.
+        self.edit: DetectionEdit | None = None
 
     @property
     def timings(self) -> Mapping[str, float]:
@@ -109,9 +112,14 @@ class ModelSensor:
             t0 = time.perf_counter()
             pose = true_pose(physics)
             # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
-            self.last_result = self.sensor_model.observe(pose, self._rng, prior=pose)
+            self.last_result = self.sensor_model.observe(pose, self._rng, prior=pose, edit=self.edit)
             self._model_s += time.perf_counter() - t0
         return {**_fix_entries(self.last_result), **_landmark_entries(self.last_result, self._index)}
+
+    def empty_entries(self) -> dict[str, np.ndarray]:
+        """The observation of a capture that saw nothing (a lost frame): no fix, no landmarks."""
+        self.last_result = None
+        return {**_fix_entries(None), **_landmark_entries(None, self._index)}
 
     def close(self) -> None:
         pass

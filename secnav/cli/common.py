@@ -34,3 +34,40 @@ def positive_int(text: str) -> int:
 
 def add_scenario_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario file (default: the battlefield)")
+
+
+def parse_fault_arg(text: str):  # -> secnav.description.faults.FaultSpec
+    """One ``--fault NAME=VALUE[,key=value...]`` (docs/faults.md)."""
+    from secnav.description.faults import FaultSpecError, parse_fault
+
+    try:
+        return parse_fault(text)
+    except FaultSpecError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
+
+
+def add_fault_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--fault",
+        dest="faults",
+        action="append",
+        type=parse_fault_arg,
+        default=[],
+        metavar="NAME=VALUE[,key=value...]",
+        help="inject a fault or attack (repeatable; docs/faults.md), e.g. spoof=15,at=30,landmark=L3",
+    )
+
+
+def check_faults(faults, scenario) -> tuple:  # (Sequence[FaultSpec], Scenario) -> tuple[FaultSpec, ...]
+    """The ``--fault`` list checked against the scenario (landmark ids; one baseline_error with its own)."""
+    from secnav.description.faults import FaultSpecError, check_fault_set
+
+    ids = {lm.id for lm in scenario.landmarks}
+    for f in faults:
+        if f.landmark is not None and f.landmark not in ids:
+            raise CliError(f"--fault {f.canonical}: landmark: no landmark with id {f.landmark!r} in {scenario.source}")
+    try:
+        check_fault_set([*scenario.faults, *faults])
+    except FaultSpecError as err:
+        raise CliError(f"--fault: {err} (counting the scenario's faults)") from None
+    return tuple(faults)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
+from secnav.cli.common import CliError, add_fault_argument, add_scenario_argument, check_faults, parse_resolution
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -23,6 +23,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         resolution=args.resolution,
         baseline_m=args.baseline,
         time_limit_s=args.time_limit,
+        faults=check_faults(args.faults, scenario),
     )
     from secnav.episode import configure_scenario
     from secnav.guidance.safe_path import build_safe_path
@@ -125,6 +126,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
     p.add_argument("--time-limit", type=float, default=None, help="simulated seconds (default: from the path)")
+    add_fault_argument(p)
     p.add_argument("--record", default=None, help="write a Rerun recording (.rrd)")
     p.add_argument("--connect", nargs="?", const=True, default=None, help="stream to a running Rerun viewer [URL]")
     p.add_argument("--out", default="out/run")

@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from secnav.description.catalog import LANDMARK_CLASSES, scaled_footprint_radius_m
+from secnav.description.faults import FaultSpec, FaultSpecError, check_fault_set, fault_from_items, parse_fault
 from secnav.description.geometry import rectangle, regular_polygon
 
 Point = tuple[float, float]
@@ -165,6 +166,8 @@ class Scenario:
     timing: Timing = field(default_factory=Timing)
     # Provenance: the generator's parameters (secnav.battlefield validates them when regenerating).
     generator: tuple[tuple[str, Any], ...] = ()
+    # Faults and attacks injected into every episode of the scene (docs/faults.md); `secnav run --fault` adds more.
+    faults: tuple[FaultSpec, ...] = ()
     source: str = "<memory>"  # the file this came from, for messages
 
     def path(self, path_id: str) -> SafePath:
@@ -305,7 +308,7 @@ def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
         tree,
         "",
         required=("name", "seed", "bounds", "landmarks", "safe_paths", "rover"),
-        optional=("hazards", "obstacles", "camera", "terrain", "timing", "generator"),
+        optional=("hazards", "obstacles", "camera", "terrain", "timing", "generator", "faults"),
     )
     name = r.string(top["name"], "name")
     seed = r.integer(top["seed"], "seed", lo=0)
@@ -358,6 +361,7 @@ def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
         terrain=terrain,
         timing=timing,
         generator=tuple(sorted((str(k), v) for k, v in generator.items())),
+        faults=_faults(r, top.get("faults", []) or [], "faults", {lm.id for lm in landmarks}),
         source=file,
     )
     _check_ids(r, scenario)
@@ -522,6 +526,32 @@ def _timing(r: _Reader, item: Any, path: str) -> Timing:
     if abs(n - round(n)) > 1e-6:
         raise r.fail(f"{path}.control_dt", f"{control_dt} s is not a whole number of physics steps of {physics_dt} s")
     return Timing(physics_dt=physics_dt, control_dt=control_dt)
+
+
+def _faults(r: _Reader, value: Any, path: str, landmark_ids: set[str]) -> tuple[FaultSpec, ...]:
+    """The ``faults:`` list: each item the ``--fault`` string or a mapping of the same keys (docs/faults.md)."""
+    out = []
+    for i, item in enumerate(r.seq(value, path)):
+        where = f"{path}[{i}]"
+        try:
+            if isinstance(item, str):
+                spec = parse_fault(item)
+            elif isinstance(item, Mapping):
+                # YAML reads a bare `false:` key as the boolean; the fault is named "false".
+                items = {("false" if k is False else str(k)): v for k, v in item.items()}
+                spec = fault_from_items(items)
+            else:
+                raise r.fail(where, f"expected NAME=VALUE[,key=value...] or a mapping, got {_kind(item)}")
+        except FaultSpecError as err:
+            raise r.fail(f"{where}.{err.field}", err.message) from None
+        if spec.landmark is not None and spec.landmark not in landmark_ids:
+            raise r.fail(f"{where}.landmark", f"no landmark with id {spec.landmark!r}")
+        out.append(spec)
+    try:
+        check_fault_set(out)
+    except FaultSpecError as err:
+        raise r.fail(path, err.message) from None
+    return tuple(out)
 
 
 def _check_ids(r: _Reader, s: Scenario) -> None:

@@ -39,6 +39,7 @@ imports neither MuJoCo nor :mod:`secnav.world`.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -53,8 +54,9 @@ import numpy as np
 from secnav.description.camera import RANGE_BINS_M
 from secnav.description.resources import SENSOR_MODEL
 from secnav.files import atomic_write_text
+from secnav.perception.detection_faults import DetectionEdit
 from secnav.perception.detector import Detection
-from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier, LandmarkRef, Prior
+from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier, LandmarkRef, Prior, landmark_refs
 from secnav.perception.results import LanBLocResult
 from secnav.perception.rig import RigCalibration
 from secnav.perception.stereo import LandmarkSize, RangeBearing, load_stereo_params
@@ -67,7 +69,7 @@ from secnav.perception.visibility import (
 )
 
 if TYPE_CHECKING:
-    from secnav.description.scenario import Scenario
+    from secnav.description.scenario import Landmark, Scenario
 
 """Where ``secnav calibrate-sensor`` writes the fitted parameters and :func:`load_sensor_model` reads them."""
 
@@ -508,6 +510,37 @@ class SensorModel:
         self._classes = sorted({lm.cls for lm in self.landmarks})
         order = list(landmark_sizes)
         self._class_id = {c: (order.index(c) if c in order else -1) for c in self._classes}
+        self._scenario = scenario
+        self._landmark_sizes = landmark_sizes
+        self._range_scale = 1.0
+
+    @property
+    def class_ids(self) -> list[tuple[str, int]]:
+        """The map's classes with their detector class ids (what a confused or false detection can be)."""
+        return [(c, self._class_id[c]) for c in self._classes]
+
+    def set_truth(self, landmarks: Sequence[Landmark], range_scale: float = 1.0) -> None:
+        """The world as it really is, which the map no longer describes (faults, docs/faults.md).
+
+        ``landmarks``: every landmark standing now, moved, removed or added after the map was issued (the
+        identity step still uses the map); visibility, line of sight and the true ranges come from them.
+        ``range_scale``: every range seen from the camera is this factor times the true one (a stereo rig whose
+        true baseline is ``1 / range_scale`` times its calibration measures ``Z = f B_cal / d``).
+        """
+        truth = dataclasses.replace(self._scenario, landmarks=tuple(landmarks))
+        blockers = blockers_from_scenario(truth, self._landmark_sizes)
+        v = self.visibility
+        self.visibility = Visibility(
+            landmark_refs(truth),
+            blockers,
+            v.hfov_rad,
+            v.max_range_m,
+            v.camera_xy_body,
+            v.margin_rad,
+            v.footprint_in_view,
+        )
+        self._lm_h = np.array([s.height_m for s in scaled_sizes(truth, self._landmark_sizes)])
+        self._range_scale = float(range_scale)
 
     def visible(self, true_pose: Sequence[float]) -> list[tuple[LandmarkRef, float, float]]:
         """The landmarks visible from ``true_pose`` (:class:`~secnav.perception.visibility.Visibility`)."""
@@ -518,8 +551,13 @@ class SensorModel:
         true_pose: Sequence[float],
         rng: np.random.Generator,
         prior: Prior | None = None,
+        edit: DetectionEdit | None = None,
     ) -> LanBLocResult:
         """One simulated LanBLoc output at the rover's true pose (x, y, θ); ``mode`` is ``"model"``.
+
+        ``edit``: detector faults applied to the simulated detections before the identity step
+        (:mod:`secnav.perception.detection_faults`); a detection it adds (a false one) is ranged as a box whose
+        foot stands on flat ground (:meth:`_ground_range`), a swapped one keeps its landmark's measurement.
 
         Draws, in this order and always all of them (so a seed gives one result whatever the outcomes), one
         value per visible landmark each: detection uniform, range normal, bearing normal, confusion uniform,
@@ -528,6 +566,8 @@ class SensorModel:
         t0 = time.perf_counter()
         p = self.params
         idx, r_true, b_true, d_cam, b_cam = self.visibility.indices(true_pose)
+        if self._range_scale != 1.0:
+            r_true, b_true, d_cam = self._scaled_from_camera(true_pose, d_cam, b_cam)
         n = len(idx)
         u_det = rng.random(n)
         z_rng = rng.standard_normal(n)
@@ -544,9 +584,10 @@ class SensorModel:
 
         detections: list[Detection] = []
         meas_of: dict[int, RangeBearing] = {}  # id(detection) -> its measurement
+        truth = self.visibility.landmarks  # the map's, unless set_truth said otherwise
         for j in np.nonzero(u_det < p_det)[0]:
             i = int(idx[j])
-            cls = self.landmarks[i].cls
+            cls = truth[i].cls
             if confused[j] and len(self._classes) > 1:
                 others = [c for c in self._classes if c != cls]
                 cls = others[int(k_conf[j])]
@@ -556,6 +597,10 @@ class SensorModel:
             area = int(max(box[2] - box[0], 0.0) * max(box[3] - box[1], 0.0))
             meas_of[id(det)] = RangeBearing(float(r_meas[j]), float(b_meas[j]), z_depth, area, float(reported[j]))
             detections.append(det)
+        if edit is not None:
+            by_box = {d.box: meas_of[id(d)] for d in detections}
+            detections = edit(detections, self.rig.image_size)
+            meas_of = {id(d): by_box.get(d.box) or self._ground_range(d) for d in detections}
         detections = self.identifier.best_per_class(detections)
         measured = [meas_of[id(d)] for d in detections]
         candidates = [self.identifier.candidates(d.cls, prior) for d in detections]
@@ -572,6 +617,34 @@ class SensorModel:
         )
 
     # -- steps ----------------------------------------------------------------------------------------------
+    def _scaled_from_camera(
+        self, pose: Sequence[float], d_cam: np.ndarray, b_cam: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Range and bearing from the reference point, and camera distance, of the landmarks as a rig with a
+        wrong baseline places them: along the same camera rays at ``range_scale`` times the distance."""
+        x, y, th = (float(v) for v in pose)
+        c, s = math.cos(th), math.sin(th)
+        bx, by = self.visibility.camera_xy_body
+        d = d_cam * self._range_scale
+        px = x + c * bx - s * by + d * np.cos(th + b_cam)
+        py = y + s * bx + c * by + d * np.sin(th + b_cam)
+        r = np.hypot(px - x, py - y)
+        b = np.arctan2(py - y, px - x) - th
+        return r, np.arctan2(np.sin(b), np.cos(b)), d
+
+    def _ground_range(self, det: Detection) -> RangeBearing:
+        """A detection with no landmark behind it, ranged from its box: the foot on flat ground at the box's
+        bottom row (``z = f h_mast / (v - c_y)``), the bearing of its centre column."""
+        K = self.rig.K
+        f, cx, cy = float(K[0, 0]), float(K[0, 2]), float(K[1, 2])
+        x0, _, x1, bottom = det.box
+        z = min(f * self.mast_height_m / max(bottom - cy, 1e-3), self.max_range_m)
+        b_cam = math.atan2(cx - 0.5 * (x0 + x1), f)
+        d = z / math.cos(b_cam)
+        sigma = float(np.asarray(self.params.reported_sigma_rel)[self.params.bin_index(d)]) * d
+        area = int(max(x1 - x0, 0.0) * max(bottom - det.box[1], 0.0))
+        return RangeBearing(d, b_cam, z, area, sigma).from_body_origin(self.rig.camera_xy_body)
+
     def _box(self, d_cam: float, b_cam: float, i: int) -> tuple[float, float, float, float]:
         """The landmark's footprint circle and height projected at its axis depth (flat ground), clipped."""
         K = self.rig.K

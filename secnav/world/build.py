@@ -7,6 +7,7 @@ Names in the compiled model follow the scenario: ``landmark/<id>``, ``hazard/<id
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,9 +76,13 @@ def build_spec(scenario: Scenario, assets_dir: Path = ASSETS_DIR) -> mujoco.MjSp
     return spec
 
 
-def build_world(scenario: Scenario, assets_dir: Path = ASSETS_DIR) -> World:
-    """Compile ``scenario`` into a :class:`World`."""
+def build_world(
+    scenario: Scenario, assets_dir: Path = ASSETS_DIR, extend: Callable[[mujoco.MjSpec], None] | None = None
+) -> World:
+    """Compile ``scenario`` into a :class:`World`; ``extend`` may add to the spec first (the faults' decoys)."""
     spec = build_spec(scenario, assets_dir)
+    if extend is not None:
+        extend(spec)
     model = spec.compile()
     landmark_geoms = {
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"landmark/{lm.id}"): lm.id for lm in scenario.landmarks
