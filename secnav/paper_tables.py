@@ -79,6 +79,7 @@ class PaperTablesConfig:
     paths: tuple[str, ...] | None = None
     seed: int = 0
     world: str = "physics"
+    faults: str = ""  # secnav.description.faults.canonical_faults, injected into every episode; "" for none
 
     def __post_init__(self) -> None:
         if self.world not in WORLDS:
@@ -94,6 +95,7 @@ class PaperTablesConfig:
         parts += [f"--perception {self.perception}", f"--trials {self.trials}", f"--seed {self.seed}"]
         if self.paths is not None:
             parts.append(f"--paths {','.join(self.paths)}")
+        parts += [f"--fault {f}" for f in self.faults.split(";") if f]
         return " ".join([*parts, f"--out {out}"])
 
 
@@ -161,6 +163,7 @@ def tables_dict(rows: Sequence[Mapping[str, str]], config: PaperTablesConfig, co
         "world": config.world,
         "perception": config.perception,
         "trials": config.trials,
+        **({"faults": config.faults} if config.faults else {}),
         "command": command,
     }
 
@@ -335,6 +338,7 @@ def run_paper_tables(
         perceptions=(config.perception,),
         trials=config.trials,
         seed=config.seed,
+        faults=config.faults,
     )
     out = Path(out)
     bar, report = _progress_reporter(len(specs), quiet)

@@ -38,7 +38,7 @@ from secnav.files import atomic_write_text
 
 BACKENDS = ("serial", "loky", "ray")
 
-SPEC_FIELDS = ("scenario", "path", "path_class", "approach", "perception", "world", "trial", "seed")
+SPEC_FIELDS = ("scenario", "path", "path_class", "approach", "perception", "world", "trial", "seed", "faults")
 SUMMARY_FIELDS = (
     "status",
     "reached_goal",
@@ -80,11 +80,13 @@ class EpisodeSpec:
     world: str = "physics"
     resolution: tuple[int, int] | None = None
     time_limit_s: float | None = None
+    faults: str = ""  # secnav.description.faults.canonical_faults of the injected faults; "" for none
 
     @property
     def key(self) -> tuple[str, ...]:
         """What identifies the spec's row in ``results.csv`` (for resuming)."""
-        return tuple(str(v) for v in (self.scenario, self.path, self.approach, self.perception, self.world, self.trial))
+        values = (self.scenario, self.path, self.approach, self.perception, self.world, self.trial, self.faults)
+        return tuple(str(v) for v in values)
 
 
 def trial_seeds(seed: int, trials: int) -> list[int]:
@@ -103,10 +105,12 @@ def expand_grid(
     seed: int = 0,
     resolution: tuple[int, int] | None = None,
     time_limit_s: float | None = None,
+    faults: str = "",
 ) -> list[EpisodeSpec]:
     """Every (path, approach, perception, trial) of the grid as specs, in that nesting order.
 
-    ``paths`` None: every safe path of the scenario. Unknown path ids raise the scenario's error.
+    ``paths`` None: every safe path of the scenario. Unknown path ids raise the scenario's error. ``faults``: the
+    canonical string (:func:`secnav.description.faults.canonical_faults`) injected into every episode.
     """
     from secnav.description.scenario import load_scenario
 
@@ -114,7 +118,7 @@ def expand_grid(
     chosen = [scenario.path(p) for p in paths] if paths is not None else list(scenario.safe_paths)
     seeds = trial_seeds(seed, trials)
     return [
-        EpisodeSpec(str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, "physics", resolution, time_limit_s)
+        EpisodeSpec(str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, "physics", resolution, time_limit_s, faults)
         for sp in chosen
         for ap in approaches
         for pe in perceptions
@@ -124,6 +128,7 @@ def expand_grid(
 
 def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
     """Run one episode and return its ``results.csv`` row (a dict over :data:`FIELDS`)."""
+    from secnav.description.faults import faults_from_canonical
     from secnav.description.scenario import load_scenario
     from secnav.episode import EpisodeConfig, run_episode
     from secnav.perception.stereo import set_opencv_threads
@@ -138,6 +143,7 @@ def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
         seed=spec.seed,
         resolution=spec.resolution,
         time_limit_s=spec.time_limit_s,
+        faults=faults_from_canonical(spec.faults),
     )
     summary = run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario).summary.to_dict()
     row = {k: getattr(spec, k) for k in SPEC_FIELDS}
@@ -171,13 +177,20 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
-    return tuple(str(row[k]) for k in ("scenario", "path", "approach", "perception", "world", "trial"))
+    return tuple(str(row[k]) for k in ("scenario", "path", "approach", "perception", "world", "trial", "faults"))
 
 
 def fingerprint(specs: Sequence[EpisodeSpec]) -> str:
     """A digest of every field of every spec: a results file is resumed only by the sweep that made it."""
-    text = json.dumps([dataclasses.asdict(s) for s in specs], sort_keys=True)
+    text = json.dumps([_fingerprinted(s) for s in specs], sort_keys=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _fingerprinted(spec: EpisodeSpec) -> dict[str, Any]:
+    d = dataclasses.asdict(spec)
+    if not d["faults"]:
+        d.pop("faults")  # a fault-free sweep keeps the fingerprint it had before faults existed
+    return d
 
 
 class ResultsFile:
@@ -290,7 +303,9 @@ def run_sweep(
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
-        raise ValueError("the sweep lists a spec twice (same scenario, path, approach, perception, world, trial)")
+        raise ValueError(
+            "the sweep lists a spec twice (same scenario, path, approach, perception, world, trial, faults)"
+        )
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")

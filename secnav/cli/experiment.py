@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from secnav.cli.common import CliError, add_scenario_argument, positive_int
+from secnav.cli.common import CliError, add_fault_argument, add_scenario_argument, check_faults, positive_int
 
 
 def _paths(text: str) -> tuple[str, ...]:
@@ -16,12 +16,15 @@ def _paths(text: str) -> tuple[str, ...]:
 
 
 def _cmd_paper_tables(args: argparse.Namespace) -> int:
+    from secnav.description.faults import canonical_faults
+    from secnav.description.scenario import load_scenario
     from secnav.paper_tables import WORLDS, PaperTablesConfig, run_paper_tables
 
     if args.world not in WORLDS:
         raise CliError(f"--world {args.world}: not available yet (the kinematic world is future work); known: physics")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
+    faults = check_faults(args.faults, load_scenario(args.scenario)) if args.faults else ()
     config = PaperTablesConfig(
         scenario=args.scenario,
         perception=args.perception,
@@ -29,6 +32,7 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
         paths=args.paths,
         seed=args.seed,
         world=args.world,
+        faults=canonical_faults(faults),
     )
     t0 = time.perf_counter()
     _, files = run_paper_tables(
@@ -54,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--workers", type=positive_int, default=None, help="processes or Ray CPUs (default: every core)")
     t.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
     t.add_argument("--seed", type=int, default=0, help="sweep seed: trial seeds come from SeedSequence(seed)")
+    add_fault_argument(t)
     t.add_argument("--quiet", action="store_true", help="no progress (the tables still go to stdout)")
     t.add_argument("--out", default="out/paper-tables", help="output folder (default %(default)s)")
     t.set_defaults(func=_cmd_paper_tables)

@@ -171,7 +171,8 @@ def fault_from_items(items: Mapping[str, Any]) -> FaultSpec:
     """
     names = [k for k in items if k in FAULTS]
     if len(names) != 1:
-        what = "no fault name" if not names else f"several fault names ({', '.join(names)})"
+        first = next(iter(items), "")
+        what = f"unknown fault {first!r}" if not names else f"several fault names ({', '.join(names)})"
         raise FaultSpecError("fault", f"{what}; expected exactly one of: {', '.join(FAULTS)}")
     name = names[0]
     allowed = OPTIONS[name]
