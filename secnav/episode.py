@@ -41,7 +41,7 @@ from secnav.description.scenario import SafePath, Scenario
 from secnav.env import EnvConfig, RoverEnvironment, Sensor, make_env, true_pose
 from secnav.estimation.estimators import APPROACHES as ESTIMATOR_APPROACHES
 from secnav.estimation.estimators import EstimatorConfig
-from secnav.faults import FaultInjector, FaultPlan
+from secnav.faults import FaultEvent, FaultInjector, FaultPlan
 from secnav.files import atomic_write_text
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
 from secnav.metrics import PathMetrics, path_metrics
@@ -160,6 +160,7 @@ class EpisodeResult:
     estimate: np.ndarray  # (n, 3)
     fix: np.ndarray  # (n, 2), NaN where no fix arrived that tick
     inside: np.ndarray  # (n,) bool
+    fault_events: list[FaultEvent] = field(default_factory=list)  # what the injected faults did, in time order
 
 
 @dataclass
@@ -236,6 +237,7 @@ def run_episode(
     result = _result(trace, scenario, config, path, geometry, navigator.fixes, scenario_file, setup_s, wall0)
     if injector is not None:
         result.summary = dataclasses.replace(result.summary, faults=tuple(injector.summary()))
+        result.fault_events = list(injector.events)
     return result
 
 

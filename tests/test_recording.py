@@ -372,3 +372,18 @@ def test_web_view_serves_the_file(recorded):
     finally:
         os.killpg(proc.pid, signal.SIGTERM)  # the python shim and the rerun binary it started
         proc.wait(timeout=10)
+
+
+def test_fault_events_are_logged_with_marks(tmp_path):
+    """Each fault event is a TextLog under log/faults; one placed somewhere is also a point under world/faults."""
+    from secnav.description.faults import faults_from_canonical
+    from secnav.episode import EpisodeConfig
+
+    faults = faults_from_canonical("spoof_ramp=1,at=1,landmark=L2,max=2.5;blind=1,at=2")
+    cfg = EpisodeConfig(path_id="pg-1", perception="model", time_limit_s=5.0, faults=faults)
+    s, (_, rows) = _record_episode(PROVING_GROUND, cfg, tmp_path / "ep.rrd")
+    # The ramp: "active" and "moved 0.0 m" at 1 s, then each whole metre (1, 2); the blindness: "active" at 2 s.
+    assert rows["log/faults", "TextLog:text"] == 5
+    assert rows["world/faults/0_spoof_ramp", "Points3D:positions"] == 3
+    assert not any(entity.startswith("world/faults/1") for entity, _ in rows)
+    assert s.faults[0]["effect"]["displacement_m"] == 2.5

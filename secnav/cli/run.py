@@ -70,6 +70,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"APE rmse {m.ape_rmse_m:.3f} m, fixes {s.fixes}/{s.captures}, "
         f"{s.sim_time_s:.1f} s simulated in {s.wall_time_s:.1f} s ({rtf})"
     )
+    for f in s.faults:
+        since = "never active" if f["active_from_s"] is None else f"active from {f['active_from_s']:.1f} s"
+        effect = ", ".join(f"{k} {v}" for k, v in f["effect"].items())
+        print(f"  fault {f['spec']}: {since}" + (f"; {effect}" if effect else ""))
     print(f"  {out / 'summary.json'}, {out / 'trajectory.png'}")
     if args.record:
         print(f"  {args.record}")
