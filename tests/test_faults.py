@@ -4,6 +4,7 @@ file, and really acts, in the MuJoCo world, the rendered images and the sensor m
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import mujoco
@@ -345,3 +346,32 @@ def test_rendered_baseline_error_biases_stereo_ranges_by_the_predicted_factor():
     nominal = _stereo_range("miss=0", "c02-lighthouse")
     wide = _stereo_range("baseline_error=1.2", "c02-lighthouse")
     assert wide / nominal == pytest.approx(1 / 1.2, rel=0.04)
+
+
+# -- the command line and the sweep ------------------------------------------------------------------------------
+def test_run_with_faults_writes_the_faults_section(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["run", "--path", "pc1-p1", "--perception", "model", "--time-limit", "2", "--quiet", "--out", str(out)]
+    main([*args, "--fault", "drop=1,at=1", "--fault", "kidnap=2,at=1.5"])
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert list(summary)[-1] == "faults" and summary["config"]["faults"] == ["drop=1,at=1s", "kidnap=2,at=1.5s"]
+    drop, kidnap = summary["faults"]
+    assert drop["active_from_s"] == 1.0 and drop["effect"]["frames_dropped"] == drop["effect"]["frames"] == 6  # 1..2 s
+    rows = (out / "trajectory.csv").read_text(encoding="utf-8").splitlines()[1:]
+    assert all(r.split(",")[7] == "" for r in rows if float(r.split(",")[0]) >= 1.0)  # no fix once frames are lost
+    assert kidnap["effect"]["done"] and math.dist(kidnap["effect"]["from_xy"], kidnap["effect"]["to_xy"]) == (
+        pytest.approx(2.0)
+    )
+    assert "fault drop=1,at=1s: active from 1.0 s" in capsys.readouterr().out
+
+
+def test_a_sweep_carries_its_faults_into_every_episode_and_row(tmp_path):
+    from secnav import sweep
+
+    specs = sweep.expand_grid(DEFAULT_SCENARIO, ["pc1-p1"], ("ekf",), trials=1, time_limit_s=2.0, faults="drop=1")
+    assert specs[0].faults == "drop=1" and specs[0].key[-1] == "drop=1"
+    (row,) = sweep.run_sweep(specs, tmp_path / "results.csv", backend="serial")
+    assert row["faults"] == "drop=1" and int(row["fixes"]) == 0
+    clean = sweep.expand_grid(DEFAULT_SCENARIO, ["pc1-p1"], ("ekf",), trials=1, time_limit_s=2.0)
+    assert sweep.fingerprint(clean) != sweep.fingerprint(specs)
+    assert all("faults" not in sweep._fingerprinted(s) for s in clean)  # old sweeps keep their digest
