@@ -439,17 +439,20 @@ class FaultInjector:
         self.sensor.sensor_model.set_truth(self.true_landmarks(), 1.0 / self.plan.baseline_factor)
 
     def true_landmarks(self) -> list[Landmark]:
-        """The landmarks as they stand now: the map's, moved or removed, and the decoys placed so far."""
+        """The landmarks as they stand now: the decoys placed so far, then the map's, moved or removed.
+
+        Decoys first: in the sensor model's one-detection-per-class step (all scores 1, the first wins) a decoy in
+        view beats the real landmark of its class, the worst case of YOLO scoring the two alike."""
         out = []
-        for lm in self.scenario.landmarks:
-            xy = self._true_xy[lm.id]
-            if xy is not None:
-                out.append(lm if xy == tuple(lm.position) else dataclasses.replace(lm, position=xy))
         for i, rt in enumerate(self.faults):
             pf = rt.planned
             if pf.decoy_geom is not None and rt.active_from_s is not None:
                 lm = self.scenario.landmark(pf.target)
                 out.append(dataclasses.replace(lm, id=f"decoy{i}", position=pf.place))
+        for lm in self.scenario.landmarks:
+            xy = self._true_xy[lm.id]
+            if xy is not None:
+                out.append(lm if xy == tuple(lm.position) else dataclasses.replace(lm, position=xy))
         return out
 
     # -- the images and the detector --------------------------------------------------------------------------
@@ -513,7 +516,9 @@ class FaultInjector:
             else:
                 extra = detection_faults.false_detection(spec.value, rt.rng, self._class_ids, image_size)
                 if extra is not None:
-                    detections = [*detections, extra]
+                    # First and with score 1: it wins its class in LanBLoc's one-per-class step in both perceptions
+                    # (YOLO's scores are below 1; the sensor model's are 1, ties going to the first).
+                    detections = [extra, *detections]
                     rt.counts["detections_added"] += 1
         return detections
 

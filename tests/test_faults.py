@@ -375,3 +375,21 @@ def test_a_sweep_carries_its_faults_into_every_episode_and_row(tmp_path):
     clean = sweep.expand_grid(DEFAULT_SCENARIO, ["pc1-p1"], ("ekf",), trials=1, time_limit_s=2.0)
     assert sweep.fingerprint(clean) != sweep.fingerprint(specs)
     assert all("faults" not in sweep._fingerprinted(s) for s in clean)  # old sweeps keep their digest
+
+
+def test_model_decoy_in_view_is_what_the_model_ranges():
+    sm = _quiet_model()
+    pose = PATH.start_pose
+    idx, r0, b0, _, _ = sm.visibility.indices(pose)
+    real = sm.landmarks[int(idx[0])]
+    lm = SCENE.landmark(real.id)
+    # Beside it (not hidden behind it), towards the middle of the view.
+    across = np.array([-math.sin(pose[2] + b0[0]), math.cos(pose[2] + b0[0])]) * -np.sign(b0[0])
+    place = np.array(lm.position) + 4.0 * across
+    decoy = dataclasses.replace(lm, id="decoy0", position=tuple(place))
+    sm.set_truth([decoy, *SCENE.landmarks])
+    res = sm.observe(pose, np.random.default_rng(0), prior=pose)
+    (obs,) = [o for o in res.observations if o.detection.cls == real.cls]
+    expected = math.dist(pose[:2], place)
+    assert abs(expected - r0[0]) > 0.1  # the two are told apart by their range
+    assert obs.measurement.range_m == pytest.approx(expected, abs=0.01)

@@ -171,8 +171,10 @@ def fault_from_items(items: Mapping[str, Any]) -> FaultSpec:
     """
     names = [k for k in items if k in FAULTS]
     if len(names) != 1:
-        first = next(iter(items), "")
-        what = f"unknown fault {first!r}" if not names else f"several fault names ({', '.join(names)})"
+        unknown = [k for k in items if k not in _OPTION_ATTRS]
+        what = f"several fault names ({', '.join(names)})"
+        if not names:
+            what = f"unknown fault {unknown[0]!r}" if unknown else "no fault name"
         raise FaultSpecError("fault", f"{what}; expected exactly one of: {', '.join(FAULTS)}")
     name = names[0]
     allowed = OPTIONS[name]
