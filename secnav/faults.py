@@ -193,10 +193,6 @@ class FaultPlan:
                 group=src.group,
             )
 
-    @property
-    def has_drop(self) -> bool:
-        return any(pf.spec.name == "drop" for pf in self.faults)
-
 
 def _unit_from_deg(deg: float) -> tuple[float, float]:
     return (math.cos(math.radians(deg)), math.sin(math.radians(deg)))
@@ -256,10 +252,7 @@ class FaultInjector:
         return self.sensor.last_result
 
     def observation_spec(self) -> Mapping[str, specs.Array]:
-        out = dict(self.sensor.observation_spec())
-        if self.plan.has_drop:
-            out["frame_lost"] = specs.Array((), np.bool_, "frame_lost")
-        return out
+        return self.sensor.observation_spec()  # the sensors declare frame_lost; a lost frame sets it
 
     def reset(self, physics: dm_mujoco.Physics) -> None:
         model = physics.model.ptr
@@ -474,8 +467,7 @@ class FaultInjector:
                 obs = self._lost(obs)
         if "left" in obs and not lost:
             self._held = (obs["left"], obs["right"])
-        if self.plan.has_drop:
-            obs["frame_lost"] = np.bool_(lost)
+        obs["frame_lost"] = np.bool_(lost)
         return obs
 
     def _blind(self, obs: dict[str, np.ndarray], mode: str) -> dict[str, np.ndarray]:

@@ -9,8 +9,9 @@
   filled), ``lm_index`` (N,) (each one's index in the landmark database, -1 in the padding), ``lm_range_m``,
   ``lm_bearing_rad`` (from the rover's reference point) and ``lm_sigma_m`` (the reported range sigma; NaN pads).
 
-Both satisfy the :class:`secnav.env.Sensor` protocol: an observation spec, observation entries per tick, the
-wall time they spend (``timings``) and a ``close``.
+Both also declare ``frame_lost`` (always False here: a capture whose frame was lost, which the ``drop`` fault of
+:mod:`secnav.faults` sets). Both satisfy the :class:`secnav.env.Sensor` protocol: an observation spec,
+observation entries per tick, the wall time they spend (``timings``) and a ``close``.
 """
 
 from __future__ import annotations
@@ -50,7 +51,11 @@ class RenderedStereo:
 
     def observation_spec(self) -> Mapping[str, specs.Array]:
         shape = (self._rig.height, self._rig.width, 3)
-        return {"left": specs.Array(shape, np.uint8, "left"), "right": specs.Array(shape, np.uint8, "right")}
+        return {
+            "left": specs.Array(shape, np.uint8, "left"),
+            "right": specs.Array(shape, np.uint8, "right"),
+            "frame_lost": _FRAME_LOST,
+        }
 
     def reset(self, physics: dm_mujoco.Physics) -> None:
         if physics.model.ptr is not self._rig.model:
@@ -64,7 +69,7 @@ class RenderedStereo:
             self._images = self._rig.render(physics.data.ptr)
             self._render_s += time.perf_counter() - t0
         left, right = self._images
-        return {"left": left, "right": right}
+        return {"left": left, "right": right, "frame_lost": np.bool_(False)}
 
     def close(self) -> None:
         self._rig.close()
@@ -101,6 +106,7 @@ class ModelSensor:
             "fix_heading_sigma": specs.Array((), np.float64, "fix_heading_sigma"),
             "lm_count": specs.Array((), np.int64, "lm_count"),
             **{k: specs.Array((len(self._index),), dt, k) for k, dt in _LM_ARRAYS.items()},
+            "frame_lost": _FRAME_LOST,
         }
 
     def reset(self, physics: dm_mujoco.Physics) -> None:
@@ -114,7 +120,8 @@ class ModelSensor:
             # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
             self.last_result = self.sensor_model.observe(pose, self._rng, prior=pose, edit=self.edit)
             self._model_s += time.perf_counter() - t0
-        return {**_fix_entries(self.last_result), **_landmark_entries(self.last_result, self._index)}
+        entries = {**_fix_entries(self.last_result), **_landmark_entries(self.last_result, self._index)}
+        return {**entries, "frame_lost": np.bool_(False)}
 
     def empty_entries(self) -> dict[str, np.ndarray]:
         """The observation of a capture that saw nothing (a lost frame): no fix, no landmarks."""
@@ -125,6 +132,8 @@ class ModelSensor:
         pass
 
 
+# Whether this capture's frame was lost (always False here; the `drop` fault of secnav.faults sets it).
+_FRAME_LOST = specs.Array((), np.bool_, "frame_lost")
 _LM_ARRAYS = {"lm_index": np.int64, "lm_range_m": np.float64, "lm_bearing_rad": np.float64, "lm_sigma_m": np.float64}
 
 
