@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from secnav.description.faults import FaultSpec
+from secnav.description.faults import FaultSpec, check_fault_set, parse_fault
 from secnav.description.resources import SENSOR_MODEL
 from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import SafePath, Scenario
@@ -75,7 +75,7 @@ class EpisodeConfig:
     goal_radius_m: float = 1.0  # reached_goal: the true end point within this of the reference's end
     sensor_model: str | None = None  # sensor-model parameter file (model perception); None: the committed one
     navigator: NavigatorConfig = field(default_factory=NavigatorConfig)
-    faults: tuple[FaultSpec, ...] = ()  # injected besides the scenario's own `faults:` (docs/faults.md)
+    faults: tuple[FaultSpec | str, ...] = ()  # injected besides the scenario's `faults:` (docs/faults.md)
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:
@@ -88,6 +88,10 @@ class EpisodeConfig:
             raise ValueError(f"baseline {self.baseline_m} m is outside [0.02, 2.0]")
         if not self.goal_radius_m > 0:
             raise ValueError(f"goal_radius_m must be > 0, got {self.goal_radius_m}")
+        # Faults may be given as their strings ("spoof=15,at=30"); kept as FaultSpecs.
+        faults = tuple(parse_fault(f) if isinstance(f, str) else f for f in self.faults)
+        check_fault_set(faults)
+        object.__setattr__(self, "faults", faults)
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from dm_control import mujoco as dm_mujoco
 from dm_env import specs
 
 from secnav.description.catalog import LANDMARK_CLASSES
-from secnav.description.faults import DETECTOR_FAULTS, LANDMARK_FAULTS, FaultSpec
+from secnav.description.faults import DETECTOR_FAULTS, LANDMARK_FAULTS, FaultSpec, check_fault_set
 from secnav.description.scenario import Landmark, Scenario
 from secnav.env import Sensor, true_pose
 from secnav.guidance.safe_path import SafePathGeometry
@@ -94,6 +94,7 @@ class FaultPlan:
         self.geometry = geometry
         self._cruise = float(cruise_mps)
         self._hfov = float(hfov_rad)
+        check_fault_set(faults)  # the scenario's and the episode's together
         ids = {lm.id for lm in scenario.landmarks}
         for f in faults:
             if f.landmark is not None and f.landmark not in ids:
@@ -272,8 +273,8 @@ class FaultInjector:
         pose = true_pose(physics)
         s, _ = self.plan.geometry.project(np.array(pose[:2]))
         self._progress = max(self._progress, float(s))
-        for i, rt in enumerate(self.faults):
-            self._step_world(i, rt, physics, pose)
+        for rt in self.faults:
+            self._step_world(rt, physics, pose)
         if self._truth_dirty and capture:  # the sensor model looks only on capture ticks
             self._set_truth()
         obs = dict(self.sensor.observe(physics, capture))
@@ -309,7 +310,7 @@ class FaultInjector:
         return duration is None or self.now < rt.active_from_s + duration - 1e-9
 
     # -- the world --------------------------------------------------------------------------------------------
-    def _step_world(self, i: int, rt: _Runtime, physics: dm_mujoco.Physics, pose: tuple[float, float, float]) -> None:
+    def _step_world(self, rt: _Runtime, physics: dm_mujoco.Physics, pose: tuple[float, float, float]) -> None:
         name = rt.planned.spec.name
         if name == "slip":
             self._slip(rt, physics)
