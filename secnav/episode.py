@@ -82,6 +82,8 @@ class EpisodeConfig:
             object.__setattr__(self, "navigator", dataclasses.replace(self.navigator, approach=self.approach))
         if self.baseline_m is not None and not 0.02 <= self.baseline_m <= 2.0:
             raise ValueError(f"baseline {self.baseline_m} m is outside [0.02, 2.0]")
+        if self.time_limit_s is not None and not 0 < self.time_limit_s < math.inf:
+            raise ValueError(f"time_limit_s must be a finite number > 0, got {self.time_limit_s}")
         if not self.goal_radius_m > 0:
             raise ValueError(f"goal_radius_m must be > 0, got {self.goal_radius_m}")
 

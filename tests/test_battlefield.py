@@ -326,8 +326,10 @@ def test_resample_spacing_and_headings():
 
 
 def test_the_command_rejects_a_negative_seed(capsys):
-    assert secnav_main(["battlefield", "--seed", "-1", "--out", "/nonexistent/x.yaml"]) == 2
-    assert "seed" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # refused by argparse, as every bad option is
+        secnav_main(["battlefield", "--seed", "-1", "--out", "/nonexistent/x.yaml"])
+    assert stop.value.code == 2
+    assert "--seed" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

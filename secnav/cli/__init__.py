@@ -15,7 +15,7 @@ from importlib import metadata
 
 from secnav.cli import assets, battlefield, dataset, experiment, perception, scenes, train
 from secnav.cli import run as run_cmd
-from secnav.cli.common import CliError
+from secnav.cli.common import CliError, OneLineParser, print_error
 
 COMMAND_MODULES = (scenes, run_cmd, dataset, perception, train, assets, battlefield, experiment)
 
@@ -29,7 +29,7 @@ def package_version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(  # its subparsers are OneLineParsers too (argparse's parser_class default)
         prog="secnav", description="Physics-simulated UGV testbed for GPS-denied, landmark-based navigation."
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
@@ -45,11 +45,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from secnav.description.scenario import ScenarioError
 
+    # A bad option: argparse prints one line (OneLineParser) and raises SystemExit(2), as it always has.
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (ScenarioError, CliError, ValueError) as err:
-        print(f"secnav {args.command}: error: {err}", file=sys.stderr)
+        print_error(args, err)
         return 2
 
 

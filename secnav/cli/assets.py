@@ -7,6 +7,7 @@ import json
 import time
 from pathlib import Path
 
+from secnav.cli.common import SEED, output_dir
 from secnav.description.resources import ASSETS_DIR, regenerate_target
 
 
@@ -28,6 +29,11 @@ def _cmd_assets(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("assets", help="regenerate the landmark meshes, textures and manifest")
-    p.add_argument("--out", type=Path, default=regenerate_target(ASSETS_DIR), help="asset root (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="texture seed (default: %(default)s)")
+    p.add_argument(
+        "--out",
+        type=lambda text: Path(output_dir(text)),
+        default=str(regenerate_target(ASSETS_DIR)),
+        help="asset root (default: %(default)s)",
+    )
+    p.add_argument("--seed", type=SEED, default=0, help="texture seed (default: %(default)s)")
     p.set_defaults(func=_cmd_assets)

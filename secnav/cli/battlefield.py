@@ -6,15 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from secnav.cli.common import CliError
+from secnav.cli.common import SEED, output_file
 from secnav.description.resources import DEFAULT_SCENARIO, regenerate_target
 
 
 def _cmd_battlefield(args: argparse.Namespace) -> int:
     from secnav.battlefield import BattlefieldError, BattlefieldParams, generate_with_stats, write
 
-    if args.seed is not None and args.seed < 0:
-        raise CliError("--seed must be >= 0")
     params = BattlefieldParams() if args.seed is None else BattlefieldParams(seed=args.seed)
     try:
         result = generate_with_stats(params)
@@ -36,8 +34,11 @@ def _cmd_battlefield(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("battlefield", help="regenerate the paper-style battlefield scenario (YAML)")
     # The default seed is BattlefieldParams' own, resolved when the command runs (no numpy import to build the parser).
-    p.add_argument("--seed", type=int, default=None, help="generator seed (default: BattlefieldParams.seed)")
+    p.add_argument("--seed", type=SEED, default=None, help="generator seed (default: BattlefieldParams.seed)")
     p.add_argument(
-        "--out", type=Path, default=regenerate_target(DEFAULT_SCENARIO), help="output file (default %(default)s)"
+        "--out",
+        type=lambda text: Path(output_file(text)),
+        default=str(regenerate_target(DEFAULT_SCENARIO)),
+        help="output file (default %(default)s)",
     )
     p.set_defaults(func=_cmd_battlefield)

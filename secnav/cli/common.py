@@ -1,14 +1,86 @@
-"""Argument types and defaults shared by the ``secnav`` commands."""
+"""Argument types and defaults shared by the ``secnav`` commands, and the validation every option goes through.
+
+Every option is checked while argparse parses it, before a command does any work (docs/design.md, "Command
+line"): a bad value ends in one line ``secnav CMD: error: argument --OPT: …`` naming the allowed range, exit
+status 2, no traceback, nothing written, no simulation started. The type functions below make that one line
+per option: ``number(lo, hi)``, ``integer(lo, hi)``, ``SEED``, ``output_dir``, ``output_file``, ``input_file``,
+``input_dir``. A new option takes one of them as its ``type=`` (``type=number(0, 10, unit="m")``); its default
+goes through the same function when it is a string.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn
 
+from secnav.description.messages import one_line, shown
 from secnav.description.resources import DEFAULT_SCENARIO
+
+MAX_SEED = 2**32 - 1  # = secnav.description.scenario.MAX_SEED: what numpy, torch and OpenCV all accept
 
 
 class CliError(Exception):
     """A bad command-line input: printed as one line, exit status 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse's parser, but an error is one line (``PROG: error: MESSAGE``) without the usage text above it."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
+
+
+def _range_text(lo: float, hi: float, open_lo: bool, open_hi: bool, unit: str) -> str:
+    unit = f" {unit}" if unit else ""
+    return f"{'(' if open_lo else '['}{lo:.12g}, {hi:.12g}{')' if open_hi else ']'}{unit}"
+
+
+def number(
+    lo: float, hi: float, *, open_lo: bool = False, open_hi: bool = False, unit: str = ""
+) -> Callable[[str], float]:
+    """A type function: a finite number in ``[lo, hi]`` (``open_lo``/``open_hi``: that end excluded)."""
+    allowed = _range_text(lo, hi, open_lo, open_hi, unit)
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number in {allowed}, got {shown(text)}") from None
+        if not (math.isfinite(v) and (lo < v if open_lo else lo <= v) and (v < hi if open_hi else v <= hi)):
+            raise argparse.ArgumentTypeError(f"{shown(text)} is outside {allowed}")
+        return v
+
+    return parse
+
+
+def integer(lo: int, hi: int, *, unit: str = "") -> Callable[[str], int]:
+    """A type function: an integer in ``[lo, hi]``."""
+    allowed = _range_text(lo, hi, False, False, unit)
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:  # also more than 4300 digits
+            raise argparse.ArgumentTypeError(f"expected an integer in {allowed}, got {shown(text)}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{shown(text)} is outside {allowed}")
+        return v
+
+    return parse
+
+
+SEED = integer(0, MAX_SEED)
+"""The type of every ``--seed``."""
+
+BASELINE = number(0.02, 2.0, unit="m")
+"""The type of every ``--baseline``: the scenario's ``camera.baseline_m`` range."""
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -16,21 +88,94 @@ def parse_resolution(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected WxH such as 640x480, got {text!r}") from err
+        raise argparse.ArgumentTypeError(f"expected WxH such as 640x480, got {shown(text)}") from err
     if not (16 <= w <= 4096 and 16 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"resolution {w}x{h} outside 16..4096 pixels per side")
     return w, h
 
 
 def positive_int(text: str) -> int:
+    """An integer in [1, 10^9] (a count: views, images, trials)."""
+    return _POSITIVE(text)
+
+
+_POSITIVE = integer(1, 10**9)
+
+
+def _path(text: str) -> Path:
+    if not text or "\x00" in text:
+        raise argparse.ArgumentTypeError(f"expected a path, got {shown(text)}")
+    return Path(text)
+
+
+def check_writable_dir(path: Path) -> None:
+    """Raise :class:`argparse.ArgumentTypeError` unless ``path`` is, or can be created as, a folder one can write
+    files into. It tries for real (``os.access`` says yes to root everywhere, and ``/proc`` lies): it creates the
+    missing folders and a probe file, then removes all it made, so a check leaves nothing behind."""
+    missing: list[Path] = []
+    top = path
+    while not os.path.lexists(top):  # a dangling symlink "exists" here and fails below, as it would later
+        missing.append(top)
+        if top.parent == top:
+            break
+        top = top.parent
+    if os.path.lexists(top) and not top.is_dir():
+        what = "it" if top == path else shown(str(top))
+        raise argparse.ArgumentTypeError(f"cannot write into {shown(str(path))}: {what} exists and is not a folder")
+    created: list[Path] = []
     try:
-        v = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from err
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+        for folder in reversed(missing):
+            folder.mkdir()
+            created.append(folder)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".secnav-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise argparse.ArgumentTypeError(f"cannot write into {shown(str(path))}: {err.strerror or err}") from None
+    finally:
+        for folder in reversed(created):
+            with contextlib.suppress(OSError):  # something else wrote there meanwhile: keep it
+                folder.rmdir()
+
+
+def output_dir(text: str) -> str:
+    """A type function: a folder the command will write into (it need not exist yet)."""
+    check_writable_dir(_path(text))
+    return text
+
+
+def output_file(text: str) -> str:
+    """A type function: a file the command will write (atomically: a temporary file beside it, renamed)."""
+    path = _path(text)
+    if path.is_dir() or text.endswith(("/", os.sep)):
+        raise argparse.ArgumentTypeError(f"{shown(text)} is a folder; expected a file name")
+    check_writable_dir(path.parent)
+    return text
+
+
+def input_file(text: str) -> str:
+    """A type function: an existing, readable regular file."""
+    path = _path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{shown(text)}: {'not a file' if path.exists() else 'no such file'}")
+    if not os.access(path, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{shown(text)}: not readable")
+    return text
+
+
+def input_dir(text: str) -> str:
+    """A type function: an existing folder."""
+    path = _path(text)
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{shown(text)}: {'not a folder' if path.exists() else 'no such folder'}")
+    return text
 
 
 def add_scenario_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario file (default: the battlefield)")
+
+
+def print_error(args: argparse.Namespace, err: BaseException) -> None:
+    """The one line of a bad input that a command found after parsing (an invalid scenario, an unknown path)."""
+    command = " ".join(str(c) for c in (args.command, getattr(args, "experiment", None)) if c)
+    print(f"secnav {command}: error: {one_line(str(err))}", file=sys.stderr)

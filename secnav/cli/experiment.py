@@ -5,13 +5,17 @@ from __future__ import annotations
 import argparse
 import time
 
-from secnav.cli.common import CliError, add_scenario_argument, positive_int
+from secnav.cli.common import SEED, CliError, add_scenario_argument, integer, output_dir
+from secnav.description.messages import shown
+
+MAX_TRIALS = 1_000_000
+MAX_WORKERS = 1024
 
 
 def _paths(text: str) -> tuple[str, ...]:
     ids = tuple(p.strip() for p in text.split(",") if p.strip())
     if not ids:
-        raise argparse.ArgumentTypeError(f"expected comma-separated path ids such as pc1-p1,pc2-p1, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected comma-separated path ids such as pc1-p1,pc2-p1, got {shown(text)}")
     return ids
 
 
@@ -20,8 +24,11 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
 
     if args.world not in WORLDS:
         raise CliError(f"--world {args.world}: not available yet (the kinematic world is future work); known: physics")
-    if args.seed < 0:
-        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    from secnav.description.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)  # its errors, and unknown --paths, before any episode is set up
+    for path_id in args.paths or ():
+        scenario.path(path_id)
     config = PaperTablesConfig(
         scenario=args.scenario,
         perception=args.perception,
@@ -48,12 +55,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_argument(t)
     t.add_argument("--world", default="physics", help="the world the episodes run in (only physics today)")
     t.add_argument("--perception", choices=["model", "rendered"], default="model")
-    t.add_argument("--trials", type=positive_int, default=1, help="episodes per path and approach (default 1)")
+    t.add_argument(
+        "--trials", type=integer(1, MAX_TRIALS), default=1, help="episodes per path and approach (default 1)"
+    )
     t.add_argument("--paths", type=_paths, default=None, help="comma-separated path ids (default: every safe path)")
     t.add_argument("--backend", choices=["loky", "serial", "ray"], default="loky", help="where the episodes run")
-    t.add_argument("--workers", type=positive_int, default=None, help="processes or Ray CPUs (default: every core)")
+    t.add_argument(
+        "--workers", type=integer(1, MAX_WORKERS), default=None, help="processes or Ray CPUs (default: every core)"
+    )
     t.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
-    t.add_argument("--seed", type=int, default=0, help="sweep seed: trial seeds come from SeedSequence(seed)")
+    t.add_argument("--seed", type=SEED, default=0, help="sweep seed: trial seeds come from SeedSequence(seed)")
     t.add_argument("--quiet", action="store_true", help="no progress (the tables still go to stdout)")
-    t.add_argument("--out", default="out/paper-tables", help="output folder (default %(default)s)")
+    t.add_argument("--out", type=output_dir, default="out/paper-tables", help="output folder (default %(default)s)")
     t.set_defaults(func=_cmd_paper_tables)

@@ -8,8 +8,20 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from secnav.cli.common import add_scenario_argument, parse_resolution, positive_int
+from secnav.cli.common import (
+    SEED,
+    add_scenario_argument,
+    input_dir,
+    input_file,
+    integer,
+    number,
+    output_dir,
+    output_file,
+    parse_resolution,
+)
 from secnav.description.resources import DETECTOR_WEIGHTS, SENSOR_MODEL, regenerate_target
+
+MAX_VIEWS = 1_000_000
 
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
@@ -19,10 +31,10 @@ if TYPE_CHECKING:
 def _common_args(p: argparse.ArgumentParser, default_views: int) -> None:
     add_scenario_argument(p)
     help_views = f"rendered views (default {default_views})"
-    p.add_argument("--views", type=positive_int, default=default_views, help=help_views)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--views", type=integer(1, MAX_VIEWS), default=default_views, help=help_views)
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH (default: the scenario's)")
-    p.add_argument("--weights", default=None, help="detector ONNX (default: the committed weights)")
+    p.add_argument("--weights", type=input_file, default=None, help="detector ONNX (default: the committed weights)")
     p.add_argument("--quiet", action="store_true")
 
 
@@ -41,9 +53,9 @@ def _setup(args: argparse.Namespace) -> tuple[Scenario, OnnxDetector, Path]:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    scenario, detector, weights = _setup(args)  # the scenario's errors before the simulator is imported
     from secnav import perception_eval
 
-    scenario, detector, weights = _setup(args)
     out = Path(args.out)
     result = perception_eval.evaluate(
         scenario,
@@ -81,9 +93,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    scenario, detector, weights = _setup(args)  # the scenario's errors before the simulator is imported
     from secnav import perception_eval
 
-    scenario, detector, weights = _setup(args)
     params = perception_eval.calibrate(
         scenario,
         args.views,
@@ -102,8 +114,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval-perception", help="measure LanBLoc on rendered views (perception.json + plot)")
     _common_args(p, 300)
-    p.add_argument("--out", default="out/perception")
-    p.add_argument("--data", default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)")
+    p.add_argument("--out", type=output_dir, default="out/perception")
+    p.add_argument(
+        "--data", type=input_dir, default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)"
+    )
     p.add_argument(
         "--fix-method",
         choices=("trilateration", "resection", "both"),
@@ -113,7 +127,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--bearing-sigma-deg",
-        type=float,
+        type=number(0, 45, open_lo=True, unit="deg"),
         default=None,
         help="resection's bearing standard deviation in degrees (default 0.25, see docs/perception.md)",
     )
@@ -121,5 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("calibrate-sensor", help="fit the model-perception sensor model from rendered views")
     _common_args(p, 400)
-    p.add_argument("--out", default=str(regenerate_target(SENSOR_MODEL)), help="(default %(default)s)")
+    p.add_argument(
+        "--out", type=output_file, default=str(regenerate_target(SENSOR_MODEL)), help="(default %(default)s)"
+    )
     p.set_defaults(func=_cmd_calibrate)

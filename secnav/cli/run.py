@@ -5,16 +5,31 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
+from secnav.cli.common import (
+    BASELINE,
+    SEED,
+    CliError,
+    add_scenario_argument,
+    input_file,
+    integer,
+    number,
+    output_dir,
+    output_file,
+    parse_resolution,
+)
+
+MAX_TIME_LIMIT_S = 1e5  # simulated seconds: ~28 h of driving, far beyond any path
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from secnav.description.scenario import load_scenario
-    from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
 
+    # The options are checked (argparse types); the scenario and the path id next, before the simulator is imported.
     scenario = load_scenario(args.scenario)
     if args.path is not None:
         scenario.path(args.path)  # a clear error for an unknown id, before anything is built
+    from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
+
     config = EpisodeConfig(
         path_id=args.path,
         approach=args.approach,
@@ -81,15 +96,16 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return view(args.file, web=args.web, web_port=args.web_port, grpc_port=args.grpc_port)
 
 
-def positive_port(text: str) -> int:
-    """A TCP port, 1..65535."""
-    try:
-        v = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from err
-    if not 1 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"port {v} outside 1..65535")
-    return v
+positive_port = integer(1, 65535)  # a TCP port
+
+
+def grpc_url(text: str) -> str:
+    """A Rerun viewer's gRPC URL, ``rerun+http://HOST:PORT/proxy``."""
+    if not text.startswith(("rerun+http://", "rerun+https://")) or not text.isprintable() or len(text) > 2048:
+        raise argparse.ArgumentTypeError(
+            f"expected a Rerun URL such as rerun+http://127.0.0.1:9876/proxy, got {text[:80]!r}"
+        )
+    return text
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -97,7 +113,7 @@ def _parse_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"expected WxH such as 1600x900, got {text!r}") from err
+        raise argparse.ArgumentTypeError(f"expected WxH such as 1600x900, got {text[:80]!r}") from err
     if not (320 <= w <= 4096 and 320 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"size {w}x{h} outside 320..4096 points per side")
     return w, h
@@ -107,6 +123,10 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
     from secnav.snapshot import SnapshotError, snapshot
 
     out = args.out or str(Path(args.file).with_suffix(".png"))
+    try:
+        output_file(out)
+    except argparse.ArgumentTypeError as err:
+        raise CliError(f"the default --out: {err}") from err
     try:
         info = snapshot(args.file, out, time_s=args.time, size=args.size, colors=args.colors)
     except (SnapshotError, FileNotFoundError) as err:
@@ -121,27 +141,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--path", default=None, help="safe path id (default: the first)")
     p.add_argument("--approach", choices=["ekf", "lanbloc", "ekf-landmarks"], default="ekf")
     p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--baseline", type=BASELINE, default=None, help="stereo baseline in metres (0.02..2)")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
-    p.add_argument("--time-limit", type=float, default=None, help="simulated seconds (default: from the path)")
-    p.add_argument("--record", default=None, help="write a Rerun recording (.rrd)")
-    p.add_argument("--connect", nargs="?", const=True, default=None, help="stream to a running Rerun viewer [URL]")
-    p.add_argument("--out", default="out/run")
+    p.add_argument(
+        "--time-limit",
+        type=number(0, MAX_TIME_LIMIT_S, open_lo=True, unit="s"),
+        default=None,
+        help="simulated seconds (default: from the path)",
+    )
+    p.add_argument("--record", type=output_file, default=None, help="write a Rerun recording (.rrd)")
+    p.add_argument(
+        "--connect", nargs="?", type=grpc_url, const=True, default=None, help="stream to a running Rerun viewer [URL]"
+    )
+    p.add_argument("--out", type=output_dir, default="out/run")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("view", help="open a Rerun recording in the viewer (or say how, when headless)")
-    p.add_argument("file")
+    p.add_argument("file", type=input_file)
     p.add_argument("--web", action="store_true", help="serve it to a browser (rerun --serve-web) and print the URL")
     p.add_argument("--web-port", type=positive_port, default=9090, help="HTTP port of the web viewer (9090)")
     p.add_argument("--grpc-port", type=positive_port, default=9876, help="gRPC port of the data (9876)")
     p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("snapshot", help="a screenshot of the Rerun viewer showing a recording at a given time")
-    p.add_argument("file", help="the recording (.rrd)")
-    p.add_argument("--time", type=float, default=None, help="sim_time in seconds (default: the end)")
-    p.add_argument("--out", default=None, help="PNG to write (default: FILE with .png)")
+    p.add_argument("file", type=input_file, help="the recording (.rrd)")
+    p.add_argument(
+        "--time",
+        type=number(0, MAX_TIME_LIMIT_S, unit="s"),
+        default=None,
+        help="sim_time in seconds (default: the end)",
+    )
+    p.add_argument("--out", type=output_file, default=None, help="PNG to write (default: FILE with .png)")
     p.add_argument("--size", type=_parse_size, default=(1600, 900), help="viewer window WxH in points (1600x900)")
-    p.add_argument("--colors", type=int, default=None, help="palette PNG of N colours (2..256): smaller, for docs")
+    p.add_argument(
+        "--colors", type=integer(2, 256), default=None, help="palette PNG of N colours (2..256): smaller, for docs"
+    )
     p.set_defaults(func=_cmd_snapshot)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from secnav.cli.common import add_scenario_argument, parse_resolution
+from secnav.cli.common import BASELINE, add_scenario_argument, output_dir, parse_resolution
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -31,22 +31,24 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from secnav.description.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)  # its errors, and the path id's, before the simulator is imported
+    path = scenario.path(args.path) if args.path else scenario.safe_paths[0]
+
     import mujoco
     import numpy as np
 
-    from secnav.description.scenario import load_scenario
     from secnav.files import write_png
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
-    scenario = load_scenario(args.scenario)
     camera = scenario.camera
     if args.resolution:
         camera = dataclasses.replace(camera, resolution=args.resolution)
     if args.baseline is not None:
         camera = dataclasses.replace(camera, baseline_m=args.baseline)
     scenario = dataclasses.replace(scenario, camera=camera)
-    path = scenario.path(args.path) if args.path else scenario.safe_paths[0]
     world = build_world(scenario)
     data = mujoco.MjData(world.model)
     data.qpos[:] = start_qpos(world.model, scenario, path.start_pose)
@@ -77,6 +79,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_argument(p)
     p.add_argument("--path", default=None, help="safe path id (default: the first)")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
-    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
-    p.add_argument("--out", default="out/render")
+    p.add_argument("--baseline", type=BASELINE, default=None, help="stereo baseline in metres (0.02..2)")
+    p.add_argument("--out", type=output_dir, default="out/render")
     p.set_defaults(func=_cmd_render)

@@ -7,6 +7,7 @@ was expected, so a user can fix a hand-edited scenario without reading this code
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -16,21 +17,37 @@ import yaml
 
 from secnav.description.catalog import LANDMARK_CLASSES, scaled_footprint_radius_m
 from secnav.description.geometry import rectangle, regular_polygon
+from secnav.description.messages import one_line, shown
 
 Point = tuple[float, float]
 
 HAZARD_KINDS = ("minefield", "fire", "contamination", "ambush", "crater", "flood")
 OBSTACLE_SHAPES = ("box", "cylinder")
 
+# Limits that keep a hostile file from exhausting memory or time before anything is built (docs/design.md,
+# "Scenario file"): the terrain is a 1 m height grid over the bounds, every landmark and obstacle is a MuJoCo
+# body, and the corridor check is (paths x blockers) shapely operations.
+MAX_FILE_BYTES = 8 << 20
+MAX_COORD_M = 100_000.0  # |x|, |y| of any point: MuJoCo renders in float32 (mm steps at 100 km)
+MAX_SIDE_M = 2_000.0  # width and height of the bounds
+MAX_ITEMS = 1_000  # landmarks, hazards, obstacles, safe paths: each list
+MAX_POINTS = 10_000  # vertices of one path or polygon
+MAX_SEED = 2**32 - 1  # the range every seed consumer (numpy, torch, OpenCV) accepts
+MIN_RATE_HZ = 0.01  # camera rate: below it the capture interval is no longer a sane number of ticks
+# Ids name MuJoCo objects (C strings: a NUL would truncate them) and Rerun entities ("/" would nest them).
+ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+MAX_NAME_CHARS = 200
+
 
 class ScenarioError(ValueError):
     """A scenario file is invalid. ``str(err)`` is one line: ``file: field: message``."""
 
     def __init__(self, file: str, field: str, message: str) -> None:
-        self.file = file
-        self.field = field
-        self.message = message
-        super().__init__(f"{file}: {field}: {message}")
+        # Any of the three may quote the hostile input itself: keep the message one printable line.
+        self.file = one_line(str(file))
+        self.field = one_line(str(field))
+        self.message = one_line(str(message))
+        super().__init__(f"{self.file}: {self.field}: {self.message}")
 
 
 @dataclass(frozen=True)
@@ -198,6 +215,12 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
     seen: set = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
+        try:
+            hash(key)
+        except TypeError:  # a list or mapping used as a key (``? [a, b]``): PyYAML would raise a TypeError
+            raise yaml.constructor.ConstructorError(
+                None, None, f"a key must be a plain value, got {type(key).__name__}", key_node.start_mark
+            ) from None
         if key in seen:
             raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
         seen.add(key)
@@ -222,7 +245,8 @@ class _Reader:
         allowed = set(required) | set(optional)
         for key in value:
             if key not in allowed:
-                raise self.fail(_join(path, str(key)), f"unknown key; allowed keys: {', '.join(sorted(allowed))}")
+                name = key if isinstance(key, str) and len(key) <= 60 else shown(key)
+                raise self.fail(_join(path, name), f"unknown key; allowed keys: {', '.join(sorted(allowed))}")
         for key in required:
             if key not in value:
                 raise self.fail(_join(path, key), "missing required key")
@@ -233,9 +257,12 @@ class _Reader:
     ) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(path, f"expected a number, got {_kind(value)}")
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError as err:  # an integer with hundreds of digits
+            raise self.fail(path, f"expected a finite number in [{lo}, {hi}], got an integer too large") from err
         if not math.isfinite(v):
-            raise self.fail(path, f"expected a finite number, got {v}")
+            raise self.fail(path, f"expected a finite number in [{lo}, {hi}], got {v}")
         if v < lo or v > hi or (open_lo and v == lo):
             lo_txt = f"({lo}" if open_lo else f"[{lo}"
             raise self.fail(path, f"{v} is outside the allowed range {lo_txt}, {hi}]")
@@ -245,19 +272,35 @@ class _Reader:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(path, f"expected an integer, got {_kind(value)}")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise self.fail(path, f"{value} is outside the allowed range [{lo}, {hi}]")
+            raise self.fail(path, f"{shown(value)} is outside the allowed range [{lo}, {hi}]")
         return value
 
     def string(self, value: Any, path: str, choices: Sequence[str] | None = None) -> str:
         if not isinstance(value, str) or not value:
             raise self.fail(path, f"expected a non-empty string, got {_kind(value)}")
         if choices is not None and value not in choices:
-            raise self.fail(path, f"{value!r} is not one of: {', '.join(choices)}")
+            raise self.fail(path, f"{shown(value)} is not one of: {', '.join(choices)}")
         return value
 
-    def seq(self, value: Any, path: str, min_len: int = 0, length: int | None = None) -> list:
+    def ident(self, value: Any, path: str) -> str:
+        text = self.string(value, path)
+        if not ID_PATTERN.fullmatch(text):
+            raise self.fail(
+                path, f"{shown(text)}: expected 1-64 letters, digits, '_', '.' or '-', starting with a letter or digit"
+            )
+        return text
+
+    def name(self, value: Any, path: str) -> str:
+        text = self.string(value, path)
+        if len(text) > MAX_NAME_CHARS or not text.isprintable():
+            raise self.fail(path, f"{shown(text)}: expected at most {MAX_NAME_CHARS} printable characters")
+        return text
+
+    def seq(self, value: Any, path: str, min_len: int = 0, length: int | None = None, max_len: int = MAX_ITEMS) -> list:
         if not isinstance(value, list):
             raise self.fail(path, f"expected a list, got {_kind(value)}")
+        if len(value) > max_len:
+            raise self.fail(path, f"expected at most {max_len} items, got {len(value)}")
         if length is not None and len(value) != length:
             raise self.fail(path, f"expected a list of {length} items, got {len(value)}")
         if len(value) < min_len:
@@ -274,7 +317,7 @@ class _Reader:
 def _kind(value: Any) -> str:
     if value is None:
         return "nothing (null)"
-    return f"{type(value).__name__} {value!r}" if not isinstance(value, Mapping | list) else type(value).__name__
+    return f"{type(value).__name__} {shown(value)}" if not isinstance(value, Mapping | list) else type(value).__name__
 
 
 def _join(path: str, key: str) -> str:
@@ -285,17 +328,31 @@ def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; raises :class:`ScenarioError` on any problem."""
     file = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as err:
-        raise ScenarioError(file, "<file>", f"cannot read: {err.strerror or err}") from err
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)  # bounded: /dev/zero or a huge file must not fill memory
+    except (OSError, ValueError) as err:  # ValueError: a NUL in the path
+        raise ScenarioError(file, "<file>", f"cannot read: {getattr(err, 'strerror', None) or err}") from err
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(file, "<file>", f"larger than the {MAX_FILE_BYTES >> 20} MiB a scenario may have")
     try:
-        tree = yaml.load(text, Loader=_UniqueKeyLoader)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(file, "<file>", f"not UTF-8 text (byte {err.start}: {err.reason})") from err
+    return scenario_from_dict(_parse_yaml(text, file), file)
+
+
+def _parse_yaml(text: str, file: str) -> Any:
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "<yaml>"
         problem = getattr(err, "problem", None) or str(err)
         raise ScenarioError(file, where, f"YAML syntax error: {problem}") from err
-    return scenario_from_dict(tree, file)
+    except RecursionError as err:
+        raise ScenarioError(file, "<yaml>", "YAML nested too deeply") from err
+    except (ValueError, TypeError, OverflowError) as err:  # a tagged value PyYAML cannot build (!!int x, bad date)
+        raise ScenarioError(file, "<yaml>", f"YAML value cannot be read: {err}") from err
 
 
 def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
@@ -307,13 +364,15 @@ def scenario_from_dict(tree: Any, file: str = "<memory>") -> Scenario:
         required=("name", "seed", "bounds", "landmarks", "safe_paths", "rover"),
         optional=("hazards", "obstacles", "camera", "terrain", "timing", "generator"),
     )
-    name = r.string(top["name"], "name")
-    seed = r.integer(top["seed"], "seed", lo=0)
-    bounds = r.vector(top["bounds"], "bounds", 4)
+    name = r.name(top["name"], "name")
+    seed = r.integer(top["seed"], "seed", lo=0, hi=MAX_SEED)
+    bounds = r.vector(top["bounds"], "bounds", 4, -MAX_COORD_M, MAX_COORD_M)
     if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
         raise r.fail(
             "bounds", f"expected [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax, got {list(bounds)}"
         )
+    if max(bounds[2] - bounds[0], bounds[3] - bounds[1]) > MAX_SIDE_M:
+        raise r.fail("bounds", f"each side must be at most {MAX_SIDE_M:g} m, got {list(bounds)}")
 
     def point(value: Any, path: str) -> Point:
         p = r.vector(value, path, 2)
@@ -369,7 +428,7 @@ def _landmark(r: _Reader, item: Any, path: str, point) -> Landmark:
     m = r.mapping(item, path, required=("id", "class", "position"), optional=("yaw", "size"))
     size = m.get("size")
     return Landmark(
-        id=r.string(m["id"], f"{path}.id"),
+        id=r.ident(m["id"], f"{path}.id"),
         cls=r.string(m["class"], f"{path}.class", LANDMARK_CLASSES),
         position=point(m["position"], f"{path}.position"),
         yaw=r.number(m.get("yaw", 0.0), f"{path}.yaw", -2 * math.pi, 2 * math.pi),
@@ -379,12 +438,12 @@ def _landmark(r: _Reader, item: Any, path: str, point) -> Landmark:
 
 def _hazard(r: _Reader, item: Any, path: str, point) -> Hazard:
     m = r.mapping(item, path, required=("id", "kind"), optional=("polygon", "circle"))
-    hid = r.string(m["id"], f"{path}.id")
+    hid = r.ident(m["id"], f"{path}.id")
     kind = r.string(m["kind"], f"{path}.kind", HAZARD_KINDS)
     if ("polygon" in m) == ("circle" in m):
         raise r.fail(path, "expected exactly one of 'polygon' or 'circle'")
     if "polygon" in m:
-        verts = r.seq(m["polygon"], f"{path}.polygon", min_len=3)
+        verts = r.seq(m["polygon"], f"{path}.polygon", min_len=3, max_len=MAX_POINTS)
         poly = tuple(point(v, f"{path}.polygon[{i}]") for i, v in enumerate(verts))
         _check_simple_polygon(r, poly, f"{path}.polygon")
         return Hazard(hid, kind, polygon=poly)
@@ -419,7 +478,7 @@ def _obstacle(r: _Reader, item: Any, path: str, point) -> Obstacle:
         raise r.fail(f"{path}.size", f"a {shape} needs size {what}, got {raw!r}")
     size = tuple(r.number(v, f"{path}.size[{i}]", 0.0, 50.0, open_lo=True) for i, v in enumerate(raw))
     return Obstacle(
-        id=r.string(m["id"], f"{path}.id"),
+        id=r.ident(m["id"], f"{path}.id"),
         shape=shape,
         position=point(m["position"], f"{path}.position"),
         size=size,
@@ -429,12 +488,13 @@ def _obstacle(r: _Reader, item: Any, path: str, point) -> Obstacle:
 
 def _safe_path(r: _Reader, item: Any, path: str, point) -> SafePath:
     m = r.mapping(item, path, required=("id", "path_class", "points", "margin_m", "segment_length_m"))
-    pts = tuple(point(v, f"{path}.points[{i}]") for i, v in enumerate(r.seq(m["points"], f"{path}.points", min_len=2)))
+    raw = r.seq(m["points"], f"{path}.points", min_len=2, max_len=MAX_POINTS)
+    pts = tuple(point(v, f"{path}.points[{i}]") for i, v in enumerate(raw))
     for i in range(1, len(pts)):
         if math.dist(pts[i - 1], pts[i]) < 1e-6:
             raise r.fail(f"{path}.points[{i}]", "repeats the previous point")
     sp = SafePath(
-        id=r.string(m["id"], f"{path}.id"),
+        id=r.ident(m["id"], f"{path}.id"),
         path_class=r.integer(m["path_class"], f"{path}.path_class", lo=1, hi=99),
         points=pts,
         margin_m=r.number(m["margin_m"], f"{path}.margin_m", 0.5, 50.0),
@@ -487,7 +547,7 @@ def _camera(r: _Reader, item: Any, path: str, timing: Timing) -> Camera:
     items = r.seq(res, f"{path}.resolution", length=2)
     w = r.integer(items[0], f"{path}.resolution[0]", 16, 4096)
     h = r.integer(items[1], f"{path}.resolution[1]", 16, 4096)
-    rate = r.number(m.get("rate_hz", d.rate_hz), f"{path}.rate_hz", 0.0, 1.0 / timing.control_dt, open_lo=True)
+    rate = r.number(m.get("rate_hz", d.rate_hz), f"{path}.rate_hz", MIN_RATE_HZ, 1.0 / timing.control_dt)
     every = 1.0 / (rate * timing.control_dt)
     if abs(every - round(every)) > 1e-6:
         raise r.fail(f"{path}.rate_hz", f"{rate} Hz does not divide the control rate {1 / timing.control_dt:g} Hz")
