@@ -171,6 +171,14 @@ def input_dir(text: str) -> str:
     return text
 
 
+def dataset_dir(text: str) -> str:
+    """A type function: a dataset folder of ``secnav dataset`` (it holds ``data.yaml``)."""
+    input_dir(text)
+    if not (Path(text) / "data.yaml").is_file():
+        raise argparse.ArgumentTypeError(f"{shown(text)}: no data.yaml in it; make one with `secnav dataset`")
+    return text
+
+
 def add_scenario_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="scenario file (default: the battlefield)")
 

@@ -10,8 +10,9 @@ from typing import TYPE_CHECKING
 
 from secnav.cli.common import (
     SEED,
+    CliError,
     add_scenario_argument,
-    input_dir,
+    dataset_dir,
     input_file,
     integer,
     number,
@@ -49,7 +50,11 @@ def _setup(args: argparse.Namespace) -> tuple[Scenario, OnnxDetector, Path]:
             scenario, camera=dataclasses.replace(scenario.camera, resolution=args.resolution)
         )
     weights = Path(args.weights) if args.weights else DETECTOR_WEIGHTS
-    return scenario, OnnxDetector(weights), weights
+    try:
+        detector = OnnxDetector(weights)
+    except Exception as err:  # onnxruntime has its own exception types for a file that is not a model
+        raise CliError(f"--weights {weights}: cannot load the detector: {err}") from err
+    return scenario, detector, weights
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -116,7 +121,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common_args(p, 300)
     p.add_argument("--out", type=output_dir, default="out/perception")
     p.add_argument(
-        "--data", type=input_dir, default=None, help="dataset folder: measure mAP on its test split (needs ultralytics)"
+        "--data",
+        type=dataset_dir,
+        default=None,
+        help="dataset folder: measure mAP on its test split (needs ultralytics)",
     )
     p.add_argument(
         "--fix-method",

@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from secnav.cli.common import SEED, input_dir, input_file, integer, number, output_file
+from secnav.cli.common import SEED, dataset_dir, input_file, integer, number, output_file
 from secnav.description.messages import shown
 from secnav.description.resources import BUILD_DIR, DETECTOR_WEIGHTS, regenerate_target
 
@@ -66,7 +66,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-detector", help="train the YOLO landmark detector offline and export it to ONNX")
     p.add_argument(
-        "--data", type=input_dir, default="datasets/landmarks-v1", help="dataset folder from `secnav dataset`"
+        "--data", type=dataset_dir, default="datasets/landmarks-v1", help="dataset folder from `secnav dataset`"
     )
     p.add_argument(
         "--model",

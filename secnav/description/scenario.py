@@ -237,7 +237,7 @@ class _Reader:
         self.file = file
 
     def fail(self, path: str, message: str) -> ScenarioError:
-        return ScenarioError(self.file, path, message)
+        return ScenarioError(self.file, path or "<top level>", message)
 
     def mapping(self, value: Any, path: str, required: Sequence[str], optional: Sequence[str] = ()) -> Mapping:
         if not isinstance(value, Mapping):
