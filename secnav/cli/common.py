@@ -16,12 +16,15 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 from secnav.description.messages import one_line, shown
 from secnav.description.resources import DEFAULT_SCENARIO
+
+if TYPE_CHECKING:
+    from secnav.description.scenario import Scenario
 
 MAX_SEED = 2**32 - 1  # = secnav.description.scenario.MAX_SEED: what numpy, torch and OpenCV all accept
 
@@ -177,6 +180,16 @@ def dataset_dir(text: str) -> str:
     if not (Path(text) / "data.yaml").is_file():
         raise argparse.ArgumentTypeError(f"{shown(text)}: no data.yaml in it; make one with `secnav dataset`")
     return text
+
+
+def check_path_ids(scenario: Scenario, ids: Sequence[str], option: str = "--path") -> None:
+    """Raise :class:`CliError` naming ``option`` unless every id is one of the scenario's safe paths."""
+    known = [p.id for p in scenario.safe_paths]
+    for path_id in ids:
+        if path_id not in known:
+            raise CliError(
+                f"{option}: no path with id {shown(path_id)} in {scenario.source}; known: {', '.join(known)}"
+            )
 
 
 def add_scenario_argument(p: argparse.ArgumentParser) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from secnav.cli.common import SEED, CliError, add_scenario_argument, integer, output_dir
+from secnav.cli.common import SEED, CliError, add_scenario_argument, check_path_ids, integer, output_dir
 from secnav.description.messages import shown
 
 MAX_TRIALS = 1_000_000
@@ -27,8 +27,7 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
     from secnav.description.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # its errors, and unknown --paths, before any episode is set up
-    for path_id in args.paths or ():
-        scenario.path(path_id)
+    check_path_ids(scenario, args.paths or (), "--paths")
     config = PaperTablesConfig(
         scenario=args.scenario,
         perception=args.perception,

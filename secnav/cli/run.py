@@ -10,6 +10,7 @@ from secnav.cli.common import (
     SEED,
     CliError,
     add_scenario_argument,
+    check_path_ids,
     input_file,
     integer,
     number,
@@ -27,7 +28,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # The options are checked (argparse types); the scenario and the path id next, before the simulator is imported.
     scenario = load_scenario(args.scenario)
     if args.path is not None:
-        scenario.path(args.path)  # a clear error for an unknown id, before anything is built
+        check_path_ids(scenario, [args.path])
     from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
 
     config = EpisodeConfig(

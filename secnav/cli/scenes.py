@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from secnav.cli.common import BASELINE, add_scenario_argument, output_dir, parse_resolution
+from secnav.cli.common import BASELINE, add_scenario_argument, check_path_ids, output_dir, parse_resolution
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -34,6 +34,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from secnav.description.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # its errors, and the path id's, before the simulator is imported
+    check_path_ids(scenario, [args.path] if args.path else [])
     path = scenario.path(args.path) if args.path else scenario.safe_paths[0]
 
     import mujoco
