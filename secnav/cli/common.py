@@ -152,6 +152,8 @@ def output_file(text: str) -> str:
     path = _path(text)
     if path.is_dir() or text.endswith(("/", os.sep)):
         raise argparse.ArgumentTypeError(f"{shown(text)} is a folder; expected a file name")
+    if os.path.lexists(path) and not path.is_file():  # /dev/null: the rename would replace the device
+        raise argparse.ArgumentTypeError(f"{shown(text)} exists and is not a regular file")
     check_writable_dir(path.parent)
     return text
 

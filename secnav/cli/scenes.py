@@ -34,8 +34,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from secnav.description.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)  # its errors, and the path id's, before the simulator is imported
-    check_path_ids(scenario, [args.path] if args.path else [])
-    path = scenario.path(args.path) if args.path else scenario.safe_paths[0]
+    check_path_ids(scenario, [] if args.path is None else [args.path])
+    path = scenario.safe_paths[0] if args.path is None else scenario.path(args.path)
 
     import mujoco
     import numpy as np
