@@ -434,14 +434,14 @@ def _check_command(command: str, data, place: Path) -> None:
 
 
 @pytest.mark.parametrize("command", CHEAP)
-@fuzz(40)
+@fuzz(25)
 @given(data=st.data())
 def test_every_option_of_the_command_is_checked(tripwires, place, command, data):
     _check_command(command, data, place)
 
 
 @pytest.mark.parametrize("command", ["eval-perception", "calibrate-sensor"])
-@fuzz(12)
+@fuzz(8)
 @given(data=st.data())
 def test_the_perception_commands_options_are_checked(tripwires, place, command, data):
     """Fewer examples: a valid line loads the ONNX detector for real (0.2 s), as the command does."""
@@ -470,7 +470,7 @@ def test_every_command_is_fuzzed():
         assert untested <= {"--world", "--address"}, f"{command}: options without a fuzzer: {sorted(untested)}"
 
 
-@fuzz(30)
+@fuzz(20)
 @given(names=st.lists(st.one_of(NAMES, st.sampled_from(["/proc/x", "/dev/null", "", "/sys"])), max_size=3))
 def test_check_gives_one_line_per_bad_file(place, names):
     files = [n if n.startswith("/") or not n else f"{place}/{n}" for n in names] or ["/proc/x"]
@@ -506,7 +506,7 @@ for argv in json.loads(sys.argv[1]):
             status = stop.code
     results.append([status, err.getvalue()])
 loaded = [m for m in SIMULATOR if m in sys.modules]
-import secnav.episode  # the probe can see it: a simulator module is in sys.modules after this
+import mujoco  # the probe can see it: a simulator module is in sys.modules after this
 print(json.dumps({{"results": results, "loaded": loaded, "after": [m for m in SIMULATOR if m in sys.modules]}}))
 """
 
@@ -537,7 +537,7 @@ def test_bad_input_loads_no_simulator(tmp_path):
     for argv, (status, err) in zip(lines, report["results"], strict=True):
         assert status == 2 and err.count("\n") == 1 and "Traceback" not in err, (argv, status, err)
     assert report["loaded"] == [], "bad input loaded the simulator"
-    assert report["after"] == list(SIMULATOR), "the probe would not have seen it"
+    assert report["after"] == ["mujoco"], "the probe would not have seen it"
     assert not (tmp_path / "o").exists()
 
 

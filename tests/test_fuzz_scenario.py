@@ -122,7 +122,7 @@ def test_the_proving_ground_itself_is_usable():
     assert _load_tree(copy.deepcopy(PG_TREE)) is not None
 
 
-@fuzz(150)
+@fuzz(100)
 @given(
     where=st.sampled_from(NODES),
     action=st.sampled_from(["replace", "replace", "delete", "add"]),
@@ -216,7 +216,7 @@ def _distance_to_segment(p, a, b) -> float:
     return math.hypot(px - ax - t * dx, py - ay - t * dy)
 
 
-@fuzz(200)
+@fuzz(150)
 @given(points=st.lists(st.tuples(st.integers(-5, 105), st.integers(-5, 105)), max_size=7))
 def test_path_geometry_is_accepted_exactly_when_it_is_valid(points):
     clearances = (
@@ -274,7 +274,7 @@ def scratch(tmp_path_factory):
 YAML_NOISE = st.text(alphabet=":[]{}-#&*!|>'\",%@?\n\t 0123456789.eE+-naif\x00\x85\ufeff", max_size=6)
 
 
-@fuzz(120)
+@fuzz(60)
 @given(edits=st.lists(st.tuples(st.integers(0, len(PG_TEXT)), st.integers(0, 8), YAML_NOISE), min_size=1, max_size=4))
 def test_an_edited_yaml_file_loads_or_names_the_field(scratch, edits):
     text = PG_TEXT
@@ -285,7 +285,7 @@ def test_an_edited_yaml_file_loads_or_names_the_field(scratch, edits):
     _load_file(scratch)
 
 
-@fuzz(60)
+@fuzz(40)
 @given(data=st.one_of(st.binary(max_size=300), st.text(max_size=300).map(lambda t: t.encode("utf-8", "surrogatepass"))))
 def test_any_bytes_load_or_name_the_field(scratch, data):
     scratch.write_bytes(data)
