@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from secnav.cli.common import BASELINE, add_scenario_argument, check_path_ids, output_dir, parse_resolution
+from secnav.description.messages import one_line
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -22,7 +23,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
             continue
         classes = sorted({p.path_class for p in s.safe_paths})
         print(
-            f"valid: {file}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
+            f"valid: {one_line(file)}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
             f"{len(s.obstacles)} obstacles, {len(s.safe_paths)} safe paths in classes {classes}"
         )
     return status
