@@ -39,6 +39,13 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
 
+    def _get_values(self, action: argparse.Action, arg_strings: list[str]) -> object:
+        # Python 3.11's argparse drops an option's value when it is exactly '--' (`--seed=--`) and stores [] (or
+        # the const) without calling the option's type: found by tests/test_fuzz_cli.py. Refuse it instead.
+        if action.option_strings and action.nargs in (None, "?") and arg_strings == ["--"]:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected a value, got '--'")
+        return super()._get_values(action, arg_strings)
+
 
 def _range_text(lo: float, hi: float, open_lo: bool, open_hi: bool, unit: str) -> str:
     unit = f" {unit}" if unit else ""
