@@ -558,3 +558,11 @@ def test_the_real_command_exits_2_with_one_line(tmp_path, args, names):
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and names in done.stderr and "Traceback" not in done.stderr, done.stderr
     assert list(tmp_path.iterdir()) == [], "nothing written (not even the default out/run)"
+
+
+@pytest.mark.parametrize("argv", [["run", "--baseline=--"], ["run", "--connect=--"], ["dataset", "--images=--"]])
+def test_a_value_of_two_dashes_is_refused(argv):
+    """Python 3.11's argparse drops a value of exactly '--' and stores [] without calling the type (the long fuzz
+    run found it: `secnav run --baseline=--` reached the episode with baseline [])."""
+    status, out, err = _call(argv)
+    assert status == 2 and out == "" and err.count("\n") == 1 and argv[1].split("=")[0] in err, err
