@@ -22,11 +22,10 @@ from typing import TYPE_CHECKING, NoReturn
 
 from secnav.description.messages import one_line, shown
 from secnav.description.resources import DEFAULT_SCENARIO
+from secnav.description.scenario import MAX_SEED  # what numpy, torch and OpenCV all accept
 
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
-
-MAX_SEED = 2**32 - 1  # = secnav.description.scenario.MAX_SEED: what numpy, torch and OpenCV all accept
 
 
 class CliError(Exception):
