@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from secnav.cli.common import add_scenario_argument, parse_resolution
+from secnav.cli.common import BASELINE, add_scenario_argument, check_path_ids, output_dir, parse_resolution
+from secnav.description.messages import one_line
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -22,7 +23,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
             continue
         classes = sorted({p.path_class for p in s.safe_paths})
         print(
-            f"valid: {file}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
+            f"valid: {one_line(file)}: scenario {s.name!r}, {len(s.landmarks)} landmarks, {len(s.hazards)} hazards, "
             f"{len(s.obstacles)} obstacles, {len(s.safe_paths)} safe paths in classes {classes}"
         )
     return status
@@ -31,22 +32,25 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from secnav.description.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)  # its errors, and the path id's, before the simulator is imported
+    check_path_ids(scenario, [] if args.path is None else [args.path])
+    path = scenario.safe_paths[0] if args.path is None else scenario.path(args.path)
+
     import mujoco
     import numpy as np
 
-    from secnav.description.scenario import load_scenario
     from secnav.files import write_png
     from secnav.world.build import build_world, start_qpos
     from secnav.world.stereo_rig import StereoRig
 
-    scenario = load_scenario(args.scenario)
     camera = scenario.camera
     if args.resolution:
         camera = dataclasses.replace(camera, resolution=args.resolution)
     if args.baseline is not None:
         camera = dataclasses.replace(camera, baseline_m=args.baseline)
     scenario = dataclasses.replace(scenario, camera=camera)
-    path = scenario.path(args.path) if args.path else scenario.safe_paths[0]
     world = build_world(scenario)
     data = mujoco.MjData(world.model)
     data.qpos[:] = start_qpos(world.model, scenario, path.start_pose)
@@ -77,6 +81,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_argument(p)
     p.add_argument("--path", default=None, help="safe path id (default: the first)")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
-    p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
-    p.add_argument("--out", default="out/render")
+    p.add_argument("--baseline", type=BASELINE, default=None, help="stereo baseline in metres (0.02..2)")
+    p.add_argument("--out", type=output_dir, default="out/render")
     p.set_defaults(func=_cmd_render)
