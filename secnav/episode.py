@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from secnav.defences import lanbloc_config
 from secnav.description.resources import SENSOR_MODEL
 from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import SafePath, Scenario
@@ -42,7 +43,7 @@ from secnav.estimation.estimators import APPROACHES as ESTIMATOR_APPROACHES
 from secnav.estimation.estimators import EstimatorConfig
 from secnav.files import atomic_write_text
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
-from secnav.metrics import PathMetrics, path_metrics
+from secnav.metrics import PathMetrics, integrity_stats, path_metrics
 from secnav.navigator import Navigator, NavigatorConfig
 from secnav.perception.lanbloc import LanBLoc
 from secnav.perception.rig import RigCalibration
@@ -100,7 +101,7 @@ class EpisodeSummary:
     approach: str
     perception: str
     seed: int
-    status: str  # "goal", "no_fix", "timeout" or "tipped"
+    status: str  # "goal", "no_fix", "safe_stop" (integrity fail-safe), "timeout" or "tipped"
     metrics: PathMetrics
     fixes: int
     captures: int
@@ -110,6 +111,7 @@ class EpisodeSummary:
     wall_time_s: float
     timings_s: Mapping[str, float]
     config: Mapping[str, Any]  # EpisodeConfig as JSON gives it back, with the scenario's camera and timing
+    defences: Mapping[str, Any] | None = None  # counts and integrity figures; None (left out) with no defence on
 
     @property
     def fix_rate(self) -> float:
@@ -137,6 +139,7 @@ class EpisodeSummary:
             "ticks": self.ticks,
             "sim_time_s": round(self.sim_time_s, 6),
             "path_length_m": round(self.path_length_m, 6),
+            **({"defences": self.defences} if self.defences is not None else {}),
             "wall_time_s": round(self.wall_time_s, 3),
             "real_time_factor": round(rtf, 3) if rtf is not None else None,
             "timings_s": {k: round(v, 4) for k, v in self.timings_s.items()},
@@ -154,6 +157,14 @@ class EpisodeResult:
     estimate: np.ndarray  # (n, 3)
     fix: np.ndarray  # (n, 2), NaN where no fix arrived that tick
     inside: np.ndarray  # (n,) bool
+    hpl: np.ndarray | None = None  # (n,) m: the horizontal protection level each tick (secnav.defences)
+    alert_limit: np.ndarray | None = None  # (n,) m: estimate's distance to the corridor edge minus half width
+    speed_scale: np.ndarray | None = None  # (n,) the integrity fail-safe's speed factor (1 without it)
+
+    @property
+    def horizontal_error(self) -> np.ndarray:
+        """(n,) m: the estimate's true horizontal error each tick (the Stanford diagram's x)."""
+        return np.hypot(self.estimate[:, 0] - self.truth[:, 0], self.estimate[:, 1] - self.truth[:, 1])
 
 
 @dataclass
@@ -164,6 +175,9 @@ class _Trace:
     truth: list[tuple[float, float, float]] = field(default_factory=list)
     estimate: list[tuple[float, float, float]] = field(default_factory=list)
     fix: list[tuple[float, float]] = field(default_factory=list)
+    hpl: list[float] = field(default_factory=list)
+    alert_limit: list[float] = field(default_factory=list)
+    speed_scale: list[float] = field(default_factory=list)
     stage: dict[str, float] = field(
         default_factory=lambda: {"physics": 0.0, "render": 0.0, "sensor_model": 0.0, "recording": 0.0}
     )
@@ -220,7 +234,8 @@ def run_episode(
         env.close()
         if recorder is not None:
             recorder.close()
-    return _result(trace, scenario, config, path, geometry, navigator.fixes, scenario_file, setup_s, wall0)
+    defences = navigator.defences.summary() if config.navigator.defences.any else None
+    return _result(trace, scenario, config, path, geometry, navigator.fixes, scenario_file, setup_s, wall0, defences)
 
 
 def _perception(
@@ -228,10 +243,12 @@ def _perception(
 ) -> tuple[LanBLoc | None, Sensor]:
     """The navigator's localizer (None: the sensor delivers fixes) and the rover's sensor for the perception."""
     rig = rig_calibration(scenario)
+    d = config.navigator.defences
+    lanbloc = lanbloc_config(scenario, d) if d.raim else None  # None: the default, as without defences
     if config.perception == "rendered":
-        return LanBLoc.from_scenario(scenario, rig=rig, detector=detector), RenderedStereo(world.model)
+        return LanBLoc.from_scenario(scenario, rig=rig, detector=detector, config=lanbloc), RenderedStereo(world.model)
     params = load_sensor_model(config.sensor_model or SENSOR_MODEL)
-    return None, ModelSensor(SensorModel(scenario, params, rig), rng)
+    return None, ModelSensor(SensorModel(scenario, params, rig, lanbloc), rng)
 
 
 def _drive(
@@ -267,6 +284,9 @@ def _drive(
         trace.truth.append(truth)
         trace.estimate.append((est[0], est[1], est[2]))
         trace.fix.append(log.fix_xy if log.fix_xy is not None else (math.nan, math.nan))
+        trace.hpl.append(log.hpl)
+        trace.alert_limit.append(log.alert_limit)
+        trace.speed_scale.append(log.speed_scale)
         if recorder is not None:
             t0 = time.perf_counter()
             _record_tick(recorder, tick, t, truth, navigator, obs, sensor, geometry)
@@ -314,6 +334,8 @@ def _record_tick(
         ape_m=float(np.hypot(est[0] - truth[0], est[1] - truth[1])),
         margin_m=float(geometry.signed_distance(np.array(truth[:2]))),
     )
+    if navigator.config.defences.any:
+        recorder.log_integrity(tick, t, log.hpl, log.alert_limit, log.speed_scale, log.events)
     if bool(obs["capture"]):
         # Rendered perception: the navigator's own LanBLoc result; model perception: the sensor's.
         result = log.result if log.result is not None else sensor.last_result
@@ -330,6 +352,7 @@ def _result(
     scenario_file: str | None,
     setup_s: float,
     wall0: float,
+    defences: dict[str, Any] | None = None,
 ) -> EpisodeResult:
     t_arr = np.asarray(trace.t)
     truth_arr = np.asarray(trace.truth, dtype=float).reshape(-1, 3)
@@ -337,6 +360,10 @@ def _result(
     fix_arr = np.asarray(trace.fix, dtype=float).reshape(-1, 2)
     metrics = path_metrics(truth_arr[:, :2], est_arr[:, :2], geometry, scenario.hazards, config.goal_radius_m)
     inside = np.asarray(geometry.contains(truth_arr[:, :2]), dtype=bool)
+    hpl, al = np.asarray(trace.hpl, dtype=float), np.asarray(trace.alert_limit, dtype=float)
+    if defences is not None:
+        err = np.hypot(est_arr[:, 0] - truth_arr[:, 0], est_arr[:, 1] - truth_arr[:, 1])
+        defences = {**defences, **integrity_stats(hpl, err, al).to_dict()}
     summary = EpisodeSummary(
         scenario=scenario_file if scenario_file is not None else scenario.name,
         path=path.id,
@@ -354,8 +381,10 @@ def _result(
         wall_time_s=time.perf_counter() - wall0,
         timings_s={"setup": setup_s, **trace.stage},
         config=_config_dict(config, scenario),
+        defences=defences,
     )
-    return EpisodeResult(summary, t_arr, truth_arr, est_arr, fix_arr, inside)
+    scale = np.asarray(trace.speed_scale, dtype=float)
+    return EpisodeResult(summary, t_arr, truth_arr, est_arr, fix_arr, inside, hpl, al, scale)
 
 
 def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
@@ -363,6 +392,8 @@ def _config_dict(config: EpisodeConfig, scenario: Scenario) -> dict[str, Any]:
     if config.approach != "ekf-landmarks":  # settings the approach does not read: summaries stay as before
         for k in EstimatorConfig.LANDMARK_FIELDS:
             d["navigator"]["estimator"].pop(k)
+    if not config.navigator.defences.any:  # the paper's navigator: its summaries stay as they were
+        d["navigator"].pop("defences")
     d["resolution"] = list(scenario.camera.resolution)
     d["baseline_m"] = scenario.camera.baseline_m
     d["capture_hz"] = scenario.camera.rate_hz
@@ -388,6 +419,8 @@ def write_outputs(result: EpisodeResult, out_dir: str | Path) -> Path:
             + [int(result.inside[i])]
         )
     atomic_write_text(out / "trajectory.csv", buf.getvalue())
+    if result.summary.defences is not None and result.hpl is not None:
+        atomic_write_text(out / "integrity.csv", integrity_csv(result))
     for name, arr in (("truth.tum", result.truth), ("estimate.tum", result.estimate)):
         lines = [
             f"{t:.3f} {x:.6f} {y:.6f} 0.000000 0.000000 0.000000 {math.sin(th / 2):.9f} {math.cos(th / 2):.9f}"
@@ -395,6 +428,26 @@ def write_outputs(result: EpisodeResult, out_dir: str | Path) -> Path:
         ]
         atomic_write_text(out / name, "\n".join(lines) + "\n")
     return out
+
+
+def integrity_csv(result: EpisodeResult) -> str:
+    """``integrity.csv``: per tick ``t, hpl_m, alert_limit_m, h_error_m, speed_scale`` (a Stanford diagram's data)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["t", "hpl_m", "alert_limit_m", "h_error_m", "speed_scale"])
+    err = result.horizontal_error
+    scale = result.speed_scale if result.speed_scale is not None else np.ones(len(result.t))
+    for i in range(len(result.t)):
+        w.writerow(
+            [
+                f"{result.t[i]:.3f}",
+                f"{result.hpl[i]:.6f}",
+                f"{result.alert_limit[i]:.6f}",
+                f"{err[i]:.6f}",
+                f"{scale[i]:.4f}",
+            ]
+        )
+    return buf.getvalue()
 
 
 def print_progress(line: str) -> None:

@@ -31,12 +31,14 @@ from secnav.guidance.safe_path import SafePathGeometry
 
 __all__ = [
     "ApeStats",
+    "IntegrityStats",
     "PathMetrics",
     "ade_m",
     "ape",
     "fde_m",
     "hazard_intrusions",
     "inside_fraction",
+    "integrity_stats",
     "length_error_pct",
     "min_margin_m",
     "path_metrics",
@@ -278,4 +280,66 @@ def path_metrics(
         ape_rmse_m=stats.rmse_m,
         ape_mean_m=stats.mean_m,
         ape_max_m=stats.max_m,
+    )
+
+
+@dataclass(frozen=True)
+class IntegrityStats:
+    """The regions of a Stanford diagram over a set of epochs (:func:`integrity_stats`).
+
+    Per epoch: protection level PL, true horizontal error e, alert limit AL. ``available``: PL < AL (the system
+    vouches for the position); ``misleading`` (MI): e > PL while available; ``hazardous`` (HMI): e > AL while
+    available (so also e > PL); ``unavailable_mi``: e > PL while not available (an alerted epoch whose bound was
+    also wrong). Shares are of all epochs (0 with none).
+    """
+
+    epochs: int
+    available: int
+    misleading: int
+    hazardous: int
+    unavailable_mi: int
+    hpl_max_m: float
+    error_max_m: float
+
+    @property
+    def availability(self) -> float:
+        return self.available / self.epochs if self.epochs else 0.0
+
+    @property
+    def mi_share(self) -> float:
+        return self.misleading / self.epochs if self.epochs else 0.0
+
+    @property
+    def hmi_share(self) -> float:
+        return self.hazardous / self.epochs if self.epochs else 0.0
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {
+            "epochs": self.epochs,
+            "availability": round(self.availability, 6),
+            "mi_epochs": self.misleading,
+            "hmi_epochs": self.hazardous,
+            "unavailable_mi_epochs": self.unavailable_mi,
+            "hpl_max_m": round(self.hpl_max_m, 6),
+            "error_max_m": round(self.error_max_m, 6),
+        }
+
+
+def integrity_stats(hpl: ArrayLike, error: ArrayLike, alert_limit: ArrayLike) -> IntegrityStats:
+    """Count the Stanford diagram's regions (:class:`IntegrityStats`) over epochs of ``hpl``, ``error`` and
+    ``alert_limit`` (equal-length 1-D arrays, metres; NaN epochs are left out)."""
+    pl, e, al = (np.asarray(a, dtype=float).reshape(-1) for a in (hpl, error, alert_limit))
+    if not (len(pl) == len(e) == len(al)):
+        raise ValueError(f"hpl, error and alert_limit must have the same length, got {len(pl)}, {len(e)}, {len(al)}")
+    ok = np.isfinite(pl) & np.isfinite(e) & np.isfinite(al)
+    pl, e, al = pl[ok], e[ok], al[ok]
+    available = pl < al
+    return IntegrityStats(
+        epochs=len(pl),
+        available=int(available.sum()),
+        misleading=int((available & (e > pl)).sum()),
+        hazardous=int((available & (e > al)).sum()),
+        unavailable_mi=int((~available & (e > pl)).sum()),
+        hpl_max_m=float(pl.max()) if len(pl) else 0.0,
+        error_max_m=float(e.max()) if len(e) else 0.0,
     )

@@ -17,10 +17,17 @@ One tick:
 
 Safety stop: with no accepted fix for ``max_fix_age_s`` the rover commands zero speed and reports
 ``status = "no_fix"``; it finishes once stopped.
+
+Defences (:mod:`secnav.defences`, all off by default, docs/integrity.md): RAIM's outcome is read from the fix,
+the landmark monitor sees each capture's landmarks against the prior and its exclusions make the navigator redo
+the fix without them, the gate's refusals count, and with ``integrity`` the protection-level fail-safe replaces
+the ``max_fix_age_s`` timer (``status = "safe_stop"`` when it stopped and the protection level never recovered).
+Every tick's HPL and alert limit are in :class:`TickLog` whatever is on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -29,19 +36,21 @@ from typing import Any
 
 import numpy as np
 
+from secnav.defences import DefenceConfig, DefenceEvent, DefenceState, innovation_length, lanbloc_config
 from secnav.description.scenario import Scenario
 from secnav.estimation.estimators import APPROACHES, EstimatorConfig, make_estimator
 from secnav.estimation.landmark_model import LandmarkMeasurement
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
 from secnav.guidance.safe_path import SafePathGeometry
-from secnav.perception.identification import landmark_refs
+from secnav.perception.identification import LandmarkIdentifier, LandmarkRef, landmark_refs
 from secnav.perception.lanbloc import LanBLoc
+from secnav.perception.raim import RaimOutcome
 from secnav.perception.results import LanBLocResult
 from secnav.perception.stereo import RangeBearing
 from secnav.perception.trilateration import Fix
 
-Status = str  # "running" | "goal" | "no_fix"
+Status = str  # "running" | "goal" | "no_fix" | "safe_stop"
 
 
 @dataclass(frozen=True)
@@ -52,6 +61,7 @@ class NavigatorConfig:
     max_fix_age_s: float = 30.0
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    defences: DefenceConfig = field(default_factory=DefenceConfig)
 
     def __post_init__(self) -> None:
         if self.approach not in APPROACHES:
@@ -72,6 +82,11 @@ class TickLog:
     fix_accepted: bool | None = None
     nis: float | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    hpl: float = math.nan  # horizontal protection level (m) after this tick's estimate
+    alert_limit: float = math.nan  # distance from the estimate to the corridor edge minus the half width (m)
+    speed_scale: float = 1.0  # the integrity fail-safe's speed factor (1 without it)
+    integrity_mode: str = ""  # "nominal" | "slow" | "stop" with the fail-safe on
+    events: tuple[DefenceEvent, ...] = ()
 
 
 class Navigator:
@@ -112,10 +127,23 @@ class Navigator:
         self.wheels = WheelController(rv.wheel_radius_m, rv.track_m, self.limits, self.dt)
         self._map = landmark_refs(scenario)  # the database; the model sensor's lm_index counts in this order
         self._map_xy = {lm.id: lm.position for lm in self._map}
+        self._by_id = {lm.id: lm for lm in self._map}
+        d = self.config.defences
+        # The fix step again without excluded landmarks: the localizer's own identifier (rendered), else one
+        # configured as the sensor model's (model).
+        self._identifier = (
+            localizer.identifier
+            if localizer is not None
+            else LandmarkIdentifier(self._map, scenario.bounds, lanbloc_config(scenario, d))
+        )
         self.reset()
 
     def reset(self) -> None:
-        self.estimator = make_estimator(self.config.approach, self.start, self.limits, self.config.estimator)
+        d = self.config.defences
+        self.estimator = make_estimator(
+            self.config.approach, self.start, self.limits, self.config.estimator, propagate_covariance=d.any
+        )
+        self.defences = DefenceState(d, self._map)
         self.guidance.reset()
         self._prev_angles: np.ndarray | None = None
         self._last_v_des = 0.0
@@ -143,36 +171,125 @@ class Navigator:
         self._prev_angles = angles
         log.timings["estimate"] = time.perf_counter() - t0
 
+        self.defences.events = []
         if bool(observation["capture"]):
+            prior, prior_cov = self.estimator.state, self.estimator.covariance
             fix = self._localize(observation, log)
+            if self.config.defences.any:
+                fix, landmarks = self._defend(t, observation, log, fix, prior, prior_cov)
+            else:
+                ekf_landmarks = fix is not None and self.config.approach == "ekf-landmarks"
+                landmarks = self._landmarks(observation, log) if ekf_landmarks else ()
             if fix is not None:
                 xy, cov, heading, heading_sigma = fix
-                landmarks = self._landmarks(observation, log) if self.config.approach == "ekf-landmarks" else ()
                 t1 = time.perf_counter()
                 res = self.estimator.correct(xy, cov, heading, heading_sigma, landmarks)
                 log.timings["estimate"] += time.perf_counter() - t1
                 log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
                 self.fixes += 1
+                self.defences.gate(t, res.accepted, innovation_length(xy, prior))
                 if res.accepted:
                     self._last_fix_time = t
 
         t2 = time.perf_counter()
-        if self.status == "running" and t - self._last_fix_time > self.config.max_fix_age_s:
+        decision = self._integrity(t, log)
+        if decision is None and self.status == "running" and t - self._last_fix_time > self.config.max_fix_age_s:
             self.status = "no_fix"
         cmd = self.guidance(self.estimator.state)
-        if self.status == "no_fix":
+        if self.status in ("no_fix", "safe_stop"):
             v_des, dtheta = 0.0, 0.0
             self.done = abs(self.estimator.state[3]) < self.config.guidance.stopped_speed
         else:
             v_des, dtheta = cmd.v_desired, cmd.dtheta
+            if decision is not None:
+                v_des *= decision.speed_scale
+                if decision.mode == "stop":
+                    v_des, dtheta = 0.0, 0.0
+                    if self.defences.guard.gave_up(t):
+                        self.status = "safe_stop"
+                        self.defences.events.append(DefenceEvent(t, "safe_stop", "integrity: gave up, stopped safely"))
             if cmd.done:
                 self.status, self.done = "goal", True
+        log.events = tuple(self.defences.events)
         wheels = self.wheels(v_des, dtheta)
         self._last_v_des = v_des
         log.timings["guidance"] = time.perf_counter() - t2
         log.command, log.wheel_speeds = cmd, wheels
         self.last = log
         return wheels
+
+    def _integrity(self, t: float, log: TickLog) -> Any:
+        """This tick's protection level and alert limit (always), and the fail-safe's decision (when it is on)."""
+        state = self.estimator.state
+        log.hpl = self.defences.protection_level(self.estimator.covariance)
+        half = self.config.defences.integrity_config.half_width_m
+        log.alert_limit = float(self.geometry.signed_distance(state[:2])) - half
+        decision = self.defences.decide(t, log.hpl, log.alert_limit, float(state[3]), self.limits.d)
+        if decision is not None:
+            log.speed_scale, log.integrity_mode = decision.speed_scale, decision.mode
+        return decision
+
+    def _defend(
+        self,
+        t: float,
+        observation: Mapping[str, Any],
+        log: TickLog,
+        fix: tuple[tuple[float, float], np.ndarray, float | None, float | None] | None,
+        prior: np.ndarray,
+        prior_cov: np.ndarray,
+    ) -> tuple[Any, tuple[LandmarkMeasurement, ...]]:
+        """RAIM's outcome, the monitor, and the fix again without the landmarks it excluded. Returns the fix to
+        correct with (or None) and, for ``ekf-landmarks``, its landmarks."""
+        d = self.defences
+        outcome, raim_excluded = self._raim_outcome(observation, log)
+        d.raim(t, outcome)
+        pairs = self._pairs(observation, log) if fix is not None else []
+        if d.watch(t, prior, prior_cov, pairs, raim_excluded):
+            keep = [p for p in pairs if p[0].id not in d.excluded]
+            refix, heading, heading_sigma = self._identifier.fix_from_landmarks(keep, tuple(prior[:3]))
+            if isinstance(refix, Fix):
+                fix = (refix.position, np.asarray(refix.covariance), heading, heading_sigma)
+                pairs = [p for p in keep if p[0].id in refix.landmarks]
+            else:
+                fix, pairs = None, []
+        landmarks = ()
+        if fix is not None and self.config.approach == "ekf-landmarks":
+            landmarks = tuple(
+                LandmarkMeasurement(lm.position, rb.range_m, rb.bearing_rad, rb.sigma_m) for lm, rb in pairs
+            )
+        return fix, landmarks
+
+    def _raim_outcome(self, observation: Mapping[str, Any], log: TickLog) -> tuple[Any, tuple[str, ...]]:
+        """The snapshot test's outcome on this capture and the landmark it excluded (if any)."""
+        if log.result is not None:
+            outcome = getattr(log.result.fix, "raim", None)
+        elif "fix_raim" in observation:
+            outcome = _raim_from_observation(observation)
+        else:
+            outcome = None
+        if outcome is None or outcome.excluded is None:
+            return outcome, ()
+        if log.result is None:
+            idx = int(observation["fix_raim_excluded"])
+            name = self._map[idx].id if 0 <= idx < len(self._map) else None
+            outcome = dataclasses.replace(outcome, excluded=name)
+        return outcome, ((outcome.excluded,) if outcome.excluded is not None else ())
+
+    def _pairs(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:
+        """The landmarks this frame's fix used, with their measurements."""
+        if log.result is not None:
+            return [
+                (self._by_id[o.landmark_id], m)
+                for o in log.result.observations
+                if o.used and o.landmark_id in self._by_id and isinstance(m := o.measurement, RangeBearing)
+            ]
+        n = int(observation["lm_count"])
+        keys = ("lm_index", "lm_range_m", "lm_bearing_rad", "lm_sigma_m")
+        idx, rng, brg, sig = (np.asarray(observation[k]) for k in keys)
+        return [
+            (self._map[int(idx[i])], RangeBearing(float(rng[i]), float(brg[i]), float(rng[i]), 0, float(sig[i])))
+            for i in range(n)
+        ]
 
     def _localize(
         self, observation: Mapping[str, Any], log: TickLog
@@ -216,3 +333,13 @@ class Navigator:
             LandmarkMeasurement(self._map[int(idx[i])].position, float(rng[i]), float(brg[i]), float(sig[i]))
             for i in range(n)
         )
+
+
+def _raim_from_observation(observation: Mapping[str, Any]) -> Any:
+    """The model sensor's RAIM entries as a RaimOutcome (None: untested); the excluded index is resolved later."""
+    code = int(observation["fix_raim"])
+    if code == 0:
+        return None
+    chi2, dof, thr = (float(observation[k]) for k in ("fix_raim_chi2", "fix_raim_dof", "fix_raim_threshold"))
+    excluded = "?" if code == 2 else None
+    return RaimOutcome(chi2, int(dof), thr, code >= 2, excluded, code == 3)

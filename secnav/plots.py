@@ -265,3 +265,53 @@ def plot_ours_vs_paper(
         ax.legend(fontsize=7, ncols=2, loc="upper center")
     fig.tight_layout()
     return _save(fig, path, dpi)
+
+
+def stanford_diagram(
+    hpl: np.ndarray,
+    error: np.ndarray,
+    alert_limit: np.ndarray,
+    path: str | Path,
+    *,
+    title: str = "Stanford diagram",
+    bins: int = 120,
+    dpi: int = 90,
+) -> Path:
+    """The Stanford diagram of integrity monitoring as a PNG at ``path``: per epoch the true horizontal error
+    (x) against the protection level (y), both divided by that epoch's alert limit (so the alert limit is 1 on
+    both axes although it varies along the corridor). A 2-D histogram with a log colour scale (≥ 10⁵ epochs stay
+    legible); the diagonal error = PL and the lines at 1 bound the regions; the legend gives the shares of
+    :func:`secnav.metrics.integrity_stats` (MI, HMI, availability). Epochs with AL ≤ 0 (the estimate outside the
+    corridor) are counted but drawn at the top edge. Returns ``path``."""
+    from matplotlib.colors import LogNorm
+
+    from secnav.metrics import integrity_stats
+
+    plt = _pyplot()
+    pl, e, al = (np.asarray(a, dtype=float).reshape(-1) for a in (hpl, error, alert_limit))
+    stats = integrity_stats(pl, e, al)
+    ok = np.isfinite(pl) & np.isfinite(e) & np.isfinite(al)
+    pl, e, al = pl[ok], e[ok], al[ok]
+    top = 2.0
+    safe_al = np.where(al > 0, al, np.nan)
+    x = np.clip(np.nan_to_num(e / safe_al, nan=top), 0, top)
+    y = np.clip(np.nan_to_num(pl / safe_al, nan=top), 0, top)
+    fig, ax = plt.subplots(figsize=(5.6, 4.8))
+    if len(x):
+        h = ax.hist2d(x, y, bins=bins, range=[[0, top], [0, top]], norm=LogNorm(), cmap="viridis", cmin=1)
+        fig.colorbar(h[3], ax=ax, label="epochs")
+    ax.plot([0, top], [0, top], "k-", lw=0.8)
+    ax.axvline(1.0, color="k", lw=0.8, ls="--")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    n = max(stats.epochs, 1)
+    ax.text(0.03, 1.85, f"system unavailable (PL ≥ AL): {1 - stats.availability:.2%}", fontsize=7)
+    ax.text(0.55, 0.15, f"MI (error > PL, PL < AL): {stats.misleading} ({stats.misleading / n:.2e})", fontsize=7)
+    ax.text(1.05, 0.55, f"HMI (error > AL > PL):\n{stats.hazardous} ({stats.hazardous / n:.2e})", fontsize=7)
+    ax.text(0.03, 0.85, f"nominal ({stats.epochs} epochs,\navailability {stats.availability:.2%})", fontsize=7)
+    ax.set_xlabel("true horizontal error / alert limit")
+    ax.set_ylabel("horizontal protection level / alert limit")
+    ax.set_xlim(0, top)
+    ax.set_ylim(0, top)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path, dpi)

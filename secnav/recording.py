@@ -68,6 +68,12 @@ Entity tree (world frame: x east, y north, z up, metres; ``[S]`` static, ``[T]``
     metrics/ape_m, metrics/margin_m   [T] Scalars: absolute position error, signed margin to the corridor edge
     log/lanbloc                       [T] TextLog per capture with a result: INFO for a fix, WARN with the
                                           no-fix reason otherwise
+    log/defences                      [T] TextLog per defence event (with defences on): RAIM exclusion or flag,
+                                          monitor exclusion, gate fault, slow-down, stop, resume, safe stop
+    world/defences/<kind>[/<landmark>] [T] Points3D (magenta): the landmark a defence excluded, or the rover
+                                          where the fail-safe slowed down or stopped
+    integrity/hpl_m, integrity/alert_limit_m, integrity/speed_scale [T] Scalars (with defences on): the
+                                          protection level, the alert limit, the fail-safe's speed factor
 
 Blueprint (sent as the default, so "reset blueprint" in the viewer returns to it)
 ---------------------------------------------------------------------------------
@@ -138,6 +144,7 @@ REFERENCE_COLOUR = (190, 190, 190)
 CORRIDOR_COLOUR = (0, 200, 200)
 HULL_COLOUR = (0, 120, 140)
 ACTIVE_HULL_COLOUR = (255, 230, 0)
+DEFENCE_COLOUR = (255, 0, 200)  # defence events: excluded landmarks, slow-downs, stops
 PREDICTED_COLOUR = (255, 0, 255)
 USED_COLOUR = (40, 220, 70)
 UNUSED_COLOUR = (240, 220, 0)
@@ -707,6 +714,39 @@ class Recorder:
             f"world/trajectory/{name}",
             self._rr.LineStrips3D([_lift([previous, xy], z)], colors=[colour], radii=[-2.0]),
         )
+
+    # ------------------------------------------------------------------------------------------
+    def log_integrity(
+        self, tick: int, t: float, hpl_m: float, alert_limit_m: float, speed_scale: float, events: Sequence[Any] = ()
+    ) -> None:
+        """The defences (secnav.defences) this tick: protection level, alert limit and speed factor as scalars; each
+        event (detection, exclusion, slow-down, stop) as a TextLog, and a marker at the landmark it concerns (an
+        exclusion) or at the rover (a slow-down or stop)."""
+        stream = self.stream
+        if stream is None:
+            return
+        rr = self._rr
+        self._set_time(tick, t)
+        for name, value in (("hpl_m", hpl_m), ("alert_limit_m", alert_limit_m), ("speed_scale", speed_scale)):
+            if math.isfinite(value):
+                stream.log(f"integrity/{name}", rr.Scalars(float(value)))
+        for ev in events:
+            level = "INFO" if ev.kind in ("resume", "slow_down") else "WARN"
+            stream.log("log/defences", rr.TextLog(f"[{ev.kind}] {ev.text}", level=level))
+            if ev.position is not None:
+                x, y = ev.position
+                stream.log(
+                    f"world/defences/{ev.kind}/{ev.landmark}",
+                    rr.Points3D(
+                        [(x, y, 3.0)], colors=[DEFENCE_COLOUR], radii=[1.5], labels=[f"{ev.kind} {ev.landmark}"]
+                    ),
+                )
+            elif self._last_truth is not None:
+                x, y, _ = self._last_truth
+                stream.log(
+                    f"world/defences/{ev.kind}",
+                    rr.Points3D([(x, y, 0.5)], colors=[DEFENCE_COLOUR], radii=[0.5], labels=[ev.kind]),
+                )
 
     # ------------------------------------------------------------------------------------------
     def log_capture(

@@ -7,7 +7,9 @@
   ``fix_heading_sigma`` (False and NaN on ticks without a fix, and on every non-capture tick); and the landmarks
   that fix used, for ``ekf-landmarks``, in arrays padded to the map's size N: ``lm_count`` (how many are
   filled), ``lm_index`` (N,) (each one's index in the landmark database, -1 in the padding), ``lm_range_m``,
-  ``lm_bearing_rad`` (from the rover's reference point) and ``lm_sigma_m`` (the reported range sigma; NaN pads).
+  ``lm_bearing_rad`` (from the rover's reference point) and ``lm_sigma_m`` (the reported range sigma; NaN pads);
+  and the fix's RAIM test (``fix_raim``, ``fix_raim_excluded``, ``fix_raim_chi2``, ``fix_raim_dof``,
+  ``fix_raim_threshold``; 0 / -1 / NaN when it is off, see :func:`_raim_entries`).
 
 Both satisfy the :class:`secnav.env.Sensor` protocol: an observation spec, observation entries per tick, the
 wall time they spend (``timings``) and a ``close``.
@@ -97,6 +99,7 @@ class ModelSensor:
             "fix_heading": specs.Array((), np.float64, "fix_heading"),
             "fix_heading_sigma": specs.Array((), np.float64, "fix_heading_sigma"),
             "lm_count": specs.Array((), np.int64, "lm_count"),
+            **{k: specs.Array((), dt, k) for k, dt in _RAIM.items()},
             **{k: specs.Array((len(self._index),), dt, k) for k, dt in _LM_ARRAYS.items()},
         }
 
@@ -111,7 +114,11 @@ class ModelSensor:
             # The true pose as the identity prior: the model stands for a pipeline whose identities are right.
             self.last_result = self.sensor_model.observe(pose, self._rng, prior=pose)
             self._model_s += time.perf_counter() - t0
-        return {**_fix_entries(self.last_result), **_landmark_entries(self.last_result, self._index)}
+        return {
+            **_fix_entries(self.last_result),
+            **_landmark_entries(self.last_result, self._index),
+            **_raim_entries(self.last_result, self._index),
+        }
 
     def close(self) -> None:
         pass
@@ -133,6 +140,35 @@ def _landmark_entries(result: LanBLocResult | None, index: Mapping[str, int]) ->
         out["lm_index"][i] = index[o.landmark_id]
         out["lm_range_m"][i], out["lm_bearing_rad"][i], out["lm_sigma_m"][i] = m.range_m, m.bearing_rad, m.sigma_m
     return {"lm_count": np.int64(min(len(used), n)), **out}
+
+
+_RAIM = {
+    "fix_raim": np.int64,
+    "fix_raim_excluded": np.int64,
+    "fix_raim_chi2": np.float64,
+    "fix_raim_dof": np.float64,
+    "fix_raim_threshold": np.float64,
+}
+
+
+def _raim_entries(result: LanBLocResult | None, index: Mapping[str, int]) -> dict[str, np.ndarray]:
+    """The fix's RAIM test (LanBLocConfig.raim_alpha): ``fix_raim`` 0 untested, 1 consistent, 2 one landmark
+    excluded (``fix_raim_excluded``: its database index), 3 inconsistent and flagged (no fix); its chi2, dof and
+    threshold (NaN when untested)."""
+    outcome = getattr(result.fix, "raim", None) if result is not None else None
+    if outcome is None:
+        code, excluded, chi2, dof, thr = 0, -1, np.nan, np.nan, np.nan
+    else:
+        code = 3 if outcome.flagged else 2 if outcome.excluded is not None else 1
+        excluded = index.get(outcome.excluded, -1) if outcome.excluded is not None else -1
+        chi2, dof, thr = outcome.chi2, outcome.dof, outcome.threshold
+    return {
+        "fix_raim": np.int64(code),
+        "fix_raim_excluded": np.int64(excluded),
+        "fix_raim_chi2": np.float64(chi2),
+        "fix_raim_dof": np.float64(dof),
+        "fix_raim_threshold": np.float64(thr),
+    }
 
 
 def _fix_entries(result: LanBLocResult | None) -> dict[str, np.ndarray]:

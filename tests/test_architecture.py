@@ -103,7 +103,7 @@ def test_navigator_reads_observations_only():
     # The navigator may know the mission (description), its own perception, estimation and guidance, never the
     # simulator that holds the ground truth.
     forbidden = ("mujoco", "dm_control", "secnav.world", "secnav.env", "secnav.episode", "secnav.recording")
-    assert _violations("secnav.navigator", forbidden) == []
+    assert _violations(("secnav.navigator", "secnav.defences"), forbidden) == []
 
 
 def test_nothing_imports_the_cli():
@@ -184,6 +184,9 @@ def test_mujoco_gl_is_set_in_one_place():
         "secnav.perception.lanbloc",
         "secnav.perception.sensor_model",
         "secnav.navigator",
+        "secnav.defences",
+        "secnav.estimation.integrity",
+        "secnav.estimation.landmark_monitor",
     ],
 )
 def test_pure_modules_load_no_simulator(module):

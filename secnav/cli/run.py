@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
 
@@ -15,6 +16,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.path is not None:
         scenario.path(args.path)  # a clear error for an unknown id, before anything is built
+    from secnav.navigator import NavigatorConfig
+
     config = EpisodeConfig(
         path_id=args.path,
         approach=args.approach,
@@ -23,6 +26,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         resolution=args.resolution,
         baseline_m=args.baseline,
         time_limit_s=args.time_limit,
+        navigator=NavigatorConfig(approach=args.approach, defences=args.defences),
     )
     from secnav.episode import configure_scenario
     from secnav.guidance.safe_path import build_safe_path
@@ -69,10 +73,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"APE rmse {m.ape_rmse_m:.3f} m, fixes {s.fixes}/{s.captures}, "
         f"{s.sim_time_s:.1f} s simulated in {s.wall_time_s:.1f} s ({rtf})"
     )
+    if s.defences is not None:
+        d = s.defences
+        print(
+            f"  defences {','.join(d['enabled'])}: RAIM {d['raim_detections']} detections, {d['raim_exclusions']} "
+            f"exclusions, {d['raim_flagged']} flagged; monitor {d['monitor_exclusions']} exclusions; gate "
+            f"{d['gate_rejections']} refused; {d['slowdowns']} slow-downs, {d['stops']} stops; availability "
+            f"{d['availability']:.3f}, MI {d['mi_epochs']}, HMI {d['hmi_epochs']} of {d['epochs']} epochs"
+        )
     print(f"  {out / 'summary.json'}, {out / 'trajectory.png'}")
     if args.record:
         print(f"  {args.record}")
     return 0 if s.status == "goal" else 1
+
+
+def parse_defences(text: str) -> Any:
+    """``--defences``: off, on, or a comma list of defences (secnav.defences.DEFENCES)."""
+    from secnav.defences import DefenceConfig
+
+    try:
+        return DefenceConfig.parse(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -125,6 +147,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")
     p.add_argument("--time-limit", type=float, default=None, help="simulated seconds (default: from the path)")
+    p.add_argument(
+        "--defences",
+        type=parse_defences,
+        default="off",
+        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
+    )
     p.add_argument("--record", default=None, help="write a Rerun recording (.rrd)")
     p.add_argument("--connect", nargs="?", const=True, default=None, help="stream to a running Rerun viewer [URL]")
     p.add_argument("--out", default="out/run")

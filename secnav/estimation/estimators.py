@@ -30,7 +30,7 @@ import numpy as np
 
 from secnav.estimation.ekf import ExtendedKalmanFilter, UpdateResult
 from secnav.estimation.landmark_model import LandmarkMeasurement
-from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V, step, wrap_angle
+from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V, jacobian_state, step, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -167,16 +167,31 @@ def _heading_jacobian(x: np.ndarray) -> np.ndarray:
 
 
 class FixEstimator:
-    """Approach 1: dead reckoning with the motion model, position reset to each fix."""
+    """Approach 1: dead reckoning with the motion model, position reset to each fix.
+
+    The approach keeps no covariance of its own: ``covariance`` is the last fix's. With ``propagate_covariance``
+    (the integrity fail-safe needs how uncertain dead reckoning has become) it is propagated through the motion
+    model's Jacobian and process noise between fixes, as the EKF's, and reset to the fix's (and its heading's) at
+    each fix; the state, and so the trajectory, is the same either way.
+    """
 
     name = "lanbloc"
 
-    def __init__(self, start: tuple[float, float, float], limits: MotionLimits, config: EstimatorConfig) -> None:
+    def __init__(
+        self,
+        start: tuple[float, float, float],
+        limits: MotionLimits,
+        config: EstimatorConfig,
+        propagate_covariance: bool = False,
+    ) -> None:
         self.config = config
         self.limits = limits
         self.x = np.array([start[0], start[1], start[2], 0.0])
         s = config.init_sigma_xy_m
         self._cov = np.diag([s * s, s * s])
+        self.propagate_covariance = propagate_covariance
+        c = config
+        self._P = np.diag([s * s, s * s, c.init_sigma_theta_rad**2, c.init_sigma_v**2])
 
     @property
     def state(self) -> np.ndarray:
@@ -184,14 +199,24 @@ class FixEstimator:
 
     @property
     def covariance(self) -> np.ndarray:
+        if self.propagate_covariance:
+            return self._P.copy()
         P = np.zeros((4, 4))
         P[:2, :2] = self._cov
         return P
 
     def predict(self, v_desired: float, dtheta: float, dt: float, odometry_speed: float | None) -> None:
+        if self.propagate_covariance:
+            F = jacobian_state(self.x, [v_desired, dtheta], self.limits, dt)
+            P = F @ self._P @ F.T + self.config.noise().Q(dt)
+            self._P = 0.5 * (P + P.T)
         self.x = step(self.x, [v_desired, dtheta], self.limits, dt)
         if odometry_speed is not None:
             self.x[V] = odometry_speed
+            if self.propagate_covariance:
+                self._P[V, :] = 0.0
+                self._P[:, V] = 0.0
+                self._P[V, V] = self.config.odometry_speed_sigma**2
 
     def correct(
         self,
@@ -206,7 +231,20 @@ class FixEstimator:
         self._cov = np.asarray(cov, dtype=float).copy()
         if self.config.fuse_heading and heading is not None:
             self.x[THETA] = wrap_angle(heading)
+        if self.propagate_covariance:
+            self._reset_covariance(heading is not None and self.config.fuse_heading, heading_sigma)
         return UpdateResult(accepted=True, nis=math.nan, gate=math.inf)
+
+    def _reset_covariance(self, heading_replaced: bool, heading_sigma: float | None) -> None:
+        """Position (and heading) replaced: their rows of P are the fix's, uncorrelated with the rest."""
+        idx = [0, 1, THETA] if heading_replaced else [0, 1]
+        P = self._P.copy()
+        P[idx, :] = 0.0
+        P[:, idx] = 0.0
+        P[:2, :2] = self._cov
+        if heading_replaced:
+            P[THETA, THETA] = max(heading_sigma or 0.0, self.config.heading_sigma_floor_rad) ** 2
+        self._P = P
 
 
 class LandmarkEkfEstimator(EkfEstimator):
@@ -261,13 +299,19 @@ APPROACHES = ("ekf", "lanbloc", "ekf-landmarks")
 
 
 def make_estimator(
-    approach: str, start: tuple[float, float, float], limits: MotionLimits, config: EstimatorConfig | None = None
+    approach: str,
+    start: tuple[float, float, float],
+    limits: MotionLimits,
+    config: EstimatorConfig | None = None,
+    *,
+    propagate_covariance: bool = False,
 ) -> EkfEstimator | FixEstimator:
+    """The approach's estimator; ``propagate_covariance``: see :class:`FixEstimator` (the EKFs always do)."""
     config = config or EstimatorConfig()
     if approach == "ekf":
         return EkfEstimator(start, limits, config)
     if approach == "lanbloc":
-        return FixEstimator(start, limits, config)
+        return FixEstimator(start, limits, config, propagate_covariance)
     if approach == "ekf-landmarks":
         return LandmarkEkfEstimator(start, limits, config)
     raise ValueError(f"approach must be one of {APPROACHES}, got {approach!r}")

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from secnav.perception.detector import Detection
+from secnav.perception.raim import raim_trilaterate, resection_outcome
 from secnav.perception.resection import (
     DEFAULT_ALPHA,
     DEFAULT_BEARING_SIGMA_RAD,
@@ -77,7 +78,9 @@ class LanBLocConfig:
     ``fix_method`` ``"trilateration"`` (the paper's) or ``"resection"`` (ranges and bearings together); for
     resection, ``bearing_sigma_rad`` is each bearing's standard deviation (default: the measured one, see
     :data:`secnav.perception.resection.DEFAULT_BEARING_SIGMA_RAD`) and ``resection_alpha`` the χ² test's
-    false-alarm probability (None: no test).
+    false-alarm probability (None: no test). ``raim_alpha`` turns on the RAIM-style fault detection and exclusion
+    of the trilateration fix (:mod:`secnav.perception.raim`; its false-alarm probability per fix; None: off, the
+    paper's pipeline); with resection it reports resection's own test as the fix's ``raim`` outcome.
     """
 
     min_landmarks: int = 3
@@ -92,6 +95,7 @@ class LanBLocConfig:
     fix_method: str = "trilateration"
     bearing_sigma_rad: float = DEFAULT_BEARING_SIGMA_RAD
     resection_alpha: float | None = DEFAULT_ALPHA
+    raim_alpha: float | None = None
 
     def __post_init__(self) -> None:
         if self.fix_method not in FIX_METHODS:
@@ -100,6 +104,8 @@ class LanBLocConfig:
             raise ValueError(f"bearing_sigma_rad: {self.bearing_sigma_rad} must be finite and > 0")
         if self.resection_alpha is not None and not (0.0 < self.resection_alpha < 1.0):
             raise ValueError(f"resection_alpha: {self.resection_alpha} must be in (0, 1) or None")
+        if self.raim_alpha is not None and not (0.0 < self.raim_alpha < 1.0):
+            raise ValueError(f"raim_alpha: {self.raim_alpha} must be in (0, 1) or None")
 
     @classmethod
     def for_detection_range(cls, max_range_m: float) -> LanBLocConfig:
@@ -319,14 +325,57 @@ class LandmarkIdentifier:
             )
             for i in ranged
         ]
-        fix = trilaterate(
-            meas,
-            self.bounds,
-            min_landmarks=cfg.min_landmarks,
-            max_residual_m=cfg.max_residual_m,
-            hint=(float(origin[0]), float(origin[1])),
+        return self._trilaterate(meas, (float(origin[0]), float(origin[1]))), ids, ranged
+
+    def _trilaterate(self, meas: Sequence[RangeMeasurement], hint: tuple[float, float] | None) -> Fix | NoFix:
+        """The range fix: the paper's trilateration, or with :attr:`LanBLocConfig.raim_alpha` its RAIM version."""
+        cfg = self.config
+        if cfg.raim_alpha is not None:
+            return raim_trilaterate(
+                meas,
+                self.bounds,
+                alpha=cfg.raim_alpha,
+                min_landmarks=cfg.min_landmarks,
+                max_residual_m=cfg.max_residual_m,
+                hint=hint,
+            )
+        return trilaterate(
+            meas, self.bounds, min_landmarks=cfg.min_landmarks, max_residual_m=cfg.max_residual_m, hint=hint
         )
-        return fix, ids, ranged
+
+    def fix_from_landmarks(
+        self, pairs: Sequence[tuple[LandmarkRef, RangeBearing]], prior: Prior | None
+    ) -> tuple[Fix | NoFix, float | None, float | None]:
+        """The fix (and heading, its sigma) from already identified landmarks: the fix step again on a subset,
+        e.g. without the landmarks a monitor excluded. ``prior`` (x, y, heading) starts the solver."""
+        cfg = self.config
+        if len(pairs) < cfg.min_landmarks:
+            ids = tuple(lm.id for lm, _ in pairs)
+            return NoFix(f"need at least {cfg.min_landmarks} landmarks, got {len(pairs)}", ids, "too_few"), None, None
+        if cfg.fix_method == "resection":
+            meas = [
+                RangeBearingMeasurement(
+                    RangeMeasurement(lm.id, lm.position, rb.range_m, max(rb.sigma_m, cfg.min_range_sigma_m)),
+                    rb.bearing_rad,
+                    cfg.bearing_sigma_rad,
+                )
+                for lm, rb in pairs
+            ]
+            start = prior if prior is not None else (*np.mean([lm.position for lm, _ in pairs], axis=0), 0.0)
+            fix = resect(meas, start, self.bounds, min_landmarks=cfg.min_landmarks, alpha=cfg.resection_alpha)
+            if cfg.raim_alpha is not None:
+                fix = resection_outcome(fix, cfg.resection_alpha)
+            if isinstance(fix, ResectionFix):
+                return fix, fix.heading, fix.heading_sigma
+            return fix, None, None
+        meas = [
+            RangeMeasurement(lm.id, lm.position, rb.range_m, max(rb.sigma_m, cfg.min_range_sigma_m)) for lm, rb in pairs
+        ]
+        fix = self._trilaterate(meas, None if prior is None else (float(prior[0]), float(prior[1])))
+        if not isinstance(fix, Fix):
+            return fix, None, None
+        used = set(fix.landmarks)
+        return fix, *heading_from_bearings(fix, [(lm, rb) for lm, rb in pairs if lm.id in used])
 
     def _resect(
         self,
@@ -345,7 +394,8 @@ class LandmarkIdentifier:
             sigma = max(measured[i].sigma_m, cfg.min_range_sigma_m)
             rng = RangeMeasurement(ids[i].id, ids[i].position, measured[i].range_m, sigma)
             meas.append(RangeBearingMeasurement(rng, measured[i].bearing_rad, None if cut else cfg.bearing_sigma_rad))
-        return resect(meas, start, self.bounds, min_landmarks=cfg.min_landmarks, alpha=cfg.resection_alpha)
+        fix = resect(meas, start, self.bounds, min_landmarks=cfg.min_landmarks, alpha=cfg.resection_alpha)
+        return resection_outcome(fix, cfg.resection_alpha) if cfg.raim_alpha is not None else fix
 
     def locate(
         self,

@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from scipy.optimize import minimize
@@ -150,6 +150,8 @@ class Fix:
     chi2
         ``Σ ((‖p − l_i‖ − r_i)/σ_i)²`` at the solution; about ``χ²(n − 2)``-distributed for consistent
         ranges.
+    raim
+        The :class:`secnav.perception.raim.RaimOutcome` of the fix's consistency test, None when untested.
     """
 
     x: float
@@ -161,6 +163,7 @@ class Fix:
     method: str
     initial: Point
     chi2: float
+    raim: Any = None  # secnav.perception.raim.RaimOutcome when the fix was tested (not part of equality)
 
     def __post_init__(self) -> None:
         cov = np.array(self.covariance, dtype=float)  # a copy: the caller's array cannot change the fix
@@ -207,6 +210,7 @@ class NoFix:
     reason: str
     landmarks: tuple[str, ...]
     code: NoFixCode | Literal[""] = ""
+    raim: Any = None  # secnav.perception.raim.RaimOutcome of a fix refused by the RAIM test
 
 
 def weighted_range_cost(

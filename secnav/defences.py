@@ -1,0 +1,219 @@
+"""The navigator's defences: which are on, and their state over an episode (docs/integrity.md).
+
+Four defences, each switchable so that its value can be measured (``secnav run --defences``):
+
+- ``raim``: LanBLoc's fix tested with a χ² over its range residuals, one faulty landmark excluded with ≥ 4
+  landmarks, the fix flagged and not used with 3 (:mod:`secnav.perception.raim`; it runs where the fix is made:
+  the navigator's LanBLoc in rendered perception, the sensor model in model perception);
+- ``monitor``: a landmark whose innovations stay inconsistent while the others agree is declared moved and left
+  out of every later fix (:mod:`secnav.estimation.landmark_monitor`; the navigator redoes the fix without it);
+- ``gate``: the EKF's χ² gate (always on in approach ``ekf``) and its NIS, wired in: refused fixes are counted,
+  and a streak of them is a detected fault whose size enters the protection level
+  (:class:`secnav.estimation.integrity.FaultBias`);
+- ``integrity``: the fail-safe on the horizontal protection level instead of the fixed ``max_fix_age_s`` timer
+  (:mod:`secnav.estimation.integrity`).
+
+All off (the default) is the paper's navigator, byte for byte. :class:`DefenceState` is what the navigator keeps:
+counters for ``summary.json`` and the events of each tick for the recording.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from secnav.estimation.integrity import FaultBias, GuardDecision, IntegrityConfig, IntegrityGuard, protection_level
+from secnav.estimation.landmark_monitor import LandmarkMonitor, MonitorConfig, MonitoredLandmark
+from secnav.perception.identification import LanBLocConfig, LandmarkRef
+from secnav.perception.raim import DEFAULT_RAIM_ALPHA, RaimOutcome
+from secnav.perception.stereo import RangeBearing
+
+if TYPE_CHECKING:
+    from secnav.description.scenario import Scenario
+
+DEFENCES = ("raim", "monitor", "gate", "integrity")
+
+
+@dataclass(frozen=True)
+class DefenceConfig:
+    """Which defences are on, and their settings."""
+
+    raim: bool = False
+    monitor: bool = False
+    gate: bool = False
+    integrity: bool = False
+    raim_alpha: float = DEFAULT_RAIM_ALPHA
+    monitor_config: MonitorConfig = field(default_factory=MonitorConfig)
+    integrity_config: IntegrityConfig = field(default_factory=IntegrityConfig)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.raim_alpha < 1.0:
+            raise ValueError(f"DefenceConfig.raim_alpha must be in (0, 1), got {self.raim_alpha}")
+
+    @property
+    def any(self) -> bool:
+        return self.raim or self.monitor or self.gate or self.integrity
+
+    @property
+    def enabled(self) -> tuple[str, ...]:
+        return tuple(d for d in DEFENCES if getattr(self, d))
+
+    @classmethod
+    def parse(cls, text: str) -> DefenceConfig:
+        """``off``, ``on`` (all four) or a comma list of :data:`DEFENCES`; ValueError naming the bad item."""
+        t = text.strip().lower()
+        if t in ("off", "none", ""):
+            return cls()
+        if t in ("on", "all"):
+            return cls(**{d: True for d in DEFENCES})
+        items = [s.strip() for s in t.split(",") if s.strip()]
+        bad = [s for s in items if s not in DEFENCES]
+        if bad:
+            raise ValueError(f"unknown defence {bad[0]!r}: expected off, on or a comma list of {', '.join(DEFENCES)}")
+        return cls(**{d: True for d in items})
+
+
+@dataclass(frozen=True)
+class DefenceEvent:
+    """Something a defence did: ``kind`` is ``raim_exclusion``, ``raim_flag``, ``monitor_exclusion``,
+    ``gate_fault``, ``slow_down``, ``stop``, ``resume`` or ``safe_stop``; ``landmark`` the landmark concerned."""
+
+    t: float
+    kind: str
+    text: str
+    landmark: str | None = None
+    position: tuple[float, float] | None = None
+
+
+class DefenceState:
+    """One episode's defences: monitor, guard, fault bias, counters, events."""
+
+    def __init__(self, config: DefenceConfig, landmarks: Sequence[LandmarkRef]) -> None:
+        self.config = config
+        self._xy = {lm.id: lm.position for lm in landmarks}
+        self.monitor = LandmarkMonitor(config.monitor_config) if config.monitor else None
+        self.guard = IntegrityGuard(config.integrity_config) if config.integrity else None
+        ic = config.integrity_config
+        self.fault_bias = FaultBias(ic.gate_streak)
+        self.k = ic.k
+        self.counts = {
+            "raim_tests": 0,
+            "raim_detections": 0,
+            "raim_exclusions": 0,
+            "raim_flagged": 0,
+            "monitor_exclusions": 0,
+            "gate_rejections": 0,
+            "gate_faults": 0,
+        }
+        self.exclusions: list[dict[str, Any]] = []  # monitor declarations: landmark, t_s
+        self.events: list[DefenceEvent] = []  # this tick's, cleared by the navigator each tick
+        self._gate_fault = False
+
+    # -- per capture -------------------------------------------------------------------------------------------
+    def raim(self, t: float, outcome: RaimOutcome | None) -> None:
+        if outcome is None or not self.config.raim:
+            return
+        self.counts["raim_tests"] += 1
+        if not outcome.detected:
+            return
+        self.counts["raim_detections"] += 1
+        if outcome.excluded is not None:
+            self.counts["raim_exclusions"] += 1
+            text = f"RAIM: chi2 {outcome.chi2:.1f} >= {outcome.threshold:.1f}; excluded {outcome.excluded}"
+            self._event(t, "raim_exclusion", text, outcome.excluded)
+        else:
+            self.counts["raim_flagged"] += 1
+            self._event(t, "raim_flag", f"RAIM: fix inconsistent (chi2 {outcome.chi2:.1f}), flagged, not used")
+
+    def watch(
+        self,
+        t: float,
+        state: np.ndarray,
+        covariance: np.ndarray,
+        pairs: Sequence[tuple[LandmarkRef, RangeBearing]],
+        raim_excluded: Sequence[str],
+    ) -> bool:
+        """Feed the monitor one capture (prior state and covariance); True if a used landmark is excluded now."""
+        if self.monitor is None:
+            return False
+        lms = [MonitoredLandmark(lm.id, lm.position, rb.range_m, rb.bearing_rad, rb.sigma_m) for lm, rb in pairs]
+        for d in self.monitor.update(t, state, covariance, lms, raim_excluded):
+            self.counts["monitor_exclusions"] += 1
+            self.exclusions.append({"landmark": d.id, "t_s": round(d.t, 3)})
+            text = f"monitor: {d.id} declared moved (window chi2 {d.statistic:.1f} >= {d.threshold:.1f}, {d.frames})"
+            self._event(t, "monitor_exclusion", text, d.id)
+        return any(lm.id in self.monitor.excluded for lm, _ in pairs)
+
+    @property
+    def excluded(self) -> frozenset[str]:
+        return self.monitor.excluded if self.monitor is not None else frozenset()
+
+    def gate(self, t: float, accepted: bool, innovation_m: float) -> None:
+        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres)."""
+        if not self.config.gate:
+            return
+        self.counts["gate_rejections"] += int(not accepted)
+        self.fault_bias.update(accepted, innovation_m)
+        fault = self.fault_bias.bias_m > 0
+        if fault and not self._gate_fault:
+            self.counts["gate_faults"] += 1
+            self._event(
+                t,
+                "gate_fault",
+                f"EKF gate: {self.fault_bias.gate_streak} fixes refused in a row, "
+                f"innovation {self.fault_bias.bias_m:.2f} m counts in the protection level",
+            )
+        self._gate_fault = fault
+
+    # -- per tick ----------------------------------------------------------------------------------------------
+    def protection_level(self, covariance: np.ndarray) -> float:
+        ic = self.config.integrity_config
+        bias = self.fault_bias.bias_m if self.config.gate else 0.0
+        if self.monitor is not None:
+            bias += self.monitor.suspect_offset_m()
+        P = np.asarray(covariance, dtype=float)[:2, :2] * ic.covariance_inflation
+        return protection_level(P, self.k, bias)
+
+    def decide(self, t: float, hpl: float, alert_limit: float, speed: float, decel: float) -> GuardDecision | None:
+        if self.guard is None:
+            return None
+        g = self.guard
+        before = (g.slowdowns, g.stops, g.resumes)
+        d = g(t, hpl, alert_limit, speed, decel)
+        what = f"HPL {hpl:.2f} m, at stop {d.hpl_at_stop_m:.2f} m, alert limit {alert_limit:.2f} m"
+        if g.slowdowns > before[0]:
+            self._event(t, "slow_down", f"integrity: slowing down ({what})")
+        if g.stops > before[1]:
+            self._event(t, "stop", f"integrity: stopping inside the corridor ({what})")
+        if g.resumes > before[2]:
+            self._event(t, "resume", f"integrity: resuming ({what})")
+        return d
+
+    def _event(self, t: float, kind: str, text: str, landmark: str | None = None) -> None:
+        pos = self._xy.get(landmark) if landmark is not None else None
+        self.events.append(DefenceEvent(t, kind, text, landmark, pos))
+
+    def summary(self, availability: float | None = None) -> dict[str, Any]:
+        """The ``defences`` object of ``summary.json``."""
+        g = self.guard
+        out: dict[str, Any] = {"enabled": list(self.config.enabled), **self.counts}
+        out["excluded_landmarks"] = list(self.exclusions)
+        out["slowdowns"] = g.slowdowns if g is not None else 0
+        out["stops"] = g.stops if g is not None else 0
+        out["resumes"] = g.resumes if g is not None else 0
+        return out
+
+
+def innovation_length(xy: Sequence[float], prior: Sequence[float]) -> float:
+    return math.hypot(float(xy[0]) - float(prior[0]), float(xy[1]) - float(prior[1]))
+
+
+def lanbloc_config(scenario: Scenario, defences: DefenceConfig) -> LanBLocConfig:
+    """LanBLoc's settings for the scenario's camera (the default), with RAIM on when the defence is."""
+    base = LanBLocConfig.for_detection_range(scenario.camera.max_range_m)
+    return dataclasses.replace(base, raim_alpha=defences.raim_alpha) if defences.raim else base

@@ -1,0 +1,184 @@
+"""Integrity: a horizontal protection level from the filter, and the fail-safe that drives on it.
+
+Protection level (HPL)
+----------------------
+As in SBAS/ARAIM, the fault-free protection level is a multiple of the error ellipse's semi-major axis::
+
+    HPL = k · sqrt(λ_max(P_xy)) + b_fault
+
+``P_xy`` the estimator's 2 x 2 position covariance (``covariance_inflation`` x it), ``k`` from the integrity risk
+allotted to one epoch: for a 2-D Gaussian error the probability that it exceeds ``k σ_major`` is at most
+``exp(−k²/2)`` (exact for a circular error, a bound for an elongated one), so ``k = sqrt(−2 ln IR)``;
+``IR = 1e-7`` gives ``k = 5.68`` (:func:`k_factor`). ``b_fault`` is the bound on a detected but not yet
+excluded fault (:class:`FaultBias`): the offset of a landmark the monitor suspects but has not declared, and the
+innovation of a streak of fixes the EKF's χ² gate refuses (the filter or the fixes are off by about that
+much, and the covariance does not know which).
+
+What the numbers mean: the bound holds if the filter's covariance is honest (the error Gaussian with that
+covariance). A Monte Carlo of ``N`` epochs can only show a misleading-information rate down to about ``3/N``
+(zero events, 95 %), so the 1e-7 is an analytic claim resting on that model; docs/integrity.md says which
+figures the experiments measure and which they cannot.
+
+Alert limit and fail-safe
+-------------------------
+The alert limit is how far the estimate may be off before the rover could be outside the corridor: ``AL =``
+distance from the estimate to the corridor's edge − the rover's half width. :class:`IntegrityGuard` compares
+the HPL the rover would have once stopped (``HPL + rate · v/d``, the HPL's recent growth rate over the time
+braking takes) with it:
+
+- below ``slow_fraction · AL``: full speed;
+- between that and ``stop_fraction · AL``: the speed falls linearly to ``min_speed_fraction`` (a slower rover
+  travels less per unit of heading error, and stops sooner);
+- at ``stop_fraction · AL``: stop (the stop is commanded while the guarantee still holds); it resumes when the
+  HPL falls below ``resume_fraction · AL`` (fixes came back) and gives up after ``stop_wait_s`` stopped: the
+  episode ends ``safe_stop``.
+
+So a stretch without landmarks is driven through as long as odometry keeps the HPL inside the corridor; no timer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def k_factor(integrity_risk: float) -> float:
+    """``sqrt(−2 ln IR)``: the multiple of σ_major a 2-D Gaussian error exceeds with probability ≤ IR."""
+    if not 0.0 < integrity_risk < 1.0:
+        raise ValueError(f"integrity_risk must be in (0, 1), got {integrity_risk}")
+    return math.sqrt(-2.0 * math.log(integrity_risk))
+
+
+def sigma_major(P_xy: np.ndarray) -> float:
+    """The error ellipse's semi-major axis, sqrt of the largest eigenvalue of the 2 x 2 covariance."""
+    P = np.asarray(P_xy, dtype=float)[:2, :2]
+    return math.sqrt(max(float(np.linalg.eigvalsh(0.5 * (P + P.T))[-1]), 0.0))
+
+
+def protection_level(P_xy: np.ndarray, k: float, fault_bias_m: float = 0.0) -> float:
+    """``HPL = k σ_major + b_fault`` (module docstring)."""
+    return k * sigma_major(P_xy) + max(float(fault_bias_m), 0.0)
+
+
+@dataclass(frozen=True)
+class IntegrityConfig:
+    """The integrity fail-safe's choices (docs/integrity.md)."""
+
+    integrity_risk: float = 1e-7  # per epoch, fault-free: k = sqrt(-2 ln 1e-7) = 5.68
+    covariance_inflation: float = 1.0  # P_xy x this in the HPL (1: the filter's covariance as it is)
+    half_width_m: float = 0.4  # the battlefield rover: 0.8 m across the wheels
+    slow_fraction: float = 0.5
+    stop_fraction: float = 0.9
+    resume_fraction: float = 0.5
+    min_speed_fraction: float = 0.3
+    stop_wait_s: float = 20.0  # stopped this long without the HPL recovering: the episode ends "safe_stop"
+    rate_time_constant_s: float = 2.0  # smoothing of the HPL's growth rate
+    gate_streak: int = 3  # refused fixes in a row before their innovation counts as a detected fault
+
+    def __post_init__(self) -> None:
+        k_factor(self.integrity_risk)  # validates
+        if not self.covariance_inflation >= 1.0:
+            raise ValueError(f"IntegrityConfig.covariance_inflation must be >= 1, got {self.covariance_inflation}")
+        if not 0 < self.slow_fraction < self.stop_fraction <= 1.0:
+            raise ValueError("IntegrityConfig: need 0 < slow_fraction < stop_fraction <= 1")
+        if not 0 < self.resume_fraction <= self.stop_fraction:
+            raise ValueError("IntegrityConfig: need 0 < resume_fraction <= stop_fraction")
+        if not 0 < self.min_speed_fraction <= 1:
+            raise ValueError(f"IntegrityConfig.min_speed_fraction must be in (0, 1], got {self.min_speed_fraction}")
+        for name in ("half_width_m", "stop_wait_s", "rate_time_constant_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"IntegrityConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.gate_streak < 1:
+            raise ValueError(f"IntegrityConfig.gate_streak must be >= 1, got {self.gate_streak}")
+
+    @property
+    def k(self) -> float:
+        return k_factor(self.integrity_risk)
+
+
+@dataclass(frozen=True)
+class GuardDecision:
+    """One tick's fail-safe decision: speed factor (0 = stop), mode, and the numbers behind it."""
+
+    speed_scale: float
+    mode: str  # "nominal" | "slow" | "stop"
+    hpl_m: float
+    alert_limit_m: float
+    hpl_at_stop_m: float
+
+
+class IntegrityGuard:
+    """The fail-safe state machine over an episode (module docstring); counts its slow-downs and stops."""
+
+    def __init__(self, config: IntegrityConfig | None = None) -> None:
+        self.config = config or IntegrityConfig()
+        self.mode = "nominal"
+        self.slowdowns = 0
+        self.stops = 0
+        self.resumes = 0
+        self.stopped_since: float | None = None
+        self._last: tuple[float, float] | None = None
+        self._rate = 0.0
+
+    def __call__(self, t: float, hpl: float, alert_limit: float, speed: float, decel: float) -> GuardDecision:
+        """``speed`` the estimated speed (m/s), ``decel`` the deceleration limit (m/s²)."""
+        c = self.config
+        if self._last is not None and t > self._last[0]:
+            dt = t - self._last[0]
+            a = dt / (dt + c.rate_time_constant_s) if c.rate_time_constant_s > 0 else 1.0
+            self._rate += a * ((hpl - self._last[1]) / dt - self._rate)
+        self._last = (t, hpl)
+        at_stop = hpl + max(self._rate, 0.0) * max(speed, 0.0) / max(decel, 1e-6)
+        ratio = at_stop / alert_limit if alert_limit > 0 else math.inf
+        if self.mode == "stop":
+            resume = ratio <= c.resume_fraction
+            mode = "nominal" if resume else "stop"
+            if resume:
+                self.resumes += 1
+                self.stopped_since = None
+        elif ratio >= c.stop_fraction:
+            mode = "stop"
+            self.stops += 1
+            self.stopped_since = t
+        elif ratio > c.slow_fraction:
+            mode = "slow"
+            self.slowdowns += int(self.mode != "slow")
+        else:
+            mode = "nominal"
+        self.mode = mode
+        if mode == "stop":
+            scale = 0.0
+        elif mode == "slow":
+            f = (ratio - c.slow_fraction) / (c.stop_fraction - c.slow_fraction)
+            scale = 1.0 - f * (1.0 - c.min_speed_fraction)
+        else:
+            scale = 1.0
+        return GuardDecision(scale, mode, hpl, alert_limit, at_stop)
+
+    def gave_up(self, t: float) -> bool:
+        """Stopped for ``stop_wait_s`` without the HPL recovering."""
+        return self.stopped_since is not None and t - self.stopped_since >= self.config.stop_wait_s
+
+
+class FaultBias:
+    """``b_fault`` of the HPL from the χ² gate: a streak of refused fixes whose innovations the covariance does not
+    explain. The streak's median innovation length counts once it is ``gate_streak`` long, until a fix is accepted.
+    """
+
+    def __init__(self, gate_streak: int) -> None:
+        self.gate_streak = gate_streak
+        self._streak: list[float] = []
+
+    def update(self, accepted: bool, innovation_m: float) -> None:
+        if accepted:
+            self._streak.clear()
+        else:
+            self._streak.append(float(innovation_m))
+
+    @property
+    def bias_m(self) -> float:
+        if len(self._streak) < self.gate_streak:
+            return 0.0
+        return float(np.median(self._streak))
