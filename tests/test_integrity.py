@@ -1,0 +1,178 @@
+"""Protection level and the integrity fail-safe (secnav.estimation.integrity, the navigator's use of it)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from conftest import BATTLEFIELD
+
+from secnav.defences import DefenceConfig
+from secnav.description.scenario import load_scenario
+from secnav.estimation.ekf import ExtendedKalmanFilter
+from secnav.estimation.estimators import EstimatorConfig
+from secnav.estimation.integrity import IntegrityConfig, IntegrityGuard, k_factor, protection_level, sigma_major
+from secnav.estimation.motion import MotionLimits, ProcessNoise, sample
+from secnav.guidance.safe_path import build_safe_path
+from secnav.metrics import integrity_stats
+from secnav.navigator import Navigator, NavigatorConfig
+
+
+def test_k_factor_and_the_rayleigh_bound():
+    assert k_factor(1e-7) == pytest.approx(5.678, abs=1e-3)
+    # P(|e| > k sigma_major) <= exp(-k^2/2) for any 2-D Gaussian: exact when circular, below when elongated.
+    rng = np.random.default_rng(0)
+    k = 2.0
+    for P in (np.eye(2), np.array([[4.0, 1.0], [1.0, 0.5]])):
+        e = rng.multivariate_normal([0, 0], P, size=200_000)
+        share = float(np.mean(np.hypot(e[:, 0], e[:, 1]) > k * sigma_major(P)))
+        assert share <= math.exp(-k * k / 2) + 0.003
+    assert sigma_major(np.diag([4.0, 1.0])) == pytest.approx(2.0)
+    assert protection_level(np.diag([4.0, 1.0]), 3.0, 0.5) == pytest.approx(6.5)
+
+
+def _filter_monte_carlo(runs: int, ticks: int, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """The EKF on the motion model, the truth drawn from the same model (the nominal case): fixes every second
+    for 10 s, then none. Returns every epoch's HPL and true horizontal error."""
+    rng = np.random.default_rng(42)
+    limits = MotionLimits(1.5, 0.5, 1.0, 0.5)
+    noise = ProcessNoise(0.05, 0.05, 0.01, 0.05)
+    R = np.diag([0.3**2, 0.3**2])
+    dt, u = 0.1, np.array([1.2, 0.002])
+    hpl, err = [], []
+    for _ in range(runs):
+        P0 = np.diag([0.5**2, 0.5**2, 0.05**2, 0.05**2])
+        truth = rng.multivariate_normal([0.0, 0.0, 0.3, 1.2], P0)
+        ekf = ExtendedKalmanFilter([0.0, 0.0, 0.3, 1.2], P0, limits, noise, gate_probability=None)
+        for i in range(ticks):
+            truth = sample(truth, u, limits, dt, noise, 1.0, rng)
+            ekf.predict(u, dt)
+            if i % 10 == 0 and i < 100:
+                ekf.update(truth[:2] + rng.multivariate_normal([0, 0], R), R)
+            hpl.append(protection_level(ekf.P[:2, :2], k))
+            err.append(math.hypot(*(ekf.x[:2] - truth[:2])))
+    return np.array(hpl), np.array(err)
+
+
+def test_hpl_bounds_the_error_of_the_nominal_filter():
+    hpl, err = _filter_monte_carlo(runs=60, ticks=400, k=k_factor(1e-7))
+    assert int(np.sum(err > hpl)) == 0  # 24 000 epochs, none misleading
+    # Not a vacuous bound: at k = 1 the error exceeds it about as often as a Gaussian does (exp(-1/2) at most).
+    share = float(np.mean(err > hpl / k_factor(1e-7)))
+    assert 0.2 < share < math.exp(-0.5) + 0.05
+
+
+def test_integrity_stats_regions():
+    hpl = np.array([1.0, 1.0, 1.0, 5.0, 5.0, np.nan])
+    err = np.array([0.5, 1.5, 4.0, 1.0, 6.0, 1.0])
+    al = np.array([3.0, 3.0, 3.0, 3.0, 3.0, 3.0])
+    s = integrity_stats(hpl, err, al)
+    assert (s.epochs, s.available, s.misleading, s.hazardous, s.unavailable_mi) == (5, 3, 2, 1, 1)
+    assert s.availability == pytest.approx(0.6)
+
+
+def test_guard_slows_then_stops_before_the_limit_and_resumes():
+    guard = IntegrityGuard(IntegrityConfig(rate_time_constant_s=0.5))
+    al, modes = 3.0, []
+    for i in range(600):  # the HPL grows by 0.05 m/s while the rover drives at 1 m/s
+        t = i * 0.1
+        d = guard(t, 0.5 + 0.05 * t, al, 0.0 if modes and modes[-1] == "stop" else 1.0, 1.0)
+        modes.append(d.mode)
+        if d.mode == "stop":
+            assert d.hpl_m < al  # the stop is commanded while the bound still fits
+            break
+    assert "slow" in modes and modes[-1] == "stop"
+    assert guard.slowdowns == 1 and guard.stops == 1
+    assert guard(80.0, 1.0, al, 0.0, 1.0).mode == "nominal" and guard.resumes == 1
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The navigator's fail-safe in a closed loop on a kinematic rover (pure: no physics, a known nominal model)
+
+
+class KinematicRover:
+    """A unicycle driven by the navigator's wheel speeds, with a heading and position random walk the gyro and the
+    encoders do not see (the odometry drift), and LanBLoc-like fixes from its true position while ``fixes(t)``."""
+
+    def __init__(self, scenario, sigma_xy, sigma_theta, fixes, seed=0):
+        self.rng = np.random.default_rng(seed)
+        self.x = np.array(scenario.safe_paths[0].start_pose, dtype=float)
+        self.r, self.track = scenario.rover.wheel_radius_m, scenario.rover.track_m
+        self.dt = scenario.timing.control_dt
+        self.angles = np.zeros(2)
+        self.sigma_xy, self.sigma_theta, self.fixes = sigma_xy, sigma_theta, fixes
+        self.n = len(scenario.landmarks)
+        self.t, self.omega = 0.0, 0.0
+
+    def observation(self, capture: bool) -> dict:
+        ok = capture and self.fixes(self.t)
+        R = np.diag([0.2**2, 0.2**2])
+        xy = self.x[:2] + self.rng.multivariate_normal([0, 0], R) if ok else np.full(2, np.nan)
+        pad = np.full(self.n, np.nan)
+        return {
+            "time": self.t,
+            "wheel_angles": self.angles.copy(),
+            "gyro_z": self.omega,
+            "capture": capture,
+            "fix_ok": ok,
+            "fix_xy": xy,
+            "fix_cov": R if ok else np.full((2, 2), np.nan),
+            "fix_heading": self.x[2] + self.rng.normal(0, 0.005) if ok else np.nan,
+            "fix_heading_sigma": 0.005 if ok else np.nan,
+            "lm_count": 0,
+            "lm_index": np.full(self.n, -1),
+            "lm_range_m": pad,
+            "lm_bearing_rad": pad,
+            "lm_sigma_m": pad,
+            "fix_raim": 0,
+            "fix_raim_excluded": -1,
+            "fix_raim_chi2": np.nan,
+            "fix_raim_dof": np.nan,
+            "fix_raim_threshold": np.nan,
+        }
+
+    def step(self, wheels: np.ndarray) -> None:
+        wl, wr = (float(w) for w in wheels)
+        v, self.omega = self.r * (wl + wr) / 2, self.r * (wr - wl) / self.track
+        dt = self.dt
+        self.angles += np.array([wl, wr]) * dt
+        self.x[2] += self.omega * dt + self.sigma_theta * math.sqrt(dt) * self.rng.standard_normal()
+        self.x[:2] += v * dt * np.array([math.cos(self.x[2]), math.sin(self.x[2])])
+        self.x[:2] += self.sigma_xy * math.sqrt(dt) * self.rng.standard_normal(2)
+        self.t += dt
+
+
+def _drive(sigma_xy, sigma_theta, fixes, integrity=None, seconds=120.0, seed=0):
+    scenario = load_scenario(BATTLEFIELD)
+    path = scenario.safe_paths[0]
+    geometry = build_safe_path(path)
+    est = dataclasses.replace(EstimatorConfig(), process_sigma_xy=sigma_xy, process_sigma_theta=sigma_theta)
+    defences = DefenceConfig(integrity=True, gate=True, integrity_config=integrity or IntegrityConfig())
+    nav = Navigator(scenario, geometry, path.start_pose, None, NavigatorConfig(estimator=est, defences=defences))
+    rover = KinematicRover(scenario, sigma_xy, sigma_theta, fixes, seed)
+    truth, every = [], scenario.capture_every
+    for tick in range(int(seconds / rover.dt)):
+        wheels = nav.act(rover.observation(tick % every == 0))
+        truth.append(rover.x[:2].copy())
+        if nav.done:
+            break
+        rover.step(wheels)
+    return nav, geometry, np.array(truth)
+
+
+def test_failsafe_stops_inside_the_corridor_when_fixes_vanish_and_odometry_drifts():
+    # Fixes for 5 s, then none; odometry drifts at 0.02 rad/sqrt(s) of heading and 0.05 m/sqrt(s), the filter told so.
+    for seed in range(3):
+        nav, geometry, truth = _drive(0.05, 0.02, lambda t: t < 5.0, IntegrityConfig(stop_wait_s=3.0), seed=seed)
+        assert nav.status == "safe_stop" and nav.defences.guard.stops >= 1
+        assert bool(np.all(geometry.contains(truth)))  # never outside, stopped inside
+        assert geometry.project(truth[-1])[0] < geometry.length_m - 5.0  # it stopped well before the goal
+
+
+def test_failsafe_drives_through_a_gap_when_odometry_is_good():
+    # A 12 s gap in the fixes (t 8..20 s) with the battlefield's own noise levels: no stop, goal reached.
+    nav, geometry, truth = _drive(0.01, 0.001, lambda t: not 8.0 <= t < 20.0)
+    assert nav.status == "goal" and nav.defences.guard.stops == 0
+    assert bool(np.all(geometry.contains(truth)))
