@@ -176,3 +176,13 @@ def test_failsafe_drives_through_a_gap_when_odometry_is_good():
     nav, geometry, truth = _drive(0.01, 0.001, lambda t: not 8.0 <= t < 20.0)
     assert nav.status == "goal" and nav.defences.guard.stops == 0
     assert bool(np.all(geometry.contains(truth)))
+
+
+def test_stanford_diagram_is_drawn(tmp_path):
+    from secnav.plots import stanford_diagram
+
+    rng = np.random.default_rng(0)
+    hpl = rng.uniform(0.5, 4.0, 5000)
+    err = np.abs(rng.normal(0, 0.3, 5000))
+    out = stanford_diagram(hpl, err, np.full(5000, 3.0), tmp_path / "s.png", title="test")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

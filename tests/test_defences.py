@@ -1,0 +1,132 @@
+"""The defences in the closed loop (model perception, MuJoCo physics) on a spoof staged without the fault module:
+the world and the sensor see a landmark 3 m from where the navigator's map (and the identification) has it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from conftest import BATTLEFIELD
+
+from secnav.defences import DEFENCES, DefenceConfig, lanbloc_config
+from secnav.description.resources import SENSOR_MODEL
+from secnav.description.scenario import load_scenario
+from secnav.env import EnvConfig, make_env, true_pose
+from secnav.episode import EpisodeConfig, rig_calibration, run_episode, write_outputs
+from secnav.guidance.safe_path import build_safe_path
+from secnav.navigator import Navigator, NavigatorConfig
+from secnav.perception.identification import LandmarkIdentifier
+from secnav.perception.sensor_model import SensorModel, load_sensor_model
+from secnav.sensors import ModelSensor
+from secnav.world.build import build_world
+
+PATH, MOVED = "pc3-p1", "c04-water_tower"  # a path with >= 4 landmarks in view most of the way
+
+
+def _moved(scenario, lm_id, dxy):
+    lms = tuple(
+        dataclasses.replace(lm, position=(lm.position[0] + dxy[0], lm.position[1] + dxy[1])) if lm.id == lm_id else lm
+        for lm in scenario.landmarks
+    )
+    return dataclasses.replace(scenario, landmarks=lms)
+
+
+def _spoofed_episode(defences: DefenceConfig, seed: int = 0):
+    """One episode: truth (world, sensor visibility and ranges) with MOVED shifted 3 m east; the map, the sensor's
+    identification and the navigator with it where it was."""
+    mapped = load_scenario(BATTLEFIELD)
+    truth = _moved(mapped, MOVED, (3.0, 0.0))
+    path = mapped.path(PATH)
+    geometry = build_safe_path(path)
+    rng = np.random.default_rng(np.random.SeedSequence([mapped.seed, seed]))
+    world = build_world(truth)
+    config = lanbloc_config(mapped, defences)
+    model = SensorModel(truth, load_sensor_model(SENSOR_MODEL), rig_calibration(truth), config)
+    model.identifier = LandmarkIdentifier.from_scenario(mapped, config)  # identities and fixes against the map
+    sensor = ModelSensor(model, rng)
+    env = make_env(truth, EnvConfig(path_id=path.id, time_limit_s=60.0), rng, world, sensor)
+    nav = Navigator(mapped, geometry, path.start_pose, None, NavigatorConfig(defences=defences))
+    timestep, truth_xy, est_xy = env.reset(), [], []
+    try:
+        while True:
+            truth_xy.append(true_pose(env.physics)[:2])
+            action = nav.act(timestep.observation)
+            est_xy.append(nav.estimate[:2].copy())
+            if nav.done or timestep.last():
+                break
+            timestep = env.step(action)
+    finally:
+        env.close()
+    err = np.hypot(*(np.array(truth_xy) - np.array(est_xy)).T)
+    return nav, geometry, np.array(truth_xy), err
+
+
+def test_defended_ekf_excludes_the_moved_landmark_and_stays_accurate():
+    nav, geometry, truth, err = _spoofed_episode(DefenceConfig.parse("on"))
+    summary = nav.defences.summary()
+    assert [e["landmark"] for e in summary["excluded_landmarks"]] == [MOVED]
+    assert summary["raim_exclusions"] > 0
+    assert nav.status == "goal" and bool(np.all(geometry.contains(truth)))
+    assert float(err.max()) < 1.0
+    # The paper's navigator on the same world fuses the moved landmark: metres off.
+    _, _, _, err_off = _spoofed_episode(DefenceConfig())
+    assert float(err_off.max()) > 2.0 * float(err.max())
+
+
+def test_parse_names_the_bad_item():
+    assert DefenceConfig.parse("off") == DefenceConfig()
+    assert DefenceConfig.parse("on").enabled == DEFENCES
+    assert DefenceConfig.parse("raim, monitor").enabled == ("raim", "monitor")
+    with pytest.raises(ValueError, match="'radar'"):
+        DefenceConfig.parse("raim,radar")
+
+
+def test_clean_episode_with_defences_counts_and_writes_integrity_csv(tmp_path):
+    nav = NavigatorConfig(defences=DefenceConfig.parse("on"))
+    on = EpisodeConfig(path_id="pc1-p1", perception="model", time_limit_s=15.0, navigator=nav)
+    res = run_episode(load_scenario(BATTLEFIELD), on)
+    d = res.summary.to_dict()["defences"]
+    assert d["monitor_exclusions"] == 0 and d["stops"] == 0 and d["hmi_epochs"] == 0
+    assert d["epochs"] == len(res.t) and res.hpl.shape == res.t.shape
+    write_outputs(res, tmp_path)
+    rows = (tmp_path / "integrity.csv").read_text().splitlines()
+    assert rows[0] == "t,hpl_m,alert_limit_m,h_error_m,speed_scale" and len(rows) == len(res.t) + 1
+    config = json.loads((tmp_path / "summary.json").read_text())["config"]["navigator"]
+    assert config["defences"]["raim"] is True
+    # Off: no defences key, no integrity.csv, the config as before.
+    off = run_episode(load_scenario(BATTLEFIELD), dataclasses.replace(on, navigator=NavigatorConfig()))
+    assert "defences" not in off.summary.to_dict() and "defences" not in off.summary.config["navigator"]
+
+
+def test_recording_has_the_protection_level_and_the_defence_log(tmp_path):
+    import subprocess
+    import sys
+
+    from test_recording import _temporal_rows
+
+    from secnav.episode import configure_scenario
+    from secnav.recording import Recorder
+
+    scenario = load_scenario(BATTLEFIELD)
+    from secnav.estimation.integrity import IntegrityConfig
+
+    # A fail-safe that slows down early (at a tenth of the alert limit), so that the 6 s have events to log.
+    defences = dataclasses.replace(DefenceConfig.parse("on"), integrity_config=IntegrityConfig(slow_fraction=0.1))
+    nav = NavigatorConfig(defences=defences)
+    cfg = EpisodeConfig(path_id="pc1-p1", perception="model", time_limit_s=6.0, navigator=nav)
+    configured = configure_scenario(scenario, cfg)
+    rrd = tmp_path / "ep.rrd"
+    rec = Recorder(configured, build_safe_path(configured.path("pc1-p1")), rig_calibration(configured), record_path=rrd)
+    s = run_episode(scenario, cfg, recorder=rec).summary
+    out = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    _, rows = _temporal_rows(rrd)
+    assert rows["integrity/hpl_m", "Scalars:scalars"] == s.ticks
+    assert rows["integrity/alert_limit_m", "Scalars:scalars"] == s.ticks
+    d = s.defences
+    assert d["slowdowns"] >= 1
+    kinds = ("slowdowns", "stops", "resumes", "raim_detections", "monitor_exclusions", "gate_faults")
+    assert rows["log/defences", "TextLog:text"] == sum(d[k] for k in kinds)
+    assert rows["world/defences/slow_down", "Points3D:positions"] == d["slowdowns"]
