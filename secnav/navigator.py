@@ -244,7 +244,7 @@ class Navigator:
         outcome, raim_excluded = self._raim_outcome(observation, log)
         d.raim(t, outcome)
         pairs = self._pairs(observation, log) if fix is not None else []
-        if d.watch(t, prior, prior_cov, pairs, raim_excluded):
+        if d.watch(t, prior, prior_cov, self._unbiased(pairs, observation, log), raim_excluded):
             keep = [p for p in pairs if p[0].id not in d.excluded]
             refix, heading, heading_sigma = self._identifier.fix_from_landmarks(keep, tuple(prior[:3]))
             if isinstance(refix, Fix):
@@ -274,6 +274,21 @@ class Navigator:
             name = self._map[idx].id if 0 <= idx < len(self._map) else None
             outcome = dataclasses.replace(outcome, excluded=name)
         return outcome, ((outcome.excluded,) if outcome.excluded is not None else ())
+
+    def _unbiased(
+        self, pairs: list[tuple[LandmarkRef, RangeBearing]], observation: Mapping[str, Any], log: TickLog
+    ) -> list[tuple[LandmarkRef, RangeBearing]]:
+        """The pairs whose bearing is unbiased, for the monitor: in rendered perception a box cut by the image's
+        side border has its bearing pulled towards the image (LanBLoc leaves it out of the heading too)."""
+        if log.result is None:
+            return pairs  # the sensor model's boxes are never cut
+        width = np.asarray(observation["left"]).shape[1]
+        cut = {
+            o.landmark_id
+            for o in log.result.observations
+            if not (o.detection.box[0] > 1.0 and o.detection.box[2] < width - 1.0)
+        }
+        return [p for p in pairs if p[0].id not in cut]
 
     def _pairs(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:
         """The landmarks this frame's fix used, with their measurements."""
