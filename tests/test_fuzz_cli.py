@@ -173,6 +173,13 @@ FAULT_VALUES: dict[str, tuple[float, float, bool] | None] = {
 }
 
 
+def defences_ok(text: str) -> bool:
+    """off/none/empty, on/all, or a comma list of raim, monitor, gate, integrity (any case)."""
+    t = text.strip().lower()
+    items = [i.strip() for i in t.split(",") if i.strip()]
+    return t in ("off", "none", "", "on", "all") or all(i in ("raim", "monitor", "gate", "integrity") for i in items)
+
+
 def fault_ok(text: str) -> bool:
     """``NAME=VALUE[,at=T[s|m]]``: one known fault, its value in range, ``at`` in [0, 1e5] (metres for slip)."""
     items: dict[str, str | None] = {}
@@ -347,6 +354,16 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
             PATH,
             numeric("--time-limit", real(0, 1e5, open_lo=True), 0, 1e5),
             opt("--fault", fault_ok, faults()),
+            opt(
+                "--defences",
+                defences_ok,
+                st.one_of(
+                    st.lists(st.sampled_from(["raim", "monitor", "gate", "integrity", "RAIM", "bogus", " "])).map(
+                        ",".join
+                    ),
+                    choices("off", "on", "all", "none"),
+                ),
+            ),
             opt("--approach", lambda t: t in ("ekf", "lanbloc", "ekf-landmarks"), choices("ekf", "lanbloc")),
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
             fixed("--record", out_files),

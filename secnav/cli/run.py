@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from secnav.cli.common import (
     BASELINE,
@@ -33,6 +34,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_path_ids(scenario, [args.path])
     faults = check_faults(args.faults, scenario)
     from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
+    from secnav.navigator import NavigatorConfig
 
     config = EpisodeConfig(
         path_id=args.path,
@@ -43,6 +45,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         baseline_m=args.baseline,
         time_limit_s=args.time_limit,
         faults=faults,
+        navigator=NavigatorConfig(approach=args.approach, defences=args.defences),
     )
     from secnav.episode import configure_scenario
     from secnav.guidance.safe_path import build_safe_path
@@ -93,10 +96,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
         since = "never active" if f["active_from_s"] is None else f"active from {f['active_from_s']:.1f} s"
         effect = ", ".join(f"{k} {v}" for k, v in f["effect"].items())
         print(f"  fault {f['spec']}: {since}" + (f"; {effect}" if effect else ""))
+    if s.defences is not None:
+        d = s.defences
+        print(
+            f"  defences {','.join(d['enabled'])}: RAIM {d['raim_detections']} detections, {d['raim_exclusions']} "
+            f"exclusions, {d['raim_flagged']} flagged; monitor {d['monitor_exclusions']} exclusions; gate "
+            f"{d['gate_rejections']} refused; {d['slowdowns']} slow-downs, {d['stops']} stops; availability "
+            f"{d['availability']:.3f}, MI {d['mi_epochs']}, HMI {d['hmi_epochs']} of {d['epochs']} epochs"
+        )
     print(f"  {out / 'summary.json'}, {out / 'trajectory.png'}")
     if args.record:
         print(f"  {args.record}")
     return 0 if s.status == "goal" else 1
+
+
+def parse_defences(text: str) -> Any:
+    """``--defences``: off, on, or a comma list of defences (secnav.defences.DEFENCES)."""
+    from secnav.defences import DefenceConfig
+
+    try:
+        return DefenceConfig.parse(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -160,6 +181,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="simulated seconds (default: from the path)",
     )
     add_fault_argument(p)
+    p.add_argument(
+        "--defences",
+        type=parse_defences,
+        default="off",
+        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
+    )
     p.add_argument("--record", type=output_file, default=None, help="write a Rerun recording (.rrd)")
     p.add_argument(
         "--connect", nargs="?", type=grpc_url, const=True, default=None, help="stream to a running Rerun viewer [URL]"
