@@ -10,7 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
+from scipy.optimize import minimize
 
+from secnav.perception import trilateration
 from secnav.perception.trilateration import (
     Fix,
     NoFix,
@@ -390,3 +392,39 @@ def test_a_hint_resolves_the_mirror_of_a_near_collinear_layout():
         assert np.sign(fix.y) == side  # the minimum on the hint's side of the landmarks' line
     fix = trilaterate(ms, (-100, -100, 100, 100), hint=(24.0, -18.0))
     assert np.hypot(fix.x - truth[0], fix.y - truth[1]) < 1.5
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(3, 8),
+    st.integers(0, 2**32 - 1),
+    st.floats(0.01, 3.0),
+    st.sampled_from(["inside", "near_edge", "outside_start"]),
+)
+def test_direct_lbfgsb_driver_matches_scipy_minimize_bit_for_bit(n, seed, sigma, where):
+    # The refinement drives SciPy's L-BFGS-B core itself (minimize's wrappers cost ~10x the optimiser); it must
+    # return exactly what minimize returns, on well-posed, boundary-hugging and clipped-start problems alike.
+    if trilateration._setulb is None:
+        pytest.skip("this SciPy has no setulb with the >= 1.15 signature; minimize is used")
+    rng = np.random.default_rng(seed)
+    lm = rng.uniform(-50, 50, (n, 2))
+    truth = {"inside": rng.uniform(-20, 20, 2), "near_edge": np.array([39.9, -5.0]), "outside_start": [60.0, 0.0]}
+    p = np.asarray(truth[where], dtype=float)
+    ranges = np.hypot(*(p - lm).T) + rng.normal(0, sigma, n)
+    sigmas = np.full(n, sigma) * rng.uniform(0.5, 2.0, n)
+    lo, hi = np.array([-40.0, -40.0]) / sigma, np.array([40.0, 40.0]) / sigma
+    z0 = rng.uniform(-60, 60, 2) / sigma
+    args = (lm / sigma, ranges / sigma, sigmas / sigma)
+    ref = minimize(
+        weighted_range_cost,
+        np.clip(z0, lo, hi),
+        args=args,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(lo[0], hi[0]), (lo[1], hi[1])],
+        options={"ftol": trilateration._FTOL, "gtol": trilateration._GTOL, "maxiter": trilateration._MAXITER},
+    )
+    x, fun, nit = trilateration._lbfgsb_in_box(weighted_range_cost, np.clip(z0, lo, hi), args, lo, hi)
+    assert x.tobytes() == ref.x.tobytes()
+    assert fun == ref.fun
+    assert nit == ref.nit

@@ -48,12 +48,20 @@ module does not change that process-wide setting itself.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Literal, TypeVar
 
 import numpy as np
+import scipy
 from scipy.optimize import minimize
+
+try:  # the L-BFGS-B core with SciPy >= 1.15's signature (its C translation), driven by _lbfgsb_in_box
+    from scipy.optimize._lbfgsb import setulb as _setulb
+except ImportError:  # pragma: no cover
+    _setulb = None
+if tuple(int(p) for p in scipy.__version__.split(".")[:2]) < (1, 15):  # pragma: no cover - the Fortran signature
+    _setulb = None
 
 Point = tuple[float, float]
 Bounds = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
@@ -459,20 +467,69 @@ def _refine(
         box = [(lo[0], hi[0]), (lo[1], hi[1])]
         z0 = np.clip(q0 / scale, lo, hi)
     start_cost, _ = weighted_range_cost(z0, lm, rz, sz)
-    result = minimize(
-        weighted_range_cost,
-        z0,
-        args=(lm, rz, sz),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=box,
-        options={"ftol": _FTOL, "gtol": _GTOL, "maxiter": _MAXITER},
-    )
+    args = (lm, rz, sz)
+    if box is not None and _setulb is not None:
+        x, fun, nit = _lbfgsb_in_box(weighted_range_cost, z0, args, lo, hi)
+    else:
+        result = minimize(
+            weighted_range_cost,
+            z0,
+            args=args,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=box,
+            options={"ftol": _FTOL, "gtol": _GTOL, "maxiter": _MAXITER},
+        )
+        x, fun, nit = result.x, result.fun, int(result.nit)
     # L-BFGS-B is monotone, but an abnormal line search may return a worse point; the start is a valid
     # answer, so never return anything costlier. Its status is not a verdict: the point is what counts.
-    if not (np.all(np.isfinite(result.x)) and result.fun <= start_cost):
-        return z0 * scale, int(result.nit)
-    return result.x * scale, int(result.nit)
+    if not (np.all(np.isfinite(x)) and fun <= start_cost):
+        return z0 * scale, nit
+    return x * scale, nit
+
+
+def _lbfgsb_in_box(
+    fun: Callable[..., tuple[float, np.ndarray]], x0: np.ndarray, args: tuple, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, float, int]:
+    """``minimize(fun, x0, args, jac=True, method="L-BFGS-B", bounds=[(lo, hi), ...], options=...)``'s x, fun
+    and nit with this module's tolerances, without ``minimize``'s wrappers (bounds standardisation, the scalar
+    function and memoisation objects, the result object), which cost ~10x the optimiser itself on 2 variables.
+
+    It is SciPy's own driver loop (``scipy.optimize._lbfgsb_py._minimize_lbfgsb``, SciPy >= 1.15) calling the
+    same ``setulb`` with the same arguments, so it evaluates ``fun`` at the same points and returns the same
+    bits (``tests/test_trilateration.py`` compares the two). The ``maxfun`` stop (15000 evaluations) cannot
+    trigger within ``_MAXITER`` iterations of at most 20 line-search steps each, so it is left out.
+    """
+    n = len(x0)
+    m = 10  # maxcor's default
+    x = np.array(np.clip(x0, lo, hi), dtype=np.float64)
+    low = np.array(lo, dtype=np.float64)
+    high = np.array(hi, dtype=np.float64)
+    nbd = np.full(n, 2, dtype=np.int32)  # both bounds finite
+    f: float | np.ndarray = np.array(0.0, dtype=np.float64)
+    g = np.zeros(n, dtype=np.float64)
+    wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
+    iwa = np.zeros(3 * n, dtype=np.int32)
+    task = np.zeros(2, dtype=np.int32)
+    ln_task = np.zeros(2, dtype=np.int32)
+    lsave = np.zeros(4, dtype=np.int32)
+    isave = np.zeros(44, dtype=np.int32)
+    dsave = np.zeros(29, dtype=np.float64)
+    factr = _FTOL / np.finfo(float).eps
+    nit = 0
+    while True:
+        g = g.astype(np.float64)
+        _setulb(m, x, low, high, nbd, f, g, factr, _GTOL, wa, iwa, task, lsave, isave, dsave, 20, ln_task)
+        if task[0] == 3:  # FG: wants the cost and gradient at x
+            f, g = fun(np.copy(x), *args)
+            g = np.atleast_1d(g)
+        elif task[0] == 1:  # NEW_X: an iteration done
+            nit += 1
+            if nit >= _MAXITER:
+                task[0], task[1] = 5, 504  # STOP: iteration limit, as SciPy sets it
+        else:
+            break
+    return x, float(f), nit
 
 
 def _covariance(diff: np.ndarray, dist: np.ndarray, sigmas: np.ndarray) -> np.ndarray | None:
