@@ -42,6 +42,8 @@ Residual = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 H_POSITION = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # position fix: h(x) = [x, y]
 H_SPEED = np.array([[0.0, 0.0, 0.0, 1.0]])  # wheel-odometry speed: h(x) = v
+_EYE = np.eye(4)  # the identity of the Joseph form (dim_x 4)
+_EYE.flags.writeable = False
 H_POSITION.flags.writeable = False
 H_SPEED.flags.writeable = False
 
@@ -113,6 +115,7 @@ class ExtendedKalmanFilter:
         self.K: np.ndarray | None = None
         self.nis: float | None = None
         self._gates: dict[int, float] = {}  # chi2.ppf per measurement dimension, computed once
+        self._Q: dict[tuple[ProcessNoise, float], np.ndarray] = {}  # noise.Q(dt), computed once per noise and dt
 
     # ----------------------------------------------------------------------------------------- predict
 
@@ -124,7 +127,13 @@ class ExtendedKalmanFilter:
         ``Q`` defaults to ``noise.Q(dt)``; ``terrain_factor`` is passed to the motion model.
         """
         F = jacobian_state(self.x, u, self.limits, dt, terrain_factor=terrain_factor)  # at the previous estimate
-        Qk = self.noise.Q(dt) if Q is None else _covariance(Q, self.dim_x, "Q")
+        if Q is not None:
+            Qk = _covariance(Q, self.dim_x, "Q")
+        else:  # the noise is frozen: Q(dt) is computed once per (noise, dt)
+            key = (self.noise, dt)
+            Qk = self._Q.get(key)
+            if Qk is None:
+                Qk = self._Q[key] = self.noise.Q(dt)
         self.x = step(self.x, u, self.limits, dt, terrain_factor=terrain_factor)
         self.P = _symmetric(F @ self.P @ F.T + Qk)
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
@@ -217,7 +226,7 @@ class ExtendedKalmanFilter:
         K = np.linalg.solve(S, PHT.T).T  # P H^T S^-1, S symmetric
         x = self.x + K @ y
         x[THETA] = wrap_angle(x[THETA])
-        I_KH = np.eye(self.dim_x) - K @ H
+        I_KH = _EYE - K @ H
         self.P = _symmetric(I_KH @ self.P @ I_KH.T + K @ Rm @ K.T)  # Joseph form
         self.x, self.K = x, K
         self.x_post, self.P_post = self.x.copy(), self.P.copy()
@@ -244,9 +253,10 @@ def _covariance(M: ArrayLike, n: int, name: str) -> np.ndarray:
     A = np.array(M, dtype=float)
     if A.shape != (n, n):
         raise ValueError(f"{name} must have shape ({n}, {n}), got {A.shape}")
-    if not np.all(np.isfinite(A)):
+    if not np.isfinite(A).all():
         raise ValueError(f"{name} must be finite")
-    if not np.allclose(A, A.T, rtol=1e-9, atol=1e-12):
+    # Exactly symmetric (every covariance the filter builds) passes without allclose, which costs ~10x more.
+    if not (A == A.T).all() and not np.allclose(A, A.T, rtol=1e-9, atol=1e-12):
         raise ValueError(f"{name} must be symmetric")
     return A
 

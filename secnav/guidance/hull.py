@@ -366,13 +366,23 @@ def polygon_area(polygon: ArrayLike) -> float:
     # Relative to the first vertex: keeps the products small for polygons far from the origin.
     d = poly - poly[0]
     x, y = d[:, 0], d[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    return 0.5 * float(np.sum(x * _next(y) - _next(x) * y))
+
+
+def _next(a: np.ndarray) -> np.ndarray:
+    """``np.roll(a, -1, axis=0)``: each vertex's successor (a plain concatenation: roll costs ~5x more)."""
+    return np.concatenate((a[1:], a[:1]))
+
+
+def _previous(a: np.ndarray) -> np.ndarray:
+    """``np.roll(a, 1, axis=0)``: each vertex's predecessor."""
+    return np.concatenate((a[-1:], a[:-1]))
 
 
 def _boundary_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Distance from each point (m, 2) to the closed polyline boundary of ``poly`` (k >= 1 vertices)."""
     a = poly
-    b = np.roll(poly, -1, axis=0)
+    b = _next(poly)
     e = b - a  # (k, 2); a zero edge for a single vertex
     e2 = np.einsum("ij,ij->i", e, e)
     rel = points[:, None, :] - a[None, :, :]  # (m, k, 2)
@@ -404,19 +414,21 @@ def point_in_convex_polygon(point: ArrayLike, hull: ArrayLike, *, rtol: float = 
     poly = np.asarray(hull, dtype=float).reshape(-1, 2)
     if len(poly) == 0:
         return False
-    if _boundary_distance(p, poly)[0] <= _band(p, poly, rtol):
-        return True
-    if len(poly) < 3:
-        return False
-    x, y = p[0]
-    xi, yi = poly[:, 0], poly[:, 1]
-    xj, yj = np.roll(xi, 1), np.roll(yi, 1)
-    # An edge counts when its endpoints are on opposite sides of the ray's line (one strictly above, the other
-    # on or below: the half-open rule counts a vertex on the line once); then it crosses the ray if the
-    # crossing's x is right of the point. Only straddling edges are divided, so yj != yi there.
-    straddles = (yi > y) != (yj > y)
-    x_cross = xi[straddles] + (y - yi[straddles]) * (xj[straddles] - xi[straddles]) / (yj[straddles] - yi[straddles])
-    return bool(np.count_nonzero(x < x_cross) % 2 == 1)
+    # Inside by the ray rule, or near the boundary: the ray test goes first, as it settles most calls (a rover
+    # inside its corridor) without the boundary distance.
+    if len(poly) >= 3:
+        x, y = p[0]
+        xi, yi = poly[:, 0], poly[:, 1]
+        xj, yj = _previous(xi), _previous(yi)
+        # An edge counts when its endpoints are on opposite sides of the ray's line (one strictly above, the other
+        # on or below: the half-open rule counts a vertex on the line once); then it crosses the ray if the
+        # crossing's x is right of the point. Only straddling edges are divided, so yj != yi there.
+        straddles = (yi > y) != (yj > y)
+        dy = yj[straddles] - yi[straddles]
+        x_cross = xi[straddles] + (y - yi[straddles]) * (xj[straddles] - xi[straddles]) / dy
+        if np.count_nonzero(x < x_cross) % 2 == 1:
+            return True
+    return bool(_boundary_distance(p, poly)[0] <= _band(p, poly, rtol))
 
 
 def points_in_convex_polygon(points: ArrayLike, hull: ArrayLike, *, rtol: float = PIP_RTOL) -> np.ndarray:
@@ -437,7 +449,7 @@ def points_in_convex_polygon(points: ArrayLike, hull: ArrayLike, *, rtol: float 
     if polygon_area(poly) < 0:
         poly = poly[::-1]
     a = poly
-    e = np.roll(poly, -1, axis=0) - a
+    e = _next(poly) - a
     length = np.hypot(e[:, 0], e[:, 1])
     # Signed distance of each point to each edge's line, positive on the inner (left) side.
     cross = e[None, :, 0] * (pts[:, None, 1] - a[None, :, 1]) - e[None, :, 1] * (pts[:, None, 0] - a[None, :, 0])
