@@ -119,7 +119,8 @@ def rigid_fit(body_xy: np.ndarray, world_xy: np.ndarray) -> tuple[float, float, 
     Returns (RMS residual, rotation angle, translation): ``world ≈ R(angle) body + t``, so ``t`` is the body
     origin's world position and ``angle`` the body's heading. A layout that only a reflection fits has RMS inf.
     """
-    mb, mw = body_xy.mean(axis=0), world_xy.mean(axis=0)
+    # The means as ndarray.mean computes them (sum, then divide by the count), without its dispatch overhead.
+    mb, mw = np.add.reduce(body_xy, axis=0) / len(body_xy), np.add.reduce(world_xy, axis=0) / len(world_xy)
     a, b = body_xy - mb, world_xy - mw
     u, _, vt = np.linalg.svd(a.T @ b)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
@@ -147,21 +148,33 @@ def assign_identities(
     and its RMS misfit (None, inf when there is no valid one or the search would exceed ``max_assignments``).
     With a single observation there is no layout to check: its only candidate is returned (misfit 0).
     """
+    combo, rms, _ = _best_assignment(body_xy, candidates, max_assignments)
+    return combo, rms
+
+
+_Fit = tuple[float, float, np.ndarray]  # rigid_fit's (RMS, angle, translation)
+
+
+def _best_assignment(
+    body_xy: np.ndarray, candidates: Sequence[Sequence[LandmarkRef]], max_assignments: int
+) -> tuple[tuple[LandmarkRef, ...] | None, float, _Fit | None]:
+    """:func:`assign_identities` and the best assignment's :func:`rigid_fit` (None where none was fitted), so
+    that the fix need not fit the same layout again."""
     n = len(candidates)
     if n == 0 or any(len(c) == 0 for c in candidates):
-        return None, math.inf
+        return None, math.inf, None
     if math.prod(len(c) for c in candidates) > max_assignments:
-        return None, math.inf
+        return None, math.inf, None
     if n == 1:
-        return (tuple(candidates[0]), 0.0) if len(candidates[0]) == 1 else (None, math.inf)
-    best, best_rms = None, math.inf
+        return ((tuple(candidates[0]), 0.0) if len(candidates[0]) == 1 else (None, math.inf)) + (None,)
+    best, best_rms, best_fit = None, math.inf, None
     for combo in itertools.product(*candidates):
         if len({lm.id for lm in combo}) < n:
             continue
-        rms = rigid_fit_rms(body_xy, np.array([lm.position for lm in combo], dtype=float))
-        if rms < best_rms:
-            best, best_rms = combo, rms
-    return best, best_rms
+        fit = rigid_fit(body_xy, np.array([lm.position for lm in combo], dtype=float))
+        if fit[0] < best_rms:
+            best, best_rms, best_fit = combo, fit[0], fit
+    return best, best_rms, best_fit
 
 
 def robust_assignment(
@@ -177,18 +190,30 @@ def robust_assignment(
     an assignment whose misfit is within ``gate_m`` wins (the smallest misfit among that size's subsets).
     Returns the kept observation indices, the assignment (None if none fits) and its misfit.
     """
+    keep, combo, rms, _ = _robust_assignment(body_xy, candidates, gate_m, min_size, max_assignments)
+    return keep, combo, rms
+
+
+def _robust_assignment(
+    body_xy: np.ndarray,
+    candidates: Sequence[Sequence[LandmarkRef]],
+    gate_m: float,
+    min_size: int,
+    max_assignments: int,
+) -> tuple[list[int], tuple[LandmarkRef, ...] | None, float, _Fit | None]:
+    """:func:`robust_assignment` and the winning assignment's :func:`rigid_fit` (None where none was fitted)."""
     n = len(candidates)
     best_rms = math.inf
     for size in range(n, min_size - 1, -1):
-        found: tuple[list[int], tuple[LandmarkRef, ...], float] | None = None
+        found: tuple[list[int], tuple[LandmarkRef, ...], float, _Fit | None] | None = None
         for keep in itertools.combinations(range(n), size):
-            combo, rms = assign_identities(body_xy[list(keep)], [candidates[k] for k in keep], max_assignments)
+            combo, rms, fit = _best_assignment(body_xy[list(keep)], [candidates[k] for k in keep], max_assignments)
             best_rms = min(best_rms, rms)
             if combo is not None and rms <= gate_m and (found is None or rms < found[2]):
-                found = (list(keep), combo, rms)
+                found = (list(keep), combo, rms, fit)
         if found is not None:
             return found
-    return [], None, best_rms
+    return [], None, best_rms, None
 
 
 def heading_from_bearings(
@@ -199,11 +224,11 @@ def heading_from_bearings(
     if not pairs:
         return None, None
     samples, weights = [], []
+    # The bearing's own error is ~0.1 deg; the fix's position error seen from the landmark dominates.
+    pos_sigma = math.sqrt(max(np.trace(fix.covariance), 1e-6) / 2)
     for lm, rb in pairs:
         d = math.dist(lm.position, fix.position)
         samples.append(math.atan2(lm.position[1] - fix.y, lm.position[0] - fix.x) - rb.bearing_rad)
-        # The bearing's own error is ~0.1 deg; the fix's position error seen from the landmark dominates.
-        pos_sigma = math.sqrt(max(np.trace(fix.covariance), 1e-6) / 2)
         weights.append(1.0 / (math.atan2(pos_sigma, max(d, 1.0)) ** 2 + math.radians(0.2) ** 2))
     s = np.array(samples)
     w = np.array(weights)
@@ -296,7 +321,7 @@ class LandmarkIdentifier:
             return NoFix(reason, (), "too_few"), ids, ranged
         polar = [(measured[i].range_m, measured[i].bearing_rad) for i in ranged]
         body_xy = np.array([[r * math.cos(b), r * math.sin(b)] for r, b in polar]).reshape(-1, 2)
-        keep, combo, rms = robust_assignment(
+        keep, combo, rms, fit = _robust_assignment(
             body_xy, [candidates[i] for i in ranged], cfg.identity_gate_m, cfg.min_landmarks, cfg.max_assignments
         )
         ranged = [ranged[k] for k in keep]
@@ -309,7 +334,8 @@ class LandmarkIdentifier:
         ids = dict(zip(ranged, combo, strict=True))
         # The layout fit's translation is a position from bearings and ranges together: it starts the range-only
         # refinement on the right side of a near-collinear layout (see trilaterate's ``hint``).
-        _, angle, origin = rigid_fit(body_xy[keep], np.array([lm.position for lm in combo], dtype=float))
+        # (The identity search fitted this very layout already: the same inputs, the same bits.)
+        _, angle, origin = fit or rigid_fit(body_xy[keep], np.array([lm.position for lm in combo], dtype=float))
         if cfg.fix_method == "resection":
             start = (float(origin[0]), float(origin[1]), angle)
             return self._resect(detections, measured, ids, ranged, start, image_width), ids, ranged

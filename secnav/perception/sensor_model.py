@@ -582,9 +582,10 @@ class SensorModel:
         half = f * float(self.visibility.own_radius[i]) / z
         top = cy - f * (float(self._lm_h[i]) - self.mast_height_m) / z
         bottom = cy + f * self.mast_height_m / z
+        # min/max: np.clip's values (NaN and -0.0 included) at a fraction of its cost on Python floats.
         return (
-            float(np.clip(u - half, 0, w)),
-            float(np.clip(top, 0, h)),
-            float(np.clip(u + half, 0, w)),
-            float(np.clip(bottom, 0, h)),
+            float(min(max(u - half, 0), w)),
+            float(min(max(top, 0), h)),
+            float(min(max(u + half, 0), w)),
+            float(min(max(bottom, 0), h)),
         )

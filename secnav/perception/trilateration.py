@@ -241,7 +241,10 @@ def weighted_range_cost(
     diff = point - positions
     dist = np.hypot(diff[:, 0], diff[:, 1])
     err = (dist - ranges) / sigmas
-    coef = np.divide(2.0 * err / sigmas, dist, out=np.zeros_like(dist), where=dist > 0)
+    if (dist > 0).all():  # the usual case: a plain division gives the masked one's values at half its cost
+        coef = 2.0 * err / sigmas / dist
+    else:
+        coef = np.divide(2.0 * err / sigmas, dist, out=np.zeros_like(dist), where=dist > 0)
     return float(err @ err), coef @ diff
 
 

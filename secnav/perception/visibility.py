@@ -101,6 +101,8 @@ class Visibility:
         self.footprint_in_view = float(footprint_in_view)
         self.landmark_xy = np.array([lm.position for lm in self.landmarks], dtype=float).reshape(-1, 2)
         self.own_radius, self.own_disc = blockers.own_discs([lm.id for lm in self.landmarks])
+        # The footprint term drops out exactly when its weight is 0 and every radius is finite.
+        self._axis_only = self.footprint_in_view == 0.0 and bool(np.isfinite(self.own_radius).all())
 
     def indices(self, pose: Sequence[float]) -> Visible:
         """Indices of the visible landmarks, their range and bearing from the reference point, and their
@@ -115,8 +117,11 @@ class Visibility:
         v = lm_xy - cam
         d_cam = np.hypot(v[:, 0], v[:, 1])
         b_cam = wrap_angle_mod(np.arctan2(v[:, 1], v[:, 0]) - th)
-        half = np.arcsin(np.minimum(1.0, lm_r / np.maximum(d_cam, 1e-9)))
-        in_view = np.abs(b_cam) + self.footprint_in_view * half <= self.hfov_rad / 2 - self.margin_rad
+        if self._axis_only:  # k = 0: 0 * half is +0.0 (half is finite), and |bearing| + 0.0 is |bearing|
+            in_view = np.abs(b_cam) <= self.hfov_rad / 2 - self.margin_rad
+        else:
+            half = np.arcsin(np.minimum(1.0, lm_r / np.maximum(d_cam, 1e-9)))
+            in_view = np.abs(b_cam) + self.footprint_in_view * half <= self.hfov_rad / 2 - self.margin_rad
         idx = np.nonzero((rng <= self.max_range_m) & in_view & (d_cam > lm_r))[0]
         idx = idx[clear_sight(cam, lm_xy[idx], self.blockers, self.own_disc[idx])]
         bearing = wrap_angle_mod(np.arctan2(dy[idx], dx[idx]) - th)
