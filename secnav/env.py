@@ -116,6 +116,7 @@ class RoverTask(control.Task):
         self.sensor = sensor
         self.limiter = DriveLimiter(self.scenario)
         self.tick = 0
+        self._motors: tuple[object, list[int]] | None = None  # (the model, its motors' actuator ids)
         self._ticks_per_rev = self.scenario.rover.encoder_ticks_per_rev
         self._wheel_max = world.rover.max_wheel_speed
         self._start_pose = (
@@ -189,12 +190,16 @@ class RoverTask(control.Task):
         return 0.0 if up < 0.3 else None
 
     # -- helpers ----------------------------------------------------------------------------
-    @staticmethod
-    def _motor_ids(physics: dm_mujoco.Physics) -> list[int]:
-        return [
-            physics.model.name2id(rover_parts.LEFT_MOTOR, "actuator"),
-            physics.model.name2id(rover_parts.RIGHT_MOTOR, "actuator"),
-        ]
+    def _motor_ids(self, physics: dm_mujoco.Physics) -> list[int]:
+        # Looked up once per model, not on every tick (two name lookups cost as much as the rest of before_step).
+        model = physics.model.ptr
+        if self._motors is None or self._motors[0] is not model:
+            ids = [
+                physics.model.name2id(rover_parts.LEFT_MOTOR, "actuator"),
+                physics.model.name2id(rover_parts.RIGHT_MOTOR, "actuator"),
+            ]
+            self._motors = (model, ids)
+        return list(self._motors[1])
 
     def close(self) -> None:
         if self.sensor is not None:

@@ -253,10 +253,17 @@ def _covariance(M: ArrayLike, n: int, name: str) -> np.ndarray:
     A = np.array(M, dtype=float)
     if A.shape != (n, n):
         raise ValueError(f"{name} must have shape ({n}, {n}), got {A.shape}")
-    if not np.isfinite(A).all():
+    if n <= 2:  # a fix's or a speed's R, every tick: the same checks on a few Python floats cost far less
+        v = A.tolist()
+        finite = all(math.isfinite(e) for row in v for e in row)
+        exactly_symmetric = n < 2 or v[0][1] == v[1][0]
+    else:
+        finite = bool(np.isfinite(A).all())
+        exactly_symmetric = bool((A == A.T).all())
+    if not finite:
         raise ValueError(f"{name} must be finite")
     # Exactly symmetric (every covariance the filter builds) passes without allclose, which costs ~10x more.
-    if not (A == A.T).all() and not np.allclose(A, A.T, rtol=1e-9, atol=1e-12):
+    if not exactly_symmetric and not np.allclose(A, A.T, rtol=1e-9, atol=1e-12):
         raise ValueError(f"{name} must be symmetric")
     return A
 
