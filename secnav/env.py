@@ -99,6 +99,17 @@ class DriveLimiter:
         return np.array([(self.v - half) / self.r, (self.v + half) / self.r])
 
 
+@dataclass(frozen=True)
+class _Addresses:
+    """Where in a model's arrays the task writes the wheel commands and reads the encoders, gyro and body."""
+
+    motors: tuple[int, int]  # actuator ids of the left and right wheel motors
+    left_encoder: int  # sensordata indices
+    right_encoder: int
+    gyro_z: int
+    rover: int  # body id
+
+
 class RoverTask(control.Task):
     """Applies wheel commands, returns the rover's sensors. Not an RL task: the reward is 0.
 
@@ -116,7 +127,7 @@ class RoverTask(control.Task):
         self.sensor = sensor
         self.limiter = DriveLimiter(self.scenario)
         self.tick = 0
-        self._motors: tuple[object, list[int]] | None = None  # (the model, its motors' actuator ids)
+        self._cache: tuple[object, _Addresses] | None = None  # (the model, where the task reads and writes in it)
         self._ticks_per_rev = self.scenario.rover.encoder_ticks_per_rev
         self._wheel_max = world.rover.max_wheel_speed
         self._start_pose = (
@@ -167,16 +178,13 @@ class RoverTask(control.Task):
         obs["capture"] = np.bool_(capture)
         if self.sensor is not None:
             obs.update(self.sensor.observe(physics, capture))
-        angles = np.array(
-            [
-                physics.named.data.sensordata[rover_parts.LEFT_ENCODER][0],
-                physics.named.data.sensordata[rover_parts.RIGHT_ENCODER][0],
-            ]
-        )
+        at = self._addresses(physics)
+        sensordata = physics.data.sensordata
+        angles = np.array([sensordata[at.left_encoder], sensordata[at.right_encoder]])
         # Encoders count whole ticks.
         per_tick = 2 * math.pi / self._ticks_per_rev
         obs["wheel_angles"] = np.floor(angles / per_tick) * per_tick
-        gyro = float(physics.named.data.sensordata[rover_parts.GYRO][2])
+        gyro = float(sensordata[at.gyro_z])
         obs["gyro_z"] = np.float64(gyro + self.rng.normal(0.0, self.config.gyro_noise_std))
         obs["time"] = np.float64(physics.data.time)
         return obs
@@ -186,20 +194,32 @@ class RoverTask(control.Task):
 
     def get_termination(self, physics: dm_mujoco.Physics) -> float | None:
         # A rover on its side or roof ends the episode.
-        up = physics.named.data.xmat[rover_parts.ROVER].reshape(3, 3)[2, 2]
+        up = physics.data.xmat[self._addresses(physics).rover][8]  # the body z axis' world z
         return 0.0 if up < 0.3 else None
 
     # -- helpers ----------------------------------------------------------------------------
     def _motor_ids(self, physics: dm_mujoco.Physics) -> list[int]:
-        # Looked up once per model, not on every tick (two name lookups cost as much as the rest of before_step).
+        return list(self._addresses(physics).motors)
+
+    def _addresses(self, physics: dm_mujoco.Physics) -> _Addresses:
+        # Looked up once per model: dm_control's name lookups (physics.named...) cost more than the rest of a tick's
+        # reads; these are the same entries, read directly.
         model = physics.model.ptr
-        if self._motors is None or self._motors[0] is not model:
-            ids = [
-                physics.model.name2id(rover_parts.LEFT_MOTOR, "actuator"),
-                physics.model.name2id(rover_parts.RIGHT_MOTOR, "actuator"),
-            ]
-            self._motors = (model, ids)
-        return list(self._motors[1])
+        if self._cache is None or self._cache[0] is not model:
+            m = physics.model
+
+            def sensor(name: str) -> int:
+                return int(m.sensor_adr[m.name2id(name, "sensor")])
+
+            addresses = _Addresses(
+                motors=(m.name2id(rover_parts.LEFT_MOTOR, "actuator"), m.name2id(rover_parts.RIGHT_MOTOR, "actuator")),
+                left_encoder=sensor(rover_parts.LEFT_ENCODER),
+                right_encoder=sensor(rover_parts.RIGHT_ENCODER),
+                gyro_z=sensor(rover_parts.GYRO) + 2,
+                rover=m.name2id(rover_parts.ROVER, "body"),
+            )
+            self._cache = (model, addresses)
+        return self._cache[1]
 
     def close(self) -> None:
         if self.sensor is not None:
@@ -243,6 +263,8 @@ def make_env(
 
 def true_pose(physics: dm_mujoco.Physics) -> tuple[float, float, float]:
     """Ground-truth planar pose (x, y, heading) of the rover, for metrics and recording only."""
-    x, y = physics.named.data.xpos[rover_parts.ROVER][:2]
-    mat = physics.named.data.xmat[rover_parts.ROVER].reshape(3, 3)
-    return float(x), float(y), math.atan2(mat[1, 0], mat[0, 0])
+    # By body id (the named indexer costs several times the read), row-major xmat: [3] is R[1, 0], [0] R[0, 0].
+    body = physics.model.name2id(rover_parts.ROVER, "body")
+    x, y = physics.data.xpos[body][:2]
+    mat = physics.data.xmat[body]
+    return float(x), float(y), math.atan2(mat[3], mat[0])

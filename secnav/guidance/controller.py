@@ -28,6 +28,7 @@ differential-drive inverse kinematics. The environment's drive electronics apply
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -104,14 +105,21 @@ class Guidance:
         s = min(max(s, 0.0), self.length)
         return np.array([np.interp(s, self._s, self._ref[:, 0]), np.interp(s, self._s, self._ref[:, 1])])
 
-    def _project(self, xy: np.ndarray) -> float:
-        """Arc length of the nearest reference point, searched from ``progress - max_backtrack_m`` on."""
+    @functools.cached_property
+    def _edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The reference's edges for :meth:`_project`, computed once: start points, vectors, squared and plain
+        lengths (squared floored at 1e-12)."""
         a, b = self._ref[:-1], self._ref[1:]
         ab = b - a
         seg_len2 = np.maximum((ab * ab).sum(axis=1), 1e-12)
+        return a, ab, seg_len2, np.sqrt(seg_len2)
+
+    def _project(self, xy: np.ndarray) -> float:
+        """Arc length of the nearest reference point, searched from ``progress - max_backtrack_m`` on."""
+        a, ab, seg_len2, seg_len = self._edges
         t = np.clip(((xy - a) * ab).sum(axis=1) / seg_len2, 0.0, 1.0)
         proj = a + t[:, None] * ab
-        s = self._s[:-1] + t * np.sqrt(seg_len2)
+        s = self._s[:-1] + t * seg_len
         d = np.linalg.norm(proj - xy, axis=1)
         d[s < self.progress - self.config.max_backtrack_m] = np.inf
         return float(s[int(np.argmin(d))])

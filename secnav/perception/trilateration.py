@@ -389,7 +389,7 @@ def _fix_at(
     diff = q - rel
     dist = np.hypot(diff[:, 0], diff[:, 1])
     residual = dist - ranges
-    rms = float(np.sqrt(np.mean(residual * residual)))
+    rms = float(np.sqrt(np.add.reduce(residual * residual) / len(residual)))  # np.mean's sum and division
     chi2 = float(np.sum((residual / sigmas) ** 2))
     if max_residual_m is not None and rms > max_residual_m:
         return NoFix(f"inconsistent ranges: residual {rms:.3g} m rms > {max_residual_m:g} m", ids, "inconsistent")
@@ -439,7 +439,7 @@ def one_per_landmark(measurements: Iterable[M]) -> list[M]:
 
 def _spread_ratio(positions: np.ndarray) -> float:
     """Smallest over largest singular value of the centred positions: 0 on a line, 1 isotropic."""
-    rel = positions - positions.mean(axis=0)
+    rel = positions - np.add.reduce(positions, axis=0) / len(positions)  # the mean, as ndarray.mean computes it
     scatter = rel.T @ rel
     low, high = np.linalg.eigvalsh(scatter)
     if high <= 0:
@@ -538,7 +538,10 @@ def _lbfgsb_in_box(
 def _covariance(diff: np.ndarray, dist: np.ndarray, sigmas: np.ndarray) -> np.ndarray | None:
     """``(Jᵀ W J)⁻¹`` with J's rows the unit vectors from the landmarks to the point; None if singular."""
     # A landmark at the solution point itself gives no direction; its row is left at 0.
-    unit = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
+    if (dist > 0).all():  # the usual case: the plain division gives the masked one's values for less
+        unit = diff / dist[:, None]
+    else:
+        unit = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
     weighted = unit / (sigmas * sigmas)[:, None]
     info = unit.T @ weighted
     det = info[0, 0] * info[1, 1] - info[0, 1] * info[1, 0]
