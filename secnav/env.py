@@ -146,7 +146,7 @@ class RoverTask(control.Task):
 
     def before_step(self, action: np.ndarray, physics: dm_mujoco.Physics) -> None:
         action = np.asarray(action, dtype=float)
-        if action.shape != (2,) or not np.all(np.isfinite(action)):
+        if action.shape != (2,) or not np.isfinite(action).all():
             raise ValueError(f"action must be 2 finite wheel speeds (rad/s), got {action!r}")
         physics.data.ctrl[self._motor_ids(physics)] = self.limiter(action)
 
