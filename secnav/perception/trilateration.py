@@ -24,7 +24,10 @@ The steps of :func:`trilaterate`:
    large that only two count) also gives :class:`NoFix`, code ``"ill_conditioned"``.
 4. **Refinement.** ``scipy.optimize.minimize(method="L-BFGS-B")`` with the analytic gradient minimises
    ``χ²(p) = Σ ((‖p − l_i‖ − r_i)/σ_i)²`` inside the map bounds, starting at the linear solution clipped
-   into them. The refined point never costs more than that start (kept if the optimiser did worse).
+   into them. The refined point never costs more than that start (kept if the optimiser did worse). Inside
+   bounds, SciPy's L-BFGS-B core (``setulb``) is driven here directly, as ``minimize`` drives it, for the same
+   bits at a fraction of ``minimize``'s overhead (:func:`_lbfgsb_in_box`); without bounds, or with a SciPy
+   older than 1.15, ``minimize`` itself runs.
 5. **Covariance.** ``(Jᵀ W J)⁻¹`` at the solution, rows of ``J`` the unit vectors ``(p − l_i)/‖p − l_i‖``
    and ``W = diag(1/σ_i²)``: the Cramér-Rao bound for unbiased range errors with standard deviations σ.
    It is *not* scaled by the reduced χ²: the σ are modelled from stereo geometry, and with 3 landmarks
@@ -37,8 +40,9 @@ The steps of :func:`trilaterate`:
    needs redundancy: with 3 landmarks the residual has one degree of freedom and part of a range error
    is absorbed into the position, so use 4 or more for fault detection.
 
-Speed: about 0.6-0.8 ms a call for 3-8 landmarks, most of it in ``minimize``'s own overhead, provided
-OpenBLAS runs single-threaded. SciPy's L-BFGS-B (>= 1.15) calls LAPACK ``dtrtrs``, which OpenBLAS splits
+Speed: 3-8 landmarks cost ~0.5 ms a call through ``minimize``, most of it ``minimize``'s own overhead, and ~2.5x
+less with the direct driver of step 4 (``python benchmarks/trilateration.py``), provided OpenBLAS runs
+single-threaded. SciPy's L-BFGS-B (>= 1.15) calls LAPACK ``dtrtrs``, which OpenBLAS splits
 across threads even for these tiny matrices, and the thread hand-off then costs 2-30 ms a call on a busy
 machine (scipy/scipy#22438). Processes that run this in a loop should set ``OPENBLAS_NUM_THREADS=1``
 before numpy is imported (or wrap the loop in ``threadpoolctl.threadpool_limits(1, "blas")``); this
