@@ -24,7 +24,10 @@ The steps of :func:`trilaterate`:
    large that only two count) also gives :class:`NoFix`, code ``"ill_conditioned"``.
 4. **Refinement.** ``scipy.optimize.minimize(method="L-BFGS-B")`` with the analytic gradient minimises
    ``χ²(p) = Σ ((‖p − l_i‖ − r_i)/σ_i)²`` inside the map bounds, starting at the linear solution clipped
-   into them. The refined point never costs more than that start (kept if the optimiser did worse).
+   into them. The refined point never costs more than that start (kept if the optimiser did worse). Inside
+   bounds, SciPy's L-BFGS-B core (``setulb``) is driven here directly, as ``minimize`` drives it, for the same
+   bits at a fraction of ``minimize``'s overhead (:func:`_lbfgsb_in_box`); without bounds, or with a SciPy
+   older than 1.15, ``minimize`` itself runs.
 5. **Covariance.** ``(Jᵀ W J)⁻¹`` at the solution, rows of ``J`` the unit vectors ``(p − l_i)/‖p − l_i‖``
    and ``W = diag(1/σ_i²)``: the Cramér-Rao bound for unbiased range errors with standard deviations σ.
    It is *not* scaled by the reduced χ²: the σ are modelled from stereo geometry, and with 3 landmarks
@@ -37,8 +40,9 @@ The steps of :func:`trilaterate`:
    needs redundancy: with 3 landmarks the residual has one degree of freedom and part of a range error
    is absorbed into the position, so use 4 or more for fault detection.
 
-Speed: about 0.6-0.8 ms a call for 3-8 landmarks, most of it in ``minimize``'s own overhead, provided
-OpenBLAS runs single-threaded. SciPy's L-BFGS-B (>= 1.15) calls LAPACK ``dtrtrs``, which OpenBLAS splits
+Speed: 3-8 landmarks cost ~0.5 ms a call through ``minimize``, most of it ``minimize``'s own overhead, and ~2.5x
+less with the direct driver of step 4 (``python benchmarks/trilateration.py``), provided OpenBLAS runs
+single-threaded. SciPy's L-BFGS-B (>= 1.15) calls LAPACK ``dtrtrs``, which OpenBLAS splits
 across threads even for these tiny matrices, and the thread hand-off then costs 2-30 ms a call on a busy
 machine (scipy/scipy#22438). Processes that run this in a loop should set ``OPENBLAS_NUM_THREADS=1``
 before numpy is imported (or wrap the loop in ``threadpoolctl.threadpool_limits(1, "blas")``); this
@@ -48,12 +52,20 @@ module does not change that process-wide setting itself.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
 import numpy as np
+import scipy
 from scipy.optimize import minimize
+
+try:  # the L-BFGS-B core with SciPy >= 1.15's signature (its C translation), driven by _lbfgsb_in_box
+    from scipy.optimize._lbfgsb import setulb as _setulb
+except ImportError:  # pragma: no cover
+    _setulb = None
+if tuple(int(p) for p in scipy.__version__.split(".")[:2]) < (1, 15):  # pragma: no cover - the Fortran signature
+    _setulb = None
 
 Point = tuple[float, float]
 Bounds = tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
@@ -237,7 +249,10 @@ def weighted_range_cost(
     diff = point - positions
     dist = np.hypot(diff[:, 0], diff[:, 1])
     err = (dist - ranges) / sigmas
-    coef = np.divide(2.0 * err / sigmas, dist, out=np.zeros_like(dist), where=dist > 0)
+    if (dist > 0).all():  # the usual case: a plain division gives the masked one's values at half its cost
+        coef = 2.0 * err / sigmas / dist
+    else:
+        coef = np.divide(2.0 * err / sigmas, dist, out=np.zeros_like(dist), where=dist > 0)
     return float(err @ err), coef @ diff
 
 
@@ -382,7 +397,7 @@ def _fix_at(
     diff = q - rel
     dist = np.hypot(diff[:, 0], diff[:, 1])
     residual = dist - ranges
-    rms = float(np.sqrt(np.mean(residual * residual)))
+    rms = float(np.sqrt(np.add.reduce(residual * residual) / len(residual)))  # np.mean's sum and division
     chi2 = float(np.sum((residual / sigmas) ** 2))
     if max_residual_m is not None and rms > max_residual_m:
         return NoFix(f"inconsistent ranges: residual {rms:.3g} m rms > {max_residual_m:g} m", ids, "inconsistent")
@@ -432,7 +447,7 @@ def one_per_landmark(measurements: Iterable[M]) -> list[M]:
 
 def _spread_ratio(positions: np.ndarray) -> float:
     """Smallest over largest singular value of the centred positions: 0 on a line, 1 isotropic."""
-    rel = positions - positions.mean(axis=0)
+    rel = positions - np.add.reduce(positions, axis=0) / len(positions)  # the mean, as ndarray.mean computes it
     scatter = rel.T @ rel
     low, high = np.linalg.eigvalsh(scatter)
     if high <= 0:
@@ -463,26 +478,78 @@ def _refine(
         box = [(lo[0], hi[0]), (lo[1], hi[1])]
         z0 = np.clip(q0 / scale, lo, hi)
     start_cost, _ = weighted_range_cost(z0, lm, rz, sz)
-    result = minimize(
-        weighted_range_cost,
-        z0,
-        args=(lm, rz, sz),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=box,
-        options={"ftol": _FTOL, "gtol": _GTOL, "maxiter": _MAXITER},
-    )
+    args = (lm, rz, sz)
+    if box is not None and _setulb is not None:
+        x, fun, nit = _lbfgsb_in_box(weighted_range_cost, z0, args, lo, hi)
+    else:
+        result = minimize(
+            weighted_range_cost,
+            z0,
+            args=args,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=box,
+            options={"ftol": _FTOL, "gtol": _GTOL, "maxiter": _MAXITER},
+        )
+        x, fun, nit = result.x, result.fun, int(result.nit)
     # L-BFGS-B is monotone, but an abnormal line search may return a worse point; the start is a valid
     # answer, so never return anything costlier. Its status is not a verdict: the point is what counts.
-    if not (np.all(np.isfinite(result.x)) and result.fun <= start_cost):
-        return z0 * scale, int(result.nit)
-    return result.x * scale, int(result.nit)
+    if not (np.all(np.isfinite(x)) and fun <= start_cost):
+        return z0 * scale, nit
+    return x * scale, nit
+
+
+def _lbfgsb_in_box(
+    fun: Callable[..., tuple[float, np.ndarray]], x0: np.ndarray, args: tuple, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, float, int]:
+    """``minimize(fun, x0, args, jac=True, method="L-BFGS-B", bounds=[(lo, hi), ...], options=...)``'s x, fun
+    and nit with this module's tolerances, without ``minimize``'s wrappers (bounds standardisation, the scalar
+    function and memoisation objects, the result object), which cost ~10x the optimiser itself on 2 variables.
+
+    It is SciPy's own driver loop (``scipy.optimize._lbfgsb_py._minimize_lbfgsb``, SciPy >= 1.15) calling the
+    same ``setulb`` with the same arguments, so it evaluates ``fun`` at the same points and returns the same
+    bits (``tests/test_trilateration.py`` compares the two). The ``maxfun`` stop (15000 evaluations) cannot
+    trigger within ``_MAXITER`` iterations of at most 20 line-search steps each, so it is left out.
+    """
+    n = len(x0)
+    m = 10  # maxcor's default
+    x = np.array(np.clip(x0, lo, hi), dtype=np.float64)
+    low = np.array(lo, dtype=np.float64)
+    high = np.array(hi, dtype=np.float64)
+    nbd = np.full(n, 2, dtype=np.int32)  # both bounds finite
+    f: float | np.ndarray = np.array(0.0, dtype=np.float64)
+    g = np.zeros(n, dtype=np.float64)
+    wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
+    iwa = np.zeros(3 * n, dtype=np.int32)
+    task = np.zeros(2, dtype=np.int32)
+    ln_task = np.zeros(2, dtype=np.int32)
+    lsave = np.zeros(4, dtype=np.int32)
+    isave = np.zeros(44, dtype=np.int32)
+    dsave = np.zeros(29, dtype=np.float64)
+    factr = _FTOL / np.finfo(float).eps
+    nit = 0
+    while True:
+        g = g.astype(np.float64)
+        _setulb(m, x, low, high, nbd, f, g, factr, _GTOL, wa, iwa, task, lsave, isave, dsave, 20, ln_task)
+        if task[0] == 3:  # FG: wants the cost and gradient at x
+            f, g = fun(np.copy(x), *args)
+            g = np.atleast_1d(g)
+        elif task[0] == 1:  # NEW_X: an iteration done
+            nit += 1
+            if nit >= _MAXITER:
+                task[0], task[1] = 5, 504  # STOP: iteration limit, as SciPy sets it
+        else:
+            break
+    return x, float(f), nit
 
 
 def _covariance(diff: np.ndarray, dist: np.ndarray, sigmas: np.ndarray) -> np.ndarray | None:
     """``(Jᵀ W J)⁻¹`` with J's rows the unit vectors from the landmarks to the point; None if singular."""
     # A landmark at the solution point itself gives no direction; its row is left at 0.
-    unit = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
+    if (dist > 0).all():  # the usual case: the plain division gives the masked one's values for less
+        unit = diff / dist[:, None]
+    else:
+        unit = np.divide(diff, dist[:, None], out=np.zeros_like(diff), where=dist[:, None] > 0)
     weighted = unit / (sigmas * sigmas)[:, None]
     info = unit.T @ weighted
     det = info[0, 0] * info[1, 1] - info[0, 1] * info[1, 0]
