@@ -374,3 +374,90 @@ def test_path_metrics_to_dict_is_plain_json(scenario, battlefield_path):
 def test_public_api_is_listed():
     for name in metrics.__all__:
         assert callable(getattr(metrics, name))
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# Each test below kills mutants that the tests above let through (docs/mutation.md); each checks behaviour against
+# a hand-computed value or an independent reference, never the implementation's own formula.
+
+# An L of 20 + 10 m against a straight 30 m reference: at equal arc-length fractions k/3 the pairs coincide but the
+# last, (20, 10) against (30, 0), sqrt(200) m apart.
+L_TRAJ = [(0.0, 0.0), (20.0, 0.0), (20.0, 10.0)]
+STRAIGHT_30 = [(0.0, 0.0), (30.0, 0.0)]
+
+
+def test_ade_is_the_mean_of_the_pair_distances_not_another_statistic():
+    # n = 4: distances 0, 0, 0, sqrt(200) -> mean sqrt(200) / 4 (median 0, RMS sqrt(200) / 2, max sqrt(200)).
+    assert ade_m(L_TRAJ, STRAIGHT_30, n=4) == pytest.approx(math.sqrt(200) / 4, abs=1e-12)
+    # The default n is the larger point count, 3: distances 0, 0, sqrt(200) (the resampled L's middle is (15, 0)).
+    assert ade_m(L_TRAJ, STRAIGHT_30) == pytest.approx(math.sqrt(200) / 3, abs=1e-12)
+
+
+@FAST
+@given(a=polylines, b=polylines, n=st.integers(2, 25))
+def test_ade_matches_a_shapely_reference(a, b, n):
+    """Mean over k of |a(k / (n-1)) - b(k / (n-1))|, each point found by shapely's normalised interpolation."""
+    assume(trajectory_length(a) > 0 and trajectory_length(b) > 0)
+    la, lb = LineString(a), LineString(b)
+    d = [
+        la.interpolate(k / (n - 1), normalized=True).distance(lb.interpolate(k / (n - 1), normalized=True))
+        for k in range(n)
+    ]
+    assert ade_m(a, b, n) == pytest.approx(sum(d) / n, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("call", "name"),
+    [
+        (lambda bad: trajectory_length(bad), "xy"),
+        (lambda bad: resample_by_arc_length(bad, 3), "xy"),
+        (lambda bad: length_error_pct(bad, STRAIGHT_30), "traj"),
+        (lambda bad: length_error_pct(STRAIGHT_30, bad), "reference"),
+        (lambda bad: ade_m(bad, STRAIGHT_30), "traj"),
+        (lambda bad: ade_m(STRAIGHT_30, bad), "reference"),
+        (lambda bad: fde_m(bad, STRAIGHT_30), "traj"),
+        (lambda bad: fde_m(STRAIGHT_30, bad), "reference"),
+        (lambda bad: inside_fraction(bad, _straight()), "traj"),
+        (lambda bad: min_margin_m(bad, _straight()), "traj"),
+        (lambda bad: hazard_intrusions(bad, [SQUARE]), "traj"),
+        (lambda bad: reached_goal(bad, _straight(), 1.0), "traj"),
+        (lambda bad: path_metrics(STRAIGHT_30, bad, _straight(), (), 1.0), "estimate_xy"),
+    ],
+)
+def test_every_array_argument_is_named_in_its_error(call, name):
+    with pytest.raises(ValueError, match=rf"^{name} must be finite"):
+        call([(0.0, 0.0), (math.nan, 1.0)])
+
+
+def test_scalar_arguments_are_named_in_their_errors():
+    with pytest.raises(ValueError, match=r"^n must be a positive integer, got 0$"):
+        ade_m(STRAIGHT_30, STRAIGHT_30, n=0)
+    with pytest.raises(ValueError, match=r"^goal_radius_m must be a positive finite number"):
+        reached_goal(STRAIGHT_30, _straight(), -1.0)
+    with pytest.raises(ValueError, match=r"^reference must have a positive length$"):
+        length_error_pct(STRAIGHT_30, [(1.0, 1.0)])
+
+
+def test_short_polylines_and_small_radii_are_ordinary_input():
+    # Nothing in the definitions singles out lengths or radii below 1 m.
+    np.testing.assert_allclose(resample_by_arc_length([(0, 0), (0.5, 0)], 3), [(0, 0), (0.25, 0), (0.5, 0)])
+    assert length_error_pct([(0, 0), (0.75, 0)], [(0, 0), (0.5, 0)]) == pytest.approx(50.0)
+    assert reached_goal([(0, 0), (30.0, 0.25)], _straight(), 0.5) is True
+
+
+def test_reached_goal_counts_the_circle_itself():
+    # The goal is the reference's end (30, 0); (27, 4) is exactly 5 m from it.
+    assert reached_goal([(0, 0), (27.0, 4.0)], _straight(), 5.0) is True
+    assert reached_goal([(0, 0), (27.0, 4.0)], _straight(), 4.999) is False
+
+
+def test_to_dict_gives_plain_types_with_the_same_values():
+    s = ape([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)], [(0.0, 0.5), (1.0, 0.0), (2.0, 0.0)])
+    d = s.to_dict()
+    assert type(d["n"]) is int and d["n"] == 3
+    assert all(type(d[k]) is float for k in d if k != "n")
+    assert d == {"rmse_m": s.rmse_m, "mean_m": s.mean_m, "median_m": 0.0, "max_m": 0.5, "std_m": s.std_m, "n": 3}
+    geo = _straight()
+    ref = np.asarray(geo.reference)
+    pm = path_metrics(ref, ref, geo, (), goal_radius_m=1.0).to_dict()
+    assert pm["reached_goal"] is True and pm["hazard_intrusions"] == 0

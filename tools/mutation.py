@@ -1,0 +1,324 @@
+"""Mutation testing of the pure modules with mutmut 3 (`make mutation`; docs/mutation.md).
+
+mutmut is configured in pyproject.toml (``[tool.mutmut]``: which files, which test files, build/mutants). It
+records, in one stats run, which tests call each function, and runs each mutant against those tests only, so
+a module's mutants meet the fast unit tests that exercise it and nothing slower. This script adds what mutmut
+leaves to its user:
+
+``run [MODULE ...]``
+    runs mutmut module by module (niced), timing each, then writes the report;
+``report``
+    writes docs/mutation.md from the results in build/mutants: per module the mutants killed, survived, timed
+    out, without a covering test, and the equivalent ones (tools/mutation_equivalent.toml, one reason each);
+``sample [--n 20] [--seed 0]``
+    the CI-sized check (`make test` runs it when mutmut is installed): a seeded sample of the modules' mutants,
+    the documented equivalent ones left out, mutated and tested in a throwaway copy of the checkout; it fails
+    unless the suite kills every one.
+
+An equivalent mutant is identified by its function and the line it changes, not by mutmut's number, so the list
+survives edits elsewhere in the file. A new module is one row of MODULES (and its files in pyproject.toml).
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MUTANTS = Path("build/mutants")
+REPORT = ROOT / "docs" / "mutation.md"
+EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
+TIMINGS = "mutation-timings.json"
+
+_STEREO_PURE = [
+    "x_depth_from_disparity",
+    "x__shrunk_box",
+    "x__pixel_span",
+    "x__gated_pixels",
+    "x_landmark_range",
+    "x_union_box",
+    "x_match_scale",
+    "xǁLandmarkSizeǁaxis_offset",
+    "xǁRangeBearingǁposition_cam",
+    "xǁRangeBearingǁfrom_body_origin",
+]
+
+# Report row -> mutmut name patterns. The integrity/protection-level code and the kinematic world's batched
+# maths go here (one row each) when they land, with their files in pyproject.toml's [tool.mutmut].
+MODULES: dict[str, list[str]] = {
+    "metrics.py": ["secnav.metrics.*"],
+    "estimation/motion.py": ["secnav.estimation.motion.*"],
+    "estimation/ekf.py": ["secnav.estimation.ekf.*"],
+    "estimation/estimators.py": ["secnav.estimation.estimators.*"],
+    "estimation/landmark_model.py": ["secnav.estimation.landmark_model.*"],
+    "guidance/hull.py": ["secnav.guidance.hull.*"],
+    "guidance/safe_path.py": ["secnav.guidance.safe_path.*"],
+    "guidance/controller.py": ["secnav.guidance.controller.*"],
+    "perception/trilateration.py": ["secnav.perception.trilateration.*"],
+    "perception/resection.py": ["secnav.perception.resection.*"],
+    "perception/stereo.py": [  # the range/bearing maths only
+        f"secnav.perception.stereo.{f}__mutmut_*" for f in _STEREO_PURE
+    ],
+}
+
+KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
+_STATUS = {1: KILLED, 3: KILLED, 0: SURVIVED, 5: NO_TESTS, 33: NO_TESTS, 36: TIMEOUT, 24: TIMEOUT, -24: TIMEOUT}
+_STATUS |= {152: TIMEOUT, 255: TIMEOUT}
+
+
+@dataclass(frozen=True)
+class Equivalent:
+    """A mutant that no test can kill: the code means the same after the change."""
+
+    function: str  # mutmut's function key, e.g. secnav.metrics.x_resample_by_arc_length
+    before: str  # the changed line, stripped, as in the source
+    after: str  # the line as the mutant has it
+    reason: str
+
+
+def load_equivalents(path: Path = EQUIVALENT) -> list[Equivalent]:
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    return [Equivalent(**row) for row in data.get("equivalent", [])]
+
+
+def function_key(mutant: str) -> str:
+    return mutant.partition("__mutmut_")[0]
+
+
+def module_of(mutant: str) -> str | None:
+    for module, patterns in MODULES.items():
+        if any(fnmatch.fnmatchcase(mutant, p) for p in patterns):
+            return module
+    return None
+
+
+# --------------------------------------------------------------------------------------------- mutmut's files
+
+
+def read_results(root: Path) -> dict[str, tuple[int | None, str]]:
+    """Every mutant of the listed modules -> (exit code or None if not run yet, the source file it is in)."""
+    out: dict[str, tuple[int | None, str]] = {}
+    for meta in sorted((root / MUTANTS).rglob("*.py.meta")):
+        source = str(meta.relative_to(root / MUTANTS))[: -len(".meta")]
+        codes = json.loads(meta.read_text(encoding="utf-8"))["exit_code_by_key"]
+        for name, code in codes.items():
+            if module_of(name) is not None:
+                out[name] = (code, source)
+    return out
+
+
+def changed_lines(mutant: str, source: str) -> tuple[str, str]:
+    """The line the mutant removes and the one it adds (stripped; several joined by ' / '), from mutmut's diff."""
+    from mutmut.mutation.diff_apply import get_diff_for_mutant  # mutmut: the dev extra only
+
+    diff = get_diff_for_mutant(mutant, path=source).splitlines()[2:]
+    removed = " / ".join(ln[1:].strip() for ln in diff if ln.startswith("-"))
+    added = " / ".join(ln[1:].strip() for ln in diff if ln.startswith("+"))
+    return removed, added
+
+
+def is_equivalent(mutant: str, lines: tuple[str, str], equivalents: Iterable[Equivalent]) -> Equivalent | None:
+    key = function_key(mutant)
+    for eq in equivalents:
+        if eq.function == key and (eq.before, eq.after) == lines:
+            return eq
+    return None
+
+
+def mutmut(args: Sequence[str], cwd: Path, log: Path | None = None) -> int:
+    """``python -m mutmut ARGS`` niced in ``cwd`` (its output to ``log``, or dropped)."""
+    cmd = ["nice", "-n", "10", sys.executable, "-m", "mutmut", *args]
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    with open(log or os.devnull, "w", encoding="utf-8") as out:
+        return subprocess.run(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, check=False).returncode
+
+
+# --------------------------------------------------------------------------------------------- run, report
+
+
+def run(modules: Sequence[str], children: int) -> None:
+    """mutmut over each module in turn, wall times kept next to the results; then the report."""
+    timings_path = ROOT / MUTANTS / TIMINGS
+    (ROOT / MUTANTS).mkdir(parents=True, exist_ok=True)
+    timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+    for module in modules:
+        start = time.monotonic()
+        log = ROOT / MUTANTS / f"{module.replace('/', '_')}.log"
+        rc = mutmut(["run", "--max-children", str(children), *MODULES[module]], ROOT, log)
+        timings[module] = round(time.monotonic() - start)
+        timings_path.write_text(json.dumps(timings, indent=1))
+        print(f"{module}: mutmut exit {rc}, {timings[module]} s (log {log.relative_to(ROOT)})", flush=True)
+    report()
+
+
+@dataclass
+class ModuleRow:
+    counts: dict[str, int]
+    equivalent: list[tuple[str, Equivalent]]
+    survivors: list[tuple[str, tuple[str, str]]]
+
+    def score(self) -> float | None:
+        live = sum(self.counts.values()) - len(self.equivalent)
+        return None if live <= 0 else self.counts.get(KILLED, 0) / live
+
+
+def tally(root: Path) -> dict[str, ModuleRow]:
+    equivalents = load_equivalents()
+    rows = {m: ModuleRow({}, [], []) for m in MODULES}
+    for name, (code, source) in sorted(read_results(root).items()):
+        row = rows[module_of(name)]  # type: ignore[index]
+        status = "not run" if code is None else _STATUS.get(code, OTHER)
+        row.counts[status] = row.counts.get(status, 0) + 1
+        if status in (SURVIVED, NO_TESTS, OTHER):
+            lines = changed_lines(name, source)
+            eq = is_equivalent(name, lines, equivalents)
+            if eq is not None and status == SURVIVED:
+                row.equivalent.append((name, eq))
+            else:
+                row.survivors.append((name, lines))
+    return rows
+
+
+def _table(rows: dict[str, ModuleRow], timings: dict[str, int]) -> list[str]:
+    out = [
+        "| module | mutants | killed | survived | timed out | no test | equivalent | score | wall s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for module, row in rows.items():
+        c, score = row.counts, row.score()
+        total = sum(c.values())
+        pct = "—" if score is None else f"{100 * score:.1f} %"
+        not_run = f" ({c['not run']} not run)" if c.get("not run") else ""
+        out.append(
+            f"| {module} | {total}{not_run} | {c.get(KILLED, 0)} | {c.get(SURVIVED, 0) - len(row.equivalent)} | "
+            f"{c.get(TIMEOUT, 0)} | {c.get(NO_TESTS, 0)} | {len(row.equivalent)} | {pct} | {timings.get(module, '—')} |"
+        )
+    return out
+
+
+def _details(rows: dict[str, ModuleRow]) -> list[str]:
+    out: list[str] = []
+    for module, row in rows.items():
+        if not row.equivalent and not row.survivors:
+            continue
+        out += ["", f"### {module}", ""]
+        for name, eq in row.equivalent:
+            out.append(f"- equivalent `{name.rpartition('.')[2]}`: `{eq.before}` → `{eq.after}` — {eq.reason}")
+        for name, (before, after) in row.survivors:
+            out.append(f"- **not killed** `{name.rpartition('.')[2]}`: `{before}` → `{after}`")
+    return out
+
+
+def report() -> None:
+    """docs/mutation.md from build/mutants: the table, then each module's equivalent and surviving mutants."""
+    sys.path.insert(0, str(ROOT))
+    os.chdir(ROOT)  # mutmut reads its configuration and build/mutants from the working folder
+    rows = tally(ROOT)
+    timings_path = ROOT / MUTANTS / TIMINGS
+    timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+    head = REPORT.read_text(encoding="utf-8").split("<!-- generated -->")[0] if REPORT.exists() else "# Mutation\n\n"
+    body = ["<!-- generated -->", "", *_table(rows, timings), *_details(rows), ""]
+    tmp = REPORT.with_suffix(".tmp")
+    tmp.write_text(head + "\n".join(body), encoding="utf-8")
+    tmp.replace(REPORT)
+    print(f"wrote {REPORT.relative_to(ROOT)}")
+
+
+# --------------------------------------------------------------------------------------------- sample
+
+
+def _copy_checkout(dest: Path) -> None:
+    """The tracked and untracked-but-not-ignored files of the checkout (what a clean clone would hold)."""
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout.split(b"\0")
+    for rel in filter(None, (f.decode() for f in files)):
+        src = ROOT / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+
+
+def _generate(copy: Path) -> None:
+    """Have mutmut write every mutant of the copy (its `run` does this first; mutmut has no command for it)."""
+    code = (
+        "import mutmut.__main__ as m\n"
+        "from mutmut.utils import file_utils as f\n"
+        "f.copy_src_dir(); f.copy_also_copy_files(); f.setup_source_paths(); m.store_lines_covered_by_tests()\n"
+        "m.create_mutants(2)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=copy, check=True, stdout=subprocess.DEVNULL)
+
+
+def sample(n: int, seed: int) -> int:
+    """Mutate and test a seeded sample of ``n`` non-equivalent mutants in a copy; 1 unless all are killed."""
+    with tempfile.TemporaryDirectory(prefix="secnav-mutation-") as tmp:
+        copy = Path(tmp)
+        _copy_checkout(copy)
+        _generate(copy)
+        os.chdir(copy)
+        generated = read_results(copy)
+        equivalents = load_equivalents()
+        suspects = {eq.function for eq in equivalents}  # only these need their diff read
+        pool = [
+            m
+            for m, (_, source) in sorted(generated.items())
+            if function_key(m) not in suspects or is_equivalent(m, changed_lines(m, source), equivalents) is None
+        ]
+        chosen = sorted(random.Random(seed).sample(pool, min(n, len(pool))))
+        print(f"mutation sample: {len(chosen)} of {len(pool)} non-equivalent mutants (seed {seed})", flush=True)
+        mutmut(["run", "--max-children", "2", *chosen], copy, copy / "sample.log")
+        results = read_results(copy)
+        missed = [m for m in chosen if _STATUS.get(results[m][0], OTHER) != KILLED]  # type: ignore[arg-type]
+        for m in missed:
+            before, after = changed_lines(m, results[m][1])
+            print(f"  not killed ({_STATUS.get(results[m][0], OTHER)}): {m}: `{before}` -> `{after}`")
+        os.chdir(ROOT)
+    print(f"mutation sample: {len(chosen) - len(missed)}/{len(chosen)} killed")
+    return 1 if missed else 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_run = sub.add_parser("run", help="mutmut over the modules, then the report")
+    p_run.add_argument(
+        "modules", nargs="*", metavar="MODULE", help=f"rows of the report (default all): {list(MODULES)}"
+    )
+    p_run.add_argument("--children", type=int, default=2, help="parallel mutants (default 2)")
+    sub.add_parser("report", help="write docs/mutation.md from build/mutants")
+    p_sample = sub.add_parser("sample", help="the CI-sized check")
+    p_sample.add_argument("--n", type=int, default=20)
+    p_sample.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        unknown = [m for m in args.modules if m not in MODULES]
+        if unknown:
+            parser.error(f"unknown module {unknown[0]!r}; choose from {list(MODULES)}")
+        run(args.modules or list(MODULES), args.children)
+        return 0
+    if args.command == "report":
+        report()
+        return 0
+    if args.n < 1:
+        parser.error(f"--n must be at least 1, got {args.n}")
+    return sample(args.n, args.seed)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
