@@ -239,3 +239,85 @@ def test_bad_inputs_raise():
         ekf.update([0, 0], [[1.0, 0.5], [0.0, 1.0]])  # not symmetric
     with pytest.raises(ValueError):
         ekf.predict([1.0, 0.0], 0.0)
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) The gate and the per-call options, checked against scipy's chi-square quantiles, hand-built
+# innovations and finite differences of the motion model.
+
+
+def _innovation_of_nis(S: np.ndarray, nis: float, direction=(1.0, -0.4)) -> np.ndarray:
+    """An innovation y with y^T S^-1 y = nis exactly."""
+    d = np.asarray(direction[: len(S)], dtype=float)
+    return d * math.sqrt(nis / float(d @ np.linalg.solve(S, d)))
+
+
+@pytest.mark.parametrize("p", [0.5, 0.9, 0.99, 0.997, 0.9999])
+def test_position_and_speed_gates_accept_exactly_the_nis_below_chi2_ppf(p):
+    """For any gate probability p: NIS just under chi2.ppf(p, m) is fused, just over (and at 2x) is rejected."""
+    x0, P, R = np.array([1.0, -2.0, 0.3, 1.2]), np.diag([0.4, 0.3, 0.02, 0.1]), np.array([[0.2, 0.05], [0.05, 0.1]])
+    for m, S in ((2, P[:2, :2] + R), (1, P[3:, 3:] + 0.05)):
+        gate = stats.chi2.ppf(p, m)
+        for factor in (0.5, 0.999, 1.001, 1.5, 2.0 * 0.999, 2.5):
+            ekf = ExtendedKalmanFilter(x0, P, LIM, NOISE, gate_probability=p)
+            y = _innovation_of_nis(S, factor * gate)
+            res = ekf.update(x0[:2] + y, R) if m == 2 else ekf.update_speed(x0[3] + y[0], 0.05)
+            assert res.nis == pytest.approx(factor * gate, rel=1e-9)
+            assert res.gate == pytest.approx(gate, rel=1e-12)
+            assert res.accepted == (factor < 1.0), (m, p, factor)
+            assert np.array_equal(ekf.x, x0) != res.accepted
+
+
+def test_gated_false_fuses_what_the_gate_would_reject():
+    x0, P = np.array([0.0, 0.0, 0.0, 1.0]), np.diag([0.1, 0.1, 0.01, 0.01])
+    far = ExtendedKalmanFilter(x0, P, LIM, NOISE).update([30.0, 0.0], np.eye(2) * 0.01, gated=False)
+    assert far.accepted and far.gate == math.inf
+    speed = ExtendedKalmanFilter(x0, P, LIM, NOISE).update_speed(9.0, 0.01, gated=False)
+    assert speed.accepted and speed.gate == math.inf
+    lm = ExtendedKalmanFilter(x0, P, LIM, NOISE).update_landmark(
+        (10.0, 0.0), 40.0, 1.0, np.diag([0.01, 1e-4]), gated=False
+    )
+    assert lm.accepted and lm.gate == math.inf
+    # The same three through the gate are rejected.
+    assert not ExtendedKalmanFilter(x0, P, LIM, NOISE).update([30.0, 0.0], np.eye(2) * 0.01).accepted
+    assert not ExtendedKalmanFilter(x0, P, LIM, NOISE).update_speed(9.0, 0.01).accepted
+    assert (
+        not ExtendedKalmanFilter(x0, P, LIM, NOISE)
+        .update_landmark((10.0, 0.0), 40.0, 1.0, np.diag([0.01, 1e-4]))
+        .accepted
+    )
+
+
+def test_a_position_update_uses_the_residual_it_is_given():
+    # A residual in a frame shifted by (1, 0): the fix (1, 0) then means "no innovation".
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P0, LIM, NOISE)
+    res = ekf.update([1.0, 0.0], np.eye(2) * 0.1, residual=lambda z, h: z - h - np.array([1.0, 0.0]))
+    assert res.accepted and res.nis == 0.0
+    np.testing.assert_array_equal(ekf.x, [0, 0, 0, 1.0])
+
+
+def test_a_landmark_given_as_a_column_is_the_same_landmark():
+    x0, P, R = np.array([0.0, 0.0, 0.1, 1.0]), np.diag([0.1, 0.1, 0.01, 0.01]), np.diag([0.04, 1e-4])
+    flat = ExtendedKalmanFilter(x0, P, LIM, NOISE)
+    column = ExtendedKalmanFilter(x0, P, LIM, NOISE)
+    flat.update_landmark([10.0, 3.0], 10.5, 0.2, R)
+    column.update_landmark([[10.0], [3.0]], 10.5, 0.2, R)
+    np.testing.assert_array_equal(flat.x, column.x)
+
+
+def test_predict_uses_the_terrain_factor_and_the_given_q():
+    """P <- F P F^T + Q with F the finite-difference Jacobian of the motion model at that terrain factor."""
+    x0, u, tau = np.array([1.0, 2.0, 0.4, 1.5]), np.array([2.5, 0.05]), 0.6
+    Q = np.diag([0.01, 0.02, 0.003, 0.004])
+    Q[0, 1] = Q[1, 0] = 0.005
+    F = np.empty((4, 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-6
+        F[:, j] = (step(x0 + e, u, LIM, DT, terrain_factor=tau) - step(x0 - e, u, LIM, DT, terrain_factor=tau)) / 2e-6
+    ekf = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    ekf.predict(u, DT, Q=Q, terrain_factor=tau)
+    np.testing.assert_allclose(ekf.x, step(x0, u, LIM, DT, terrain_factor=tau), atol=1e-12)
+    np.testing.assert_allclose(ekf.P, F @ P0 @ F.T + Q, atol=1e-7)
+    with pytest.raises(ValueError, match=r"^Q must have shape \(4, 4\), got \(3, 3\)$"):
+        ekf.predict(u, DT, Q=np.eye(3))
