@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from secnav.estimation.estimators import EkfEstimator, EstimatorConfig, FixEstimator, make_estimator
-from secnav.estimation.motion import MotionLimits
+from secnav.estimation.estimators import (
+    EkfEstimator,
+    EstimatorConfig,
+    FixEstimator,
+    LandmarkEkfEstimator,
+    make_estimator,
+)
+from secnav.estimation.landmark_model import LandmarkMeasurement, landmark_h, landmark_jacobian, range_bearing_residual
+from secnav.estimation.motion import MotionLimits, step, wrap_angle
 
 LIMITS = MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.8)
 
@@ -83,3 +92,185 @@ def test_make_estimator_picks_the_approach():
     assert isinstance(make_estimator("lanbloc", (0, 0, 0), LIMITS), FixEstimator)
     with pytest.raises(ValueError, match="approach"):
         make_estimator("kalman", (0, 0, 0), LIMITS)
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) What each estimator starts from, hands to the filter and returns, against hand-computed values,
+# scipy's chi-square quantiles, the motion model itself and the scalar Kalman update.
+
+CFG = EstimatorConfig(init_sigma_xy_m=0.7, init_sigma_theta_rad=0.09, init_sigma_v=0.2)
+
+
+@pytest.mark.parametrize("approach", ["ekf", "ekf-landmarks"])
+def test_the_filters_start_at_the_start_pose_with_the_configured_sigmas(approach):
+    est = make_estimator(approach, (1.0, -2.0, 0.3), LIMITS, CFG)
+    np.testing.assert_array_equal(est.state, [1.0, -2.0, 0.3, 0.0])
+    np.testing.assert_allclose(est.covariance, np.diag([0.49, 0.49, 0.0081, 0.04]), rtol=1e-12)
+    assert est.rejected_in_a_row == 0 and est.reinitialisations == 0
+
+
+def test_approach_1_starts_at_the_start_pose_with_the_configured_sigma():
+    est = make_estimator("lanbloc", (1.0, -2.0, 0.3), LIMITS, CFG)
+    np.testing.assert_array_equal(est.state, [1.0, -2.0, 0.3, 0.0])
+    np.testing.assert_allclose(est.covariance, np.diag([0.49, 0.49, 0.0, 0.0]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("approach", ["ekf", "lanbloc", "ekf-landmarks"])
+def test_prediction_is_the_motion_model_with_the_given_limits(approach):
+    est = make_estimator(approach, (1.0, -2.0, 0.3), LIMITS)
+    est.predict(9.0, 0.02, 0.1, None)  # far above v_max: the limits' acceleration bounds the change
+    np.testing.assert_allclose(est.state, step([1.0, -2.0, 0.3, 0.0], [9.0, 0.02], LIMITS, 0.1), atol=1e-12)
+
+
+def test_odometry_speed_is_fused_ungated_with_its_sigma():
+    """The scalar Kalman update of v: gain P_vv / (P_vv + sigma^2), however far the measurement."""
+    est = EkfEstimator((0.0, 0.0, 0.0), LIMITS, CFG)
+    est.predict(1.0, 0.0, 0.1, None)
+    prior_x, prior_P = est.state, est.covariance
+    fused = EkfEstimator((0.0, 0.0, 0.0), LIMITS, CFG)
+    far = prior_x[3] + 50 * math.sqrt(prior_P[3, 3])  # far beyond any gate
+    fused.predict(1.0, 0.0, 0.1, far)
+    gain = prior_P[:, 3] / (prior_P[3, 3] + CFG.odometry_speed_sigma**2)
+    np.testing.assert_allclose(fused.state, prior_x + gain * (far - prior_x[3]), rtol=1e-9, atol=1e-12)
+
+
+def test_approach_1_takes_the_odometry_speed_and_the_fix_outright():
+    est = FixEstimator((0.0, 0.0, 0.0), LIMITS, CFG)
+    est.predict(1.0, 0.0, 0.1, 0.37)
+    assert est.state[3] == 0.37
+    cov = np.array([[0.3, 0.1], [0.1, 0.2]])
+    res = est.correct((4.0, 5.0), cov, 3.5, 0.01)
+    np.testing.assert_array_equal(est.state[:3], [4.0, 5.0, wrap_angle(3.5)])
+    np.testing.assert_array_equal(est.covariance[:2, :2], cov)
+    assert res.accepted is True and math.isnan(res.nis) and res.gate == math.inf
+    est.correct((4.0, 5.0), cov, None, None)  # no heading: theta kept
+    assert est.state[2] == wrap_angle(3.5)
+    off = FixEstimator((0.0, 0.0, 0.2), LIMITS, EstimatorConfig(fuse_heading=False))
+    off.correct((4.0, 5.0), cov, 1.0, 0.01)
+    assert off.state[2] == 0.2
+
+
+def test_the_gate_is_the_configured_probability():
+    cfg = EstimatorConfig(gate_probability=0.5, init_sigma_xy_m=1.0)
+    for approach in ("ekf", "ekf-landmarks"):
+        res = make_estimator(approach, (0.0, 0.0, 0.0), LIMITS, cfg).correct(
+            (0.1, 0.0), np.eye(2), None, None, [LandmarkMeasurement((10.0, 0.0), 10.0, 0.0, 0.1)]
+        )
+        assert res.gate == pytest.approx(stats.chi2.ppf(0.5, 2), rel=1e-12)
+    # NIS between chi2.ppf(0.5, 2) and chi2.ppf(0.997, 2): rejected at 0.5 (S = 2 I: NIS = |y|^2 / 2).
+    y = math.sqrt(2 * 3.0)
+    assert stats.chi2.ppf(0.5, 2) < 3.0 < stats.chi2.ppf(0.997, 2)
+    assert not EkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg).correct((y, 0.0), np.eye(2), None, None).accepted
+    assert (
+        EkfEstimator((0.0, 0.0, 0.0), LIMITS, EstimatorConfig(init_sigma_xy_m=1.0))
+        .correct((y, 0.0), np.eye(2), None, None)
+        .accepted
+    )
+
+
+@pytest.mark.parametrize(("sigma", "var"), [(0.05, 0.05**2), (None, 0.005**2), (0.001, 0.005**2)])
+def test_heading_is_fused_with_its_sigma_floored(sigma, var):
+    """Position and heading uncorrelated at the start: theta gets the scalar update, gain P_tt / (P_tt + var)."""
+    est = EkfEstimator((0.0, 0.0, 0.1), LIMITS, CFG)
+    est.correct((0.0, 0.0), np.eye(2) * 0.01, 0.0, sigma)
+    p = CFG.init_sigma_theta_rad**2
+    assert est.state[2] == pytest.approx(0.1 - p / (p + var) * 0.1, rel=1e-9)
+
+
+def test_heading_is_fused_across_the_seam():
+    # Prior pi - 0.01, heading -pi + 0.01 (0.02 rad further on), equal variances: the mean is pi itself.
+    est = EkfEstimator((0.0, 0.0, math.pi - 0.01), LIMITS, EstimatorConfig(init_sigma_theta_rad=0.05))
+    est.correct((0.0, 0.0), np.eye(2) * 0.01, -math.pi + 0.01, 0.05)
+    assert abs(wrap_angle(est.state[2] - math.pi)) < 1e-9
+
+
+def _converged_at_origin(cfg):
+    ekf = EkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg)
+    for _ in range(20):
+        ekf.correct((0.0, 0.0), np.eye(2) * 0.05**2, None, None)
+    return ekf
+
+
+def test_reinitialisation_keeps_heading_and_speed_and_reports_the_gated_nis():
+    cfg = EstimatorConfig(max_consecutive_rejections=2)
+    ekf = _converged_at_origin(cfg)
+    before = ekf.covariance
+    cov = np.array([[0.04, 0.01], [0.01, 0.09]])
+    results = [ekf.correct((8.0, -3.0), cov, None, None) for _ in range(3)]
+    assert [r.accepted for r in results] == [False, False, True]
+    expected = np.zeros((4, 4))
+    expected[:2, :2], expected[2:, 2:] = cov, before[2:, 2:]
+    np.testing.assert_array_equal(ekf.covariance, expected)
+    assert results[2].nis == pytest.approx(results[0].nis) and results[2].nis > results[2].gate
+    assert results[2].gate == pytest.approx(stats.chi2.ppf(0.997, 2))
+    for _ in range(5):  # the filter is tight again at (8, -3): a second drift, a second re-initialisation
+        ekf.correct((8.0, -3.0), cov * 0.01, None, None)
+    for _ in range(3):
+        ekf.correct((-5.0, 4.0), cov, None, None)
+    assert ekf.reinitialisations == 2
+
+
+def test_a_fresh_filter_counts_rejections_from_zero():
+    ekf = EkfEstimator((0.0, 0.0, 0.0), LIMITS, EstimatorConfig(init_sigma_xy_m=0.05, max_consecutive_rejections=3))
+    results = [ekf.correct((8.0, -3.0), np.eye(2) * 0.01, None, None) for _ in range(4)]
+    assert [r.accepted for r in results] == [False, False, False, True]
+
+
+def test_a_spread_of_exactly_the_bound_does_not_reinitialise():
+    # Innovations (10, 0) then (12, 0): variance 1 per axis, spread exactly reinit_spread_m = 1 ("below" is strict).
+    ekf = _converged_at_origin(EstimatorConfig(max_consecutive_rejections=2, reinit_spread_m=1.0))
+    for z in ((10.0, 0.0), (12.0, 0.0), (10.0, 0.0), (12.0, 0.0)):
+        assert not ekf.correct(z, np.eye(2) * 0.01, None, None).accepted
+    assert ekf.reinitialisations == 0
+
+
+# ---- ekf-landmarks
+
+
+def test_landmark_frame_nis_is_the_mean_of_the_landmarks_with_the_floored_sigmas():
+    cfg = EstimatorConfig(landmark_bearing_sigma_rad=0.03, landmark_range_sigma_floor_m=0.2)
+    est = LandmarkEkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg)
+    assert est.last_landmark_results == ()
+    P = est.covariance
+    lms = [LandmarkMeasurement((10.0, 2.0), 10.3, 0.21, 0.5), LandmarkMeasurement((-4.0, 9.0), 9.7, 1.98, 0.01)]
+    res = est.correct((0.0, 0.0), np.eye(2), None, None, lms)
+    # The first landmark meets the start state: S = H P0 H^T + diag(max(sigma, floor)^2, bearing sigma^2).
+    x, first = np.zeros(4), lms[0]
+    H = landmark_jacobian(x, first.position)
+    S = H @ P @ H.T + np.diag([0.5**2, 0.03**2])
+    y = range_bearing_residual(np.array([first.range_m, first.bearing_rad]), landmark_h(x, first.position))
+    assert est.last_landmark_results[0].nis == pytest.approx(float(y @ np.linalg.solve(S, y)), rel=1e-9)
+    assert len(est.last_landmark_results) == 2
+    assert res.nis == pytest.approx(np.mean([r.nis for r in est.last_landmark_results]), rel=1e-12)
+    assert res.gate == pytest.approx(stats.chi2.ppf(0.997, 2)) and res.accepted
+
+
+def test_a_frame_without_landmarks_is_not_a_rejection():
+    est = LandmarkEkfEstimator((0.0, 0.0, 0.0), LIMITS, EstimatorConfig(max_consecutive_rejections=0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no mean of an empty list on the way
+        res = est.correct((5.0, 5.0), np.eye(2), None, None, [])
+    assert not res.accepted and math.isnan(res.nis) and res.gate == pytest.approx(stats.chi2.ppf(0.997, 2))
+    assert est.rejected_in_a_row == 0 and est.reinitialisations == 0
+    # An accepted frame never re-initialises, even with no rejections allowed.
+    lm = LandmarkMeasurement((10.0, 0.0), 10.0, 0.0, 0.1)
+    assert est.correct((5.0, 5.0), np.eye(2), None, None, [lm]).accepted
+    assert est.reinitialisations == 0
+
+
+def test_landmark_filter_recovers_while_driving_when_every_landmark_disagrees():
+    """The map is right but the filter has drifted 8 m: after the allowed rejections the fix re-initialises it."""
+    cfg = EstimatorConfig(max_consecutive_rejections=4, init_sigma_xy_m=0.05)
+    est = LandmarkEkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg)
+    truth = np.array([8.0, -3.0, 0.0, 1.0])
+    cov = np.eye(2) * 0.04
+    accepted = []
+    for _ in range(6):
+        for _ in range(5):
+            est.predict(1.0, 0.0, 0.1, 1.0)
+            truth = truth + np.array([0.1, 0.0, 0.0, 0.0])
+        meas = [LandmarkMeasurement(lm, *landmark_h(truth, lm), 0.05) for lm in ((40.0, 10.0), (30.0, -20.0))]
+        accepted.append(est.correct(tuple(truth[:2]), cov, None, None, meas).accepted)
+    assert accepted == [False, False, False, False, True, True]
+    assert est.reinitialisations == 1
+    assert np.hypot(*(est.state[:2] - truth[:2])) < 0.3

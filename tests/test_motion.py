@@ -285,3 +285,11 @@ def test_same_seed_same_samples():
 @given(st.floats(-1e6, 1e6, allow_nan=False))
 def test_wrap_angle_scalar_fast_path_equals_the_array_path(x):
     assert wrap_angle(x) == float(wrap_angle(np.array([x]))[0])
+
+
+def test_bad_limits_and_noise_are_named_with_their_bound():
+    # (docs/mutation.md) The message names class, field, the bound that applies and the value.
+    with pytest.raises(ValueError, match=r"^MotionLimits\.d must be finite and > 0, got 0\.0$"):
+        MotionLimits(v_max=1.0, a=1.0, d=0.0, m=1.0)
+    with pytest.raises(ValueError, match=r"^ProcessNoise\.sigma_y must be finite and >= 0, got -0\.1$"):
+        ProcessNoise(0.1, -0.1, 0.1, 0.1)
