@@ -321,3 +321,22 @@ def test_predict_uses_the_terrain_factor_and_the_given_q():
     np.testing.assert_allclose(ekf.P, F @ P0 @ F.T + Q, atol=1e-7)
     with pytest.raises(ValueError, match=r"^Q must have shape \(4, 4\), got \(3, 3\)$"):
         ekf.predict(u, DT, Q=np.eye(3))
+
+
+def test_bad_matrices_are_named_and_float_noise_is_tolerated():
+    with pytest.raises(ValueError, match=r"^P must have shape \(4, 4\), got \(3, 3\)$"):
+        ExtendedKalmanFilter([0, 0, 0, 0], np.eye(3), LIM, NOISE)
+    bad = np.eye(4)
+    bad[0, 1] = math.nan
+    with pytest.raises(ValueError, match=r"^P must be finite$"):
+        ExtendedKalmanFilter([0, 0, 0, 0], bad, LIM, NOISE)
+    ekf = ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE)
+    for asym in ([[1.0, 0.5], [0.0, 1.0]], [[2.0, 1.0 + 1e-7], [1.0, 2.0]], [[1e-3, 1e-10], [0.0, 1e-3]]):
+        with pytest.raises(ValueError, match=r"^R must be symmetric$"):
+            ekf.update([0.0, 0.0], asym)
+    assert ekf.update([0.0, 0.0], [[1.0, 1e-13], [0.0, 1.0]]).accepted  # rounding-level asymmetry is fine
+
+
+def test_an_integer_start_state_is_wrapped_as_a_float():
+    ekf = ExtendedKalmanFilter([0, 0, 4, 1], P0, LIM, NOISE)
+    assert ekf.x[2] == pytest.approx(4 - 2 * math.pi)

@@ -293,3 +293,13 @@ def test_bad_limits_and_noise_are_named_with_their_bound():
         MotionLimits(v_max=1.0, a=1.0, d=0.0, m=1.0)
     with pytest.raises(ValueError, match=r"^ProcessNoise\.sigma_y must be finite and >= 0, got -0\.1$"):
         ProcessNoise(0.1, -0.1, 0.1, 0.1)
+
+
+def test_sample_is_the_step_plus_the_documented_draw():
+    # The docstring's contract: step(...) + [sx, sy, st, sv] sqrt(dt) * rng.standard_normal(4), theta wrapped.
+    x, u, noise = np.array([1.0, 2.0, 3.1, 1.0]), np.array([1.5, 0.05]), ProcessNoise(0.3, 0.2, 0.5, 0.1)
+    eps = np.random.default_rng(3).standard_normal(4)
+    expected = step(x, u, LIM, 0.1, terrain_factor=0.8) + np.array([0.3, 0.2, 0.5, 0.1]) * math.sqrt(0.1) * eps
+    expected[2] = wrap_angle(expected[2])
+    got = sample(x, u, LIM, 0.1, noise, 0.8, np.random.default_rng(3))
+    np.testing.assert_allclose(got, expected, atol=1e-12)
