@@ -9,7 +9,7 @@ export MUJOCO_GL ?= egl
 # OpenBLAS threads tiny LAPACK calls (L-BFGS-B) and stalls on a busy 2-core machine: one thread.
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup setup-train gl demo test test-all bench lint format clean wheel
+.PHONY: setup setup-train gl demo test test-all mutation bench lint format clean wheel
 
 setup: $(STAMP) gl
 
@@ -50,8 +50,12 @@ demo: setup
 	$(BIN)/secnav view out/demo/episode.rrd
 	@echo "viewer snapshot: out/demo/viewer.png   trajectory plot: out/demo/trajectory.png"
 
+# After the suite, the CI-sized mutation check (docs/mutation.md): a seeded sample of 20 mutants of the pure
+# modules, each of which the suite must kill. mutmut comes with the dev extra; without it the check is skipped.
 test: setup setup-train
 	$(BIN)/python -m pytest -m "not slow" -q
+	@if $(BIN)/python -c "import mutmut" 2>/dev/null; then $(BIN)/python tools/mutation.py sample; \
+	else echo "mutmut not installed: mutation sample skipped"; fi
 
 test-all: setup setup-train
 	$(BIN)/python -m pytest -q
@@ -61,6 +65,12 @@ test-all: setup setup-train
 wheel: setup
 	rm -rf build/lib build/bdist.* dist/secnav-*.whl
 	$(BIN)/python -m pip wheel --no-deps --no-build-isolation -q -w dist .
+
+# Mutation testing of the pure modules (mutmut, niced, module by module; results in build/mutants), then the report
+# docs/mutation.md. Long: see docs/mutation.md for the run time. One module: `$(BIN)/python tools/mutation.py run
+# metrics.py`.
+mutation: setup
+	$(BIN)/python tools/mutation.py run
 
 bench: setup
 	$(BIN)/python benchmarks/render.py

@@ -148,18 +148,32 @@ def mutmut(args: Sequence[str], cwd: Path, log: Path | None = None) -> int:
 # --------------------------------------------------------------------------------------------- run, report
 
 
-def run(modules: Sequence[str], children: int) -> None:
-    """mutmut over each module in turn, wall times kept next to the results; then the report."""
+def run(modules: Sequence[str], children: int, retry: bool) -> None:
+    """mutmut over each module in turn, wall times kept next to the results; then the report.
+
+    ``retry``: only the mutants the last run did not kill (after tests were added: a test added cannot un-kill a
+    mutant, so the others' verdicts stand); its wall time is kept apart from the full run's.
+    """
     timings_path = ROOT / MUTANTS / TIMINGS
     (ROOT / MUTANTS).mkdir(parents=True, exist_ok=True)
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+    previous = read_results(ROOT) if retry else {}
     for module in modules:
+        names = MODULES[module]
+        if retry:
+            names = [
+                m for m, (code, _) in sorted(previous.items()) if module_of(m) == module and _STATUS.get(code) != KILLED
+            ]
+            if not names:
+                continue
         start = time.monotonic()
-        log = ROOT / MUTANTS / f"{module.replace('/', '_')}.log"
-        rc = mutmut(["run", "--max-children", str(children), *MODULES[module]], ROOT, log)
-        timings[module] = round(time.monotonic() - start)
+        log = ROOT / MUTANTS / f"{module.replace('/', '_')}{'-retry' if retry else ''}.log"
+        rc = mutmut(["run", "--max-children", str(children), *names], ROOT, log)
+        timings[f"{module} retry" if retry else module] = round(time.monotonic() - start)
         timings_path.write_text(json.dumps(timings, indent=1))
-        print(f"{module}: mutmut exit {rc}, {timings[module]} s (log {log.relative_to(ROOT)})", flush=True)
+        print(
+            f"{module}: {len(names) if retry else 'all'} mutants, mutmut exit {rc}, {round(time.monotonic() - start)} s"
+        )
     report()
 
 
@@ -199,13 +213,18 @@ def _table(rows: dict[str, ModuleRow], timings: dict[str, int]) -> list[str]:
     for module, row in rows.items():
         c, score = row.counts, row.score()
         total = sum(c.values())
-        pct = "—" if score is None else f"{100 * score:.1f} %"
+        pct = "—" if score is None or c.get("not run") else f"{100 * score:.1f} %"
         not_run = f" ({c['not run']} not run)" if c.get("not run") else ""
         out.append(
             f"| {module} | {total}{not_run} | {c.get(KILLED, 0)} | {c.get(SURVIVED, 0) - len(row.equivalent)} | "
-            f"{c.get(TIMEOUT, 0)} | {c.get(NO_TESTS, 0)} | {len(row.equivalent)} | {pct} | {timings.get(module, '—')} |"
+            f"{c.get(TIMEOUT, 0)} | {c.get(NO_TESTS, 0)} | {len(row.equivalent)} | {pct} | {_wall(timings, module)} |"
         )
     return out
+
+
+def _wall(timings: dict[str, int], module: str) -> str:
+    full, retry = timings.get(module), timings.get(f"{module} retry")
+    return ("—" if full is None else str(full)) + ("" if retry is None else f" (+{retry} retry)")
 
 
 def _details(rows: dict[str, ModuleRow]) -> list[str]:
@@ -301,6 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "modules", nargs="*", metavar="MODULE", help=f"rows of the report (default all): {list(MODULES)}"
     )
     p_run.add_argument("--children", type=int, default=2, help="parallel mutants (default 2)")
+    p_run.add_argument("--retry", action="store_true", help="only the mutants the last run did not kill")
     sub.add_parser("report", help="write docs/mutation.md from build/mutants")
     p_sample = sub.add_parser("sample", help="the CI-sized check")
     p_sample.add_argument("--n", type=int, default=20)
@@ -310,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         unknown = [m for m in args.modules if m not in MODULES]
         if unknown:
             parser.error(f"unknown module {unknown[0]!r}; choose from {list(MODULES)}")
-        run(args.modules or list(MODULES), args.children)
+        run(args.modules or list(MODULES), args.children, args.retry)
         return 0
     if args.command == "report":
         report()
