@@ -145,3 +145,12 @@ def test_straight_drive_tracks_the_truth_and_rejects_a_misidentified_landmark():
             assert all(r.accepted for r in est.last_landmark_results[1:])
         errs.append(float(np.hypot(*(est.state[:2] - truth[:2]))))
     assert np.mean(errs[20:]) < 0.1
+
+
+def test_a_landmark_given_as_a_column_or_a_row_is_the_same_landmark():
+    # (docs/mutation.md) Any array of two numbers is a position.
+    x = np.array([1.0, 2.0, 0.3, 0.0])
+    for shape in ((2, 1), (1, 2)):
+        lm = np.array([10.0, -3.0]).reshape(shape)
+        np.testing.assert_array_equal(landmark_h(x, lm), landmark_h(x, (10.0, -3.0)))
+        np.testing.assert_array_equal(landmark_jacobian(x, lm), landmark_jacobian(x, (10.0, -3.0)))
