@@ -256,3 +256,9 @@ def test_point_in_polygon_ray_through_vertices():
     assert not point_in_convex_polygon([-2.0, 1.0], diamond)
     assert point_in_convex_polygon([0.5, 0.5], diamond)  # on an edge
     assert not point_in_convex_polygon([0.5, 0.5 + 1e-9], diamond)
+
+
+def test_orientation_takes_any_array_of_two_numbers():
+    # (docs/mutation.md) Rows and columns are points too.
+    assert orientation([[0.0, 0.0]], [[1.0, 0.0]], [[0.0, 1.0]]) == 1
+    assert orientation(np.zeros((2, 1)), np.array([[1.0], [0.0]]), np.array([[0.0], [-1.0]])) == -1

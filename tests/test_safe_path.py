@@ -299,3 +299,41 @@ def test_repeated_points_are_dropped():
     geo = build_safe_path(_path([(0, 0), (0, 0), (10, 0), (10, 0), (10, 5)]))
     np.testing.assert_array_equal(geo.reference, [(0, 0), (10, 0), (10, 5)])
     assert [s.length_m for s in geo.segments] == [10.0, 5.0]
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) Clamping, the sign convention on the reference's own line, the hint's search order and the
+# errors' wording, on a straight 30 m path of three 10 m segments whose hulls share the edges x = 10 and x = 20.
+
+STRAIGHT = build_safe_path(_path([(0.0, 0.0), (30.0, 0.0)], margin=2.0, seg=10.0))
+
+
+def test_point_at_clamps_to_the_path_and_keeps_the_shape():
+    np.testing.assert_array_equal(STRAIGHT.point_at(-5.0), (0.0, 0.0))
+    np.testing.assert_array_equal(STRAIGHT.point_at(35.0), (30.0, 0.0))
+    np.testing.assert_array_equal(STRAIGHT.point_at([-1.0, 12.5, 99.0]), [(0.0, 0.0), (12.5, 0.0), (30.0, 0.0)])
+    np.testing.assert_array_equal(STRAIGHT.point_at(np.array([[3.0, 4.0]])), [(3.0, 0.0), (4.0, 0.0)])
+    with pytest.raises(ValueError, match=r"^s must be finite, got nan$"):
+        STRAIGHT.point_at(math.nan)
+
+
+def test_points_on_the_references_line_beyond_its_ends_count_as_left():
+    assert STRAIGHT.project((35.0, 0.0)) == (30.0, 5.0)
+    assert STRAIGHT.project((-2.0, 0.0)) == (0.0, 2.0)
+    assert STRAIGHT.project((12.0, -1.5)) == (12.0, -1.5)
+
+
+def test_segment_search_starts_at_the_hint_then_goes_back_one_by_one():
+    on_edge = (10.0, 0.0)  # in the hulls of segments 0 and 1
+    assert STRAIGHT.segment_at(on_edge) == 0  # the default hint is the first segment
+    assert STRAIGHT.segment_at(on_edge, hint=1) == 1
+    assert STRAIGHT.segment_at((5.0, 0.0), hint=2) == 0  # back from 2: 1, then 0
+    assert STRAIGHT.segment_at((5.0, 9.0), hint=2) is None
+
+
+def test_point_arguments_are_named_in_their_errors():
+    with pytest.raises(ValueError, match=r"^point must have shape \(2,\), got \(2, 2\)$"):
+        STRAIGHT.segment_at(np.zeros((2, 2)))
+    for call in (STRAIGHT.segment_at, STRAIGHT.project):
+        with pytest.raises(ValueError, match=r"^point must have shape \(2,\) or \(n, 2\), got \(3,\)$"):
+            call(np.zeros(3))
