@@ -234,3 +234,16 @@ def test_fixes_compare_by_heading_too():
     turned = [RangeBearingMeasurement(m.range, m.bearing_rad + 1e-3, m.bearing_sigma_rad) for m in meas]
     other = resect(turned, POSE, MAP)
     assert other != a
+
+
+def test_two_gross_errors_among_four_are_refused_with_the_reason():
+    # (docs/mutation.md) Dropping any one landmark leaves the other error: no single landmark explains it.
+    meas = _corrupt(_corrupt(measure(POSE, LAYOUTS["spread"]), 0, d_range=8.0), 2, d_range=-9.0)
+    got = resect(meas, POSE, MAP)
+    assert isinstance(got, NoFix) and got.code == "inconsistent"
+    assert got.landmarks == ("L1", "L2", "L3", "L4")
+    assert got.reason.startswith("ranges and bearings are inconsistent (chi2 ")
+    assert got.reason.endswith(" dof): no single landmark explains it")
+    three = resect(_corrupt(measure(POSE, LAYOUTS["three ahead"]), 0, d_range=6.0), POSE, MAP)
+    assert three.landmarks == ("L1", "L2", "L3")
+    assert three.reason.endswith(" dof): too few landmarks to tell which is wrong")
