@@ -262,3 +262,9 @@ def test_orientation_takes_any_array_of_two_numbers():
     # (docs/mutation.md) Rows and columns are points too.
     assert orientation([[0.0, 0.0]], [[1.0, 0.0]], [[0.0, 1.0]]) == 1
     assert orientation(np.zeros((2, 1)), np.array([[1.0], [0.0]]), np.array([[0.0], [-1.0]])) == -1
+
+
+def test_points_in_convex_polygon_takes_integer_coordinates():
+    square = [[0, 0], [2, 0], [2, 2], [0, 2]]
+    np.testing.assert_array_equal(points_in_convex_polygon([[1, 1], [5, 5], [2, 1]], square), [True, False, True])
+    np.testing.assert_array_equal(points_in_convex_polygon([[1.0, 1.0]], np.array(square, dtype=float)), [True])
