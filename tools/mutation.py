@@ -151,30 +151,36 @@ def mutmut(args: Sequence[str], cwd: Path, log: Path | None = None) -> int:
 def run(modules: Sequence[str], children: int, retry: bool) -> None:
     """mutmut over each module in turn, wall times kept next to the results; then the report.
 
-    ``retry``: only the mutants the last run did not kill (after tests were added: a test added cannot un-kill a
-    mutant, so the others' verdicts stand); its wall time is kept apart from the full run's.
+    ``retry``: only the mutants without a kill (survived, timed out, not run yet, or cleared by mutmut because
+    their tests changed); its wall time is kept apart from the full run's.
     """
     timings_path = ROOT / MUTANTS / TIMINGS
     (ROOT / MUTANTS).mkdir(parents=True, exist_ok=True)
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
-    previous = read_results(ROOT) if retry else {}
     for module in modules:
-        names = MODULES[module]
-        if retry:
-            names = [
-                m for m, (code, _) in sorted(previous.items()) if module_of(m) == module and _STATUS.get(code) != KILLED
-            ]
-            if not names:
-                continue
         start = time.monotonic()
         log = ROOT / MUTANTS / f"{module.replace('/', '_')}{'-retry' if retry else ''}.log"
+        names = _unkilled(module) if retry else MODULES[module]
+        if retry and not names:
+            continue
         rc = mutmut(["run", "--max-children", str(children), *names], ROOT, log)
+        # mutmut clears the verdicts of functions whose test files changed since its last run (an edited test may
+        # be weaker); a retry runs those too, once the clearing is done.
+        cleared = [m for m, (code, _) in sorted(read_results(ROOT).items()) if module_of(m) == module and code is None]
+        if retry and cleared:
+            rc = mutmut(["run", "--max-children", str(children), *cleared], ROOT, log.with_suffix(".cleared.log"))
         timings[f"{module} retry" if retry else module] = round(time.monotonic() - start)
         timings_path.write_text(json.dumps(timings, indent=1))
-        print(
-            f"{module}: {len(names) if retry else 'all'} mutants, mutmut exit {rc}, {round(time.monotonic() - start)} s"
-        )
+        print(f"{module}: mutmut exit {rc}, {timings[f'{module} retry' if retry else module]} s", flush=True)
     report()
+
+
+def _unkilled(module: str) -> list[str]:
+    return [
+        m
+        for m, (code, _) in sorted(read_results(ROOT).items())
+        if module_of(m) == module and _STATUS.get(code) != KILLED
+    ]
 
 
 @dataclass
