@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from fractions import Fraction
 
 import numpy as np
@@ -268,3 +269,14 @@ def test_points_in_convex_polygon_takes_integer_coordinates():
     square = [[0, 0], [2, 0], [2, 2], [0, 2]]
     np.testing.assert_array_equal(points_in_convex_polygon([[1, 1], [5, 5], [2, 1]], square), [True, False, True])
     np.testing.assert_array_equal(points_in_convex_polygon([[1.0, 1.0]], np.array(square, dtype=float)), [True])
+
+
+def test_bad_input_is_named_with_what_was_expected():
+    for build in (graham_scan, chan):
+        with pytest.raises(ValueError, match=r"^points must have shape \(n, 2\), got \(2, 3\)$"):
+            build(np.zeros((2, 3)))
+        with pytest.raises(ValueError, match=r"^points must be finite \(no NaN or inf\)$"):
+            build([(0.0, 0.0), (1.0, math.inf), (2.0, 0.0)])
+    for m0 in (0, 1.5):
+        with pytest.raises(ValueError, match=rf"^m0 must be a positive integer, got {m0!r}$"):
+            chan([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)], m0=m0)

@@ -337,3 +337,28 @@ def test_point_arguments_are_named_in_their_errors():
     for call in (STRAIGHT.segment_at, STRAIGHT.project):
         with pytest.raises(ValueError, match=r"^point must have shape \(2,\) or \(n, 2\), got \(3,\)$"):
             call(np.zeros(3))
+
+
+def test_bad_paths_and_arguments_are_named_with_what_was_expected():
+    with pytest.raises(
+        ValueError, match=r"^safe path 'b1': points must be a list of \(x, y\) pairs, got shape \(2, 3\)$"
+    ):
+        build_safe_path(_path([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], pid="b1"))
+    with pytest.raises(ValueError, match=r"^safe path 'b2': points must be finite \(no NaN or inf\)$"):
+        build_safe_path(_path([(0.0, 0.0), (math.nan, 0.0)], pid="b2"))
+    with pytest.raises(ValueError, match=r"^safe path 'b3': margin_m must be a positive finite number, got -1\.0$"):
+        build_safe_path(_path([(0.0, 0.0), (5.0, 0.0)], margin=-1.0, pid="b3"))
+    with pytest.raises(
+        ValueError, match=r"^safe path 'b4': segment_length_m must be a positive finite number, got 0\.0$"
+    ):
+        build_safe_path(_path([(0.0, 0.0), (5.0, 0.0)], seg=0.0, pid="b4"))
+    with pytest.raises(ValueError, match=r"^safe path 'b5': degenerate reference, fewer than 2 distinct points$"):
+        build_safe_path(_path([(2.0, 2.0), (2.0, 2.0)], pid="b5"))
+    with pytest.raises(ValueError, match=r"^points must be finite \(no NaN or inf\)$"):
+        STRAIGHT.signed_distance([(1.0, math.nan)])
+    with pytest.raises(ValueError, match=r"^points must have shape \(2,\) or \(n, 2\), got \(3, 3\)$"):
+        STRAIGHT.contains(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"^hint must be a segment index in \[0, 3\), got 3$"):
+        STRAIGHT.segment_at((5.0, 0.0), hint=3)
+    with pytest.raises(ValueError, match=r"^s must be finite, got inf$"):
+        STRAIGHT.segment_for_arc_length(math.inf)
