@@ -5,8 +5,9 @@ records, in one stats run, which tests call each function, and runs each mutant 
 a module's mutants meet the fast unit tests that exercise it and nothing slower. This script adds what mutmut
 leaves to its user:
 
-``run [MODULE ...]``
-    runs mutmut module by module (niced), timing each, then writes the report;
+``run [MODULE ...] [--retry]``
+    runs mutmut module by module (niced), timing each, then writes the report; ``--retry``: only the mutants not
+    killed yet (survivors, timeouts, the ones not run, those mutmut cleared because their tests changed);
 ``report``
     writes docs/mutation.md from the results in build/mutants: per module the mutants killed, survived, timed
     out, without a covering test, and the equivalent ones (tools/mutation_equivalent.toml, one reason each);
