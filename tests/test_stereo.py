@@ -421,3 +421,85 @@ def test_module_does_not_import_mujoco():
     code = "import sys, secnav.perception.stereo; sys.exit(1 if 'mujoco' in sys.modules else 0)"
     res = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr or "secnav.perception.stereo imported mujoco"
+
+
+# --------------------------------------------------------------------------------------------- synthetic maps
+# (docs/mutation.md) landmark_range on hand-made disparity maps, so its maths is pinned without a renderer: a flat
+# patch of disparity d is a surface at z = f B / d, each column's horizontal range z sqrt(1 + xn^2).
+
+F, CX, CY, W, H = 400.0, 320.0, 240.0, 640, 480
+K = np.array([[F, 0.0, CX], [0.0, F, CY], [0.0, 0.0, 1.0]])
+FB = F * BASELINE  # 120 px m: disparity 6 px is 20 m
+
+
+def _patch_map(box, d=6.0, background=0.5):
+    disp = np.full((H, W), background, dtype=np.float32)
+    x1, y1, x2, y2 = box
+    disp[y1:y2, x1:x2] = d
+    return disp
+
+
+def _column_ranges(c0, c1, z):
+    xn = (np.arange(c0, c1) + 0.5 - CX) / F
+    return z * np.sqrt(1.0 + xn * xn)
+
+
+@pytest.mark.parametrize("x1", [300, 400, 60])
+def test_a_flat_patch_gives_its_range_and_bearing(x1):
+    box = (x1, 200, x1 + 40, 300)
+    cfg = StereoConfig(occluder_margin=None, size_tolerance=None)
+    rb = landmark_range(_patch_map(box), box, K, BASELINE, None, cfg)
+    # Shrunk by 10 % of the box each side: columns x1 + 4 .. x1 + 35, rows 210 .. 289; all on the patch.
+    ranges = _column_ranges(x1 + 4, x1 + 36, 20.0)
+    assert rb.surface_range_m == pytest.approx(float(np.median(ranges)), rel=1e-6)
+    assert rb.range_m == rb.surface_range_m  # no size: no axis offset
+    assert rb.bearing_rad == pytest.approx(math.atan2(-(x1 + 20.0 - CX), F), abs=1e-9)
+    assert rb.z_depth_m == pytest.approx(20.0, rel=1e-6)
+    assert rb.valid_px == 32 * 80
+    assert rb.sigma_m == pytest.approx(rb.surface_range_m**2 * cfg.disparity_sigma_px / FB, rel=1e-9)
+
+
+def test_a_known_class_adds_its_axis_offset_and_checks_its_height():
+    box = (300, 200, 340, 300)  # 100 px tall at 20 m: a 5 m landmark
+    size = LandmarkSize(height_m=5.0, footprint_radius_m=1.2)
+    cfg = StereoConfig()
+    rb = landmark_range(_patch_map(box), box, K, BASELINE, size, cfg)
+    stereo_sigma = rb.surface_range_m**2 * cfg.disparity_sigma_px / FB
+    assert rb.range_m == pytest.approx(rb.surface_range_m + 0.5 * 1.2, rel=1e-12)
+    assert rb.sigma_m == pytest.approx(math.hypot(stereo_sigma, 0.5 * 1.2), rel=1e-9)
+    tall = landmark_range(_patch_map(box), box, K, BASELINE, LandmarkSize(12.0, 1.2), cfg)  # would be 240 px
+    assert tall.code == "size_mismatch"
+    assert tall.reason == "box (300, 200, 340, 300) is 100 px tall; a 12.0 m landmark at 20.0 m would be 240 px"
+
+
+def test_boxes_without_a_range_say_why():
+    disp = _patch_map((300, 200, 340, 300))
+    assert landmark_range(disp, (340, 200, 300, 300), K, BASELINE).code == "empty_box"
+    assert landmark_range(disp, (300, 200, 300, 300), K, BASELINE).code == "empty_box"
+    assert landmark_range(disp, (300, 200, 340, math.nan), K, BASELINE).code == "empty_box"
+    outside = landmark_range(disp, (700, 200, 740, 300), K, BASELINE)
+    assert (outside.code, outside.reason) == (
+        "outside_image",
+        "box (700, 200, 740, 300) has no pixel inside the 640x480 image",
+    )
+    empty = np.full((H, W), np.nan, dtype=np.float32)
+    few = landmark_range(empty, (300, 200, 340, 300), K, BASELINE)
+    assert (few.code, few.reason) == ("too_few_valid", "0 valid disparities in box (300, 200, 340, 300), need 20")
+    assert landmark_range(-np.abs(disp), (300, 200, 340, 300), K, BASELINE).code == "too_few_valid"
+
+
+def test_union_box_and_match_scale():
+    assert stereo.union_box([]) is None
+    assert stereo.union_box([(5, 5, 5, 9), (1, 1, 0, 4)]) is None  # no area
+    assert stereo.union_box([(10, 20, 30, 40), (5, 25, 15, 50), (0, 0, 0, 100)]) == (5.0, 20.0, 30.0, 50.0)
+    cfg = StereoConfig()  # coarse at >= 200 px in images >= 480 px tall
+    assert stereo.match_scale((0, 0, 50, 250), cfg, 480) == 2
+    assert stereo.match_scale((0, 0, 200, 10), cfg, 480) == 2
+    assert stereo.match_scale((0, 0, 50, 199), cfg, 480) == 1
+    assert stereo.match_scale((0, 0, 50, 250), cfg, 479) == 1
+    assert stereo.match_scale((0, 0, 50, 250), StereoConfig(coarse_box_px=None), 480) == 1
+
+
+def test_position_in_the_camera_plane():
+    rb = RangeBearing(10.0, math.radians(30.0), 9.0, 100, 0.1)
+    assert rb.position_cam() == pytest.approx((-5.0, 10.0 * math.cos(math.radians(30.0))))
