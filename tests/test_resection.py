@@ -247,3 +247,41 @@ def test_two_gross_errors_among_four_are_refused_with_the_reason():
     three = resect(_corrupt(measure(POSE, LAYOUTS["three ahead"]), 0, d_range=6.0), POSE, MAP)
     assert three.landmarks == ("L1", "L2", "L3")
     assert three.reason.endswith(" dof): too few landmarks to tell which is wrong")
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) The fix's bookkeeping fields against their definitions (trilateration.Fix's docstring), the
+# singular case and the read-only covariance.
+
+
+def test_the_fix_reports_its_start_method_iterations_and_range_residuals():
+    rng = np.random.default_rng(3)
+    lms = LAYOUTS["spread"]
+    meas = measure(POSE, lms, rng=rng)
+    start = (POSE[0] + 2.0, POSE[1] - 1.5, POSE[2] + 0.05)
+    fix = resect(meas, start, MAP)
+    assert isinstance(fix, ResectionFix)
+    assert fix.method == "resection" and fix.initial == (start[0], start[1])
+    assert isinstance(fix.iterations, int) and fix.iterations >= 1
+    res = [math.hypot(lx - fix.x, ly - fix.y) - m.range.range_m for (lx, ly), m in zip(lms, meas, strict=True)]
+    assert fix.residual_rms_m == pytest.approx(math.sqrt(np.mean(np.square(res))), rel=1e-9)
+    assert fix.residual_rms_m > 0.01  # noisy: the test has something to compare
+
+
+def test_landmarks_that_cannot_fix_a_pose_are_refused_with_the_reason():
+    # Two ids at one place: a range and a bearing twice over from one point leave the pose a circle.
+    meas = measure(POSE, [(120.0, 100.0), (120.0, 100.0)], range_sigma=0.3)
+    got = resect(meas, POSE, MAP, min_landmarks=2, alpha=None)
+    assert isinstance(got, NoFix)
+    assert (got.code, got.landmarks) == ("ill_conditioned", ("L1", "L2"))
+    assert got.reason == "the landmarks do not determine the pose (singular information matrix)"
+
+
+def test_pose_covariance_is_a_read_only_float_copy():
+    cov = np.diag([1, 2, 3])
+    fix = ResectionFix(1.0, 2.0, np.eye(2), 0.1, ("a",), 1, "resection", (0.0, 0.0), 0.5, pose_covariance=cov)
+    assert fix.pose_covariance.dtype == float and not fix.pose_covariance.flags.writeable
+    cov[0, 0] = 9
+    assert fix.pose_covariance[0, 0] == 1.0
+    with pytest.raises(ValueError, match=r"^pose_covariance must be 3x3, got shape \(2, 2\)$"):
+        ResectionFix(1.0, 2.0, np.eye(2), 0.1, ("a",), 1, "resection", (0.0, 0.0), 0.5, pose_covariance=np.eye(2))
