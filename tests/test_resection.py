@@ -285,3 +285,44 @@ def test_pose_covariance_is_a_read_only_float_copy():
     assert fix.pose_covariance[0, 0] == 1.0
     with pytest.raises(ValueError, match=r"^pose_covariance must be 3x3, got shape \(2, 2\)$"):
         ResectionFix(1.0, 2.0, np.eye(2), 0.1, ("a",), 1, "resection", (0.0, 0.0), 0.5, pose_covariance=np.eye(2))
+
+
+@pytest.mark.parametrize(
+    ("bounds", "check"),
+    [
+        ((0.0, 0.0, 95.0, 200.0), lambda f: f.x == pytest.approx(95.0, abs=1e-6)),
+        ((105.0, 0.0, 200.0, 200.0), lambda f: f.x == pytest.approx(105.0, abs=1e-6)),
+        ((0.0, 85.0, 200.0, 200.0), lambda f: f.y == pytest.approx(85.0, abs=1e-6)),
+        ((0.0, 0.0, 200.0, 75.0), lambda f: f.y == pytest.approx(75.0, abs=1e-6)),
+    ],
+)
+def test_the_fix_stays_in_the_bounds(bounds, check):
+    # The rover is at (100, 80): each box leaves it out on one side, so the fix lies on that edge.
+    fix = resect(measure(POSE, LAYOUTS["spread"]), POSE, bounds, alpha=None)
+    assert isinstance(fix, ResectionFix)
+    assert bounds[0] <= fix.x <= bounds[2] and bounds[1] <= fix.y <= bounds[3]
+    assert check(fix)
+
+
+@pytest.mark.parametrize("start", [(-50.0, 300.0, 0.6), (400.0, -20.0, 0.6)])
+def test_a_start_outside_the_bounds_is_moved_inside(start):
+    fix = resect(measure(POSE, LAYOUTS["spread"]), start, MAP)
+    assert isinstance(fix, ResectionFix)
+    assert (fix.x, fix.y) == pytest.approx(POSE[:2], abs=1e-6)
+
+
+def test_bearings_are_angles_a_turn_more_changes_nothing():
+    meas = measure(POSE, LAYOUTS["spread"], rng=np.random.default_rng(4))
+    turned = [
+        RangeBearingMeasurement(m.range, m.bearing_rad + 2 * math.pi * k, m.bearing_sigma_rad)
+        for k, m in zip((1, -1, 2, -3), meas, strict=True)
+    ]
+    a, b = resect(meas, POSE, MAP), resect(turned, POSE, MAP)
+    assert (b.x, b.y) == pytest.approx((a.x, a.y), abs=1e-7)
+    assert angle_diff(b.heading, a.heading) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_residuals_at_a_landmark_are_finite():
+    positions, ranges, sigmas, bearings, bearing_sigmas = arrays(measure(POSE, LAYOUTS["spread"]))
+    r, j = residuals(np.array([*positions[0], 0.3]), positions, ranges, sigmas, bearings, bearing_sigmas)
+    assert np.all(np.isfinite(r)) and np.all(np.isfinite(j))
