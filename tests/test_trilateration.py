@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -235,6 +236,12 @@ def test_a_landmark_without_weight_is_ill_conditioned():
     result = trilaterate(ms, MAP)
     assert isinstance(result, NoFix)
     assert result.code == "ill_conditioned"
+    # (docs/mutation.md) The reason says why, with the number that decided it.
+    assert re.fullmatch(
+        r"ill-conditioned landmark geometry \(weighted condition number [0-9.e+]+\): the ranges do not fix a point",
+        result.reason,
+    )
+    assert result.landmarks == tuple(m.landmark_id for m in ms)
 
 
 @pytest.mark.parametrize("n", [0, 1, 2])

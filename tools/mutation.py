@@ -141,7 +141,7 @@ def is_equivalent(mutant: str, lines: tuple[str, str], equivalents: Iterable[Equ
 def mutmut(args: Sequence[str], cwd: Path, log: Path | None = None) -> int:
     """``python -m mutmut ARGS`` niced in ``cwd`` (its output to ``log``, or dropped)."""
     cmd = ["nice", "-n", "10", sys.executable, "-m", "mutmut", *args]
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "SECNAV_MUTATION": "1"}  # tests/conftest.py: no shrinking
     with open(log or os.devnull, "w", encoding="utf-8") as out:
         return subprocess.run(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, check=False).returncode
 
