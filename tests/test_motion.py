@@ -303,3 +303,44 @@ def test_sample_is_the_step_plus_the_documented_draw():
     expected[2] = wrap_angle(expected[2])
     got = sample(x, u, LIM, 0.1, noise, 0.8, np.random.default_rng(3))
     np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+# The docstring's tie rule: at an exact tie of a rate and a limit, the limit is the active branch, so the derivative
+# is the limit's. Each case below is an exact tie in binary floating point.
+TIE = MotionLimits(v_max=3.0, a=0.5, d=2.0, m=0.5)
+
+
+def test_at_a_tie_the_limit_is_the_active_branch():
+    dt = 0.125
+    # Cap: v_des == v_max and v within a dt of it: d v1 / d v_des = 0 (the cap does not move with v_des).
+    assert jacobian_control([0, 0, 0, 2.95], [3.0, 0.0], TIE, dt)[3, 0] == 0.0
+    # Braking onto the target exactly (1.25 - 2 * 0.125 = 1): d v1 / d v = 0, d v1 / d v_des = 1.
+    assert jacobian_state([0, 0, 0, 1.25], [1.0, 0.0], TIE, dt)[3, 3] == 0.0
+    assert jacobian_control([0, 0, 0, 1.25], [1.0, 0.0], TIE, dt)[3, 0] == 1.0
+    # Target 0: the no-reversing floor and the target tie; the floor is the limit, d v1 / d v_des = 0.
+    assert jacobian_control([0, 0, 0, 0.1], [0.0, 0.0], TIE, dt)[3, 0] == 0.0
+    assert jacobian_control([0, 0, 0, 0.0], [0.0, 0.0], TIE, dt)[3, 0] == 0.0  # at rest, asked to stay
+    # Turning exactly at +-m dt: the clip is active, d dtheta_applied / d dtheta = 0.
+    for sign in (1.0, -1.0):
+        assert jacobian_control([0, 0, 0, 1.0], [1.0, sign * 0.0625], TIE, dt)[2, 1] == 0.0
+
+
+def test_acceleration_is_tau_a_dt_per_step():
+    # a = 0.5, tau = 0.8: from rest 0.8 * 0.5 * 0.1 = 0.04 m/s in one step.
+    assert step([0.0, 0.0, 0.0, 0.0], [1.0, 0.0], TIE, 0.1, terrain_factor=0.8)[3] == pytest.approx(0.04, rel=1e-12)
+
+
+def test_bad_steps_are_named_with_the_allowed_range():
+    with pytest.raises(ValueError, match=r"^dt must be finite and > 0, got 0\.0$"):
+        step([0, 0, 0, 0], [1, 0], TIE, 0.0)
+    with pytest.raises(ValueError, match=r"^state must be \[x, y, theta, v\], got shape \(3,\)$"):
+        step([0, 0, 0], [1, 0], TIE, 0.1)
+    with pytest.raises(ValueError, match=r"^control must be \[v_desired, dtheta\], got shape \(3,\)$"):
+        step([0, 0, 0, 0], [1, 0, 0], TIE, 0.1)
+    for tau in (0.0, 1.5):
+        with pytest.raises(ValueError, match=rf"^terrain_factor must be in \(0, 1\], got {tau!r}$"):
+            step([0, 0, 0, 0], [1, 0], TIE, 0.1, terrain_factor=tau)
+    # Integer input is ordinary input.
+    np.testing.assert_array_equal(
+        step([0, 0, 3, 1], [2, 0], TIE, 0.1), step([0.0, 0.0, 3.0, 1.0], [2.0, 0.0], TIE, 0.1)
+    )
