@@ -340,3 +340,38 @@ def test_bad_matrices_are_named_and_float_noise_is_tolerated():
 def test_an_integer_start_state_is_wrapped_as_a_float():
     ekf = ExtendedKalmanFilter([0, 0, 4, 1], P0, LIM, NOISE)
     assert ekf.x[2] == pytest.approx(4 - 2 * math.pi)
+
+
+def test_a_fresh_filter_has_no_innovation_yet_and_bad_options_are_named():
+    ekf = ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE)
+    assert (ekf.y, ekf.S, ekf.K, ekf.nis) == (None, None, None, None)  # documented: None before the first update
+    for p in (0.0, 1.0, -0.5):
+        with pytest.raises(ValueError, match=rf"^gate_probability must be in \(0, 1\) or None, got {p!r}$"):
+            ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE, gate_probability=p)
+    with pytest.raises(ValueError, match=r"^z must be a vector, got shape \(2, 2\)$"):
+        ekf.update(np.zeros((2, 2)), np.eye(2))
+    # update_generic gates by default: a 50-sigma speed is refused.
+    res = ekf.update_generic([50.0], [[0.01]], lambda x: x[3:4], lambda x: np.array([[0.0, 0.0, 0.0, 1.0]]))
+    assert not res.accepted
+
+
+def test_a_landmark_bearing_across_the_seam_is_a_small_innovation():
+    # Landmark behind the rover: predicted bearing -pi + 0.01, measured pi - 0.01 (0.02 rad apart, not 2 pi).
+    x0 = np.array([0.0, 0.0, 0.0, 0.0])
+    lm = (-10.0, 10.0 * math.tan(-0.01))
+    r, b = 10.0 / math.cos(0.01), math.pi - 0.01
+    res = ExtendedKalmanFilter(x0, P0, LIM, NOISE).update_landmark(lm, r, b, np.diag([0.01, 0.02**2]))
+    assert res.accepted and res.nis < 2.0
+
+
+def test_h_and_the_residual_may_return_columns():
+    # update_generic's contract is "(m,)"-like: a column from h or from the residual is the same measurement.
+    x0, R, z = np.array([1.0, 2.0, 0.0, 0.0]), np.eye(2) * 0.1, np.array([1.5, 1.8])
+    flat = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    flat.update(z, R)
+    column_h = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    column_h.update_generic(z, R, lambda x: x[:2].reshape(2, 1), lambda x: H_POSITION)
+    column_y = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    column_y.update_generic(z, R, lambda x: x[:2], lambda x: H_POSITION, residual=lambda a, b: (a - b).reshape(2, 1))
+    np.testing.assert_array_equal(column_h.x, flat.x)
+    np.testing.assert_array_equal(column_y.x, flat.x)

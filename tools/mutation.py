@@ -214,7 +214,7 @@ def tally(root: Path) -> dict[str, ModuleRow]:
 
 def _table(rows: dict[str, ModuleRow], timings: dict[str, int]) -> list[str]:
     out = [
-        "| module | mutants | killed | survived | timed out | no test | equivalent | score | wall s |",
+        "| module | mutants | killed | survived | timed out | no test | equivalent | score | wall s (retry) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for module, row in rows.items():
