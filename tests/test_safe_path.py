@@ -362,3 +362,12 @@ def test_bad_paths_and_arguments_are_named_with_what_was_expected():
         STRAIGHT.segment_at((5.0, 0.0), hint=3)
     with pytest.raises(ValueError, match=r"^s must be finite, got inf$"):
         STRAIGHT.segment_for_arc_length(math.inf)
+
+
+def test_segments_start_and_end_on_the_reference_at_their_arc_lengths():
+    bend = build_safe_path(_path([(0.0, 0.0), (15.0, 0.0), (15.0, 12.0)], margin=2.0, seg=10.0))
+    for seg in (*STRAIGHT.segments, *bend.segments):
+        geo = STRAIGHT if seg in STRAIGHT.segments else bend
+        np.testing.assert_allclose(seg.start, geo.point_at(seg.s_start), atol=1e-12)
+        np.testing.assert_allclose(seg.end, geo.point_at(seg.s_end), atol=1e-12)
+    assert [tuple(s.start) for s in STRAIGHT.segments] == [(0.0, 0.0), (10.0, 0.0), (20.0, 0.0)]
