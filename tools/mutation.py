@@ -74,6 +74,16 @@ MODULES: dict[str, list[str]] = {
     ],
 }
 
+# The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
+# run is (docs/mutation.md). Guidance, trilateration and stereo have no run after their tests; resection is at 94 %.
+SAMPLE_MODULES = (
+    "metrics.py",
+    "estimation/motion.py",
+    "estimation/ekf.py",
+    "estimation/estimators.py",
+    "estimation/landmark_model.py",
+)
+
 KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
 _STATUS = {1: KILLED, 3: KILLED, 0: SURVIVED, 5: NO_TESTS, 33: NO_TESTS, 36: TIMEOUT, 24: TIMEOUT, -24: TIMEOUT}
 _STATUS |= {152: TIMEOUT, 255: TIMEOUT}
@@ -304,7 +314,8 @@ def sample(n: int, seed: int) -> int:
         pool = [
             m
             for m, (_, source) in sorted(generated.items())
-            if function_key(m) not in suspects or is_equivalent(m, changed_lines(m, source), equivalents) is None
+            if module_of(m) in SAMPLE_MODULES
+            and (function_key(m) not in suspects or is_equivalent(m, changed_lines(m, source), equivalents) is None)
         ]
         chosen = sorted(random.Random(seed).sample(pool, min(n, len(pool))))
         print(f"mutation sample: {len(chosen)} of {len(pool)} non-equivalent mutants (seed {seed})", flush=True)
