@@ -239,3 +239,139 @@ def test_bad_inputs_raise():
         ekf.update([0, 0], [[1.0, 0.5], [0.0, 1.0]])  # not symmetric
     with pytest.raises(ValueError):
         ekf.predict([1.0, 0.0], 0.0)
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) The gate and the per-call options, checked against scipy's chi-square quantiles, hand-built
+# innovations and finite differences of the motion model.
+
+
+def _innovation_of_nis(S: np.ndarray, nis: float, direction=(1.0, -0.4)) -> np.ndarray:
+    """An innovation y with y^T S^-1 y = nis exactly."""
+    d = np.asarray(direction[: len(S)], dtype=float)
+    return d * math.sqrt(nis / float(d @ np.linalg.solve(S, d)))
+
+
+@pytest.mark.parametrize("p", [0.5, 0.9, 0.99, 0.997, 0.9999])
+def test_position_and_speed_gates_accept_exactly_the_nis_below_chi2_ppf(p):
+    """For any gate probability p: NIS just under chi2.ppf(p, m) is fused, just over (and at 2x) is rejected."""
+    x0, P, R = np.array([1.0, -2.0, 0.3, 1.2]), np.diag([0.4, 0.3, 0.02, 0.1]), np.array([[0.2, 0.05], [0.05, 0.1]])
+    for m, S in ((2, P[:2, :2] + R), (1, P[3:, 3:] + 0.05)):
+        gate = stats.chi2.ppf(p, m)
+        for factor in (0.5, 0.999, 1.001, 1.5, 2.0 * 0.999, 2.5):
+            ekf = ExtendedKalmanFilter(x0, P, LIM, NOISE, gate_probability=p)
+            y = _innovation_of_nis(S, factor * gate)
+            res = ekf.update(x0[:2] + y, R) if m == 2 else ekf.update_speed(x0[3] + y[0], 0.05)
+            assert res.nis == pytest.approx(factor * gate, rel=1e-9)
+            assert res.gate == pytest.approx(gate, rel=1e-12)
+            assert res.accepted == (factor < 1.0), (m, p, factor)
+            assert np.array_equal(ekf.x, x0) != res.accepted
+
+
+def test_gated_false_fuses_what_the_gate_would_reject():
+    x0, P = np.array([0.0, 0.0, 0.0, 1.0]), np.diag([0.1, 0.1, 0.01, 0.01])
+    far = ExtendedKalmanFilter(x0, P, LIM, NOISE).update([30.0, 0.0], np.eye(2) * 0.01, gated=False)
+    assert far.accepted and far.gate == math.inf
+    speed = ExtendedKalmanFilter(x0, P, LIM, NOISE).update_speed(9.0, 0.01, gated=False)
+    assert speed.accepted and speed.gate == math.inf
+    lm = ExtendedKalmanFilter(x0, P, LIM, NOISE).update_landmark(
+        (10.0, 0.0), 40.0, 1.0, np.diag([0.01, 1e-4]), gated=False
+    )
+    assert lm.accepted and lm.gate == math.inf
+    # The same three through the gate are rejected.
+    assert not ExtendedKalmanFilter(x0, P, LIM, NOISE).update([30.0, 0.0], np.eye(2) * 0.01).accepted
+    assert not ExtendedKalmanFilter(x0, P, LIM, NOISE).update_speed(9.0, 0.01).accepted
+    assert (
+        not ExtendedKalmanFilter(x0, P, LIM, NOISE)
+        .update_landmark((10.0, 0.0), 40.0, 1.0, np.diag([0.01, 1e-4]))
+        .accepted
+    )
+
+
+def test_a_position_update_uses_the_residual_it_is_given():
+    # A residual in a frame shifted by (1, 0): the fix (1, 0) then means "no innovation".
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P0, LIM, NOISE)
+    res = ekf.update([1.0, 0.0], np.eye(2) * 0.1, residual=lambda z, h: z - h - np.array([1.0, 0.0]))
+    assert res.accepted and res.nis == 0.0
+    np.testing.assert_array_equal(ekf.x, [0, 0, 0, 1.0])
+
+
+def test_a_landmark_given_as_a_column_is_the_same_landmark():
+    x0, P, R = np.array([0.0, 0.0, 0.1, 1.0]), np.diag([0.1, 0.1, 0.01, 0.01]), np.diag([0.04, 1e-4])
+    flat = ExtendedKalmanFilter(x0, P, LIM, NOISE)
+    column = ExtendedKalmanFilter(x0, P, LIM, NOISE)
+    flat.update_landmark([10.0, 3.0], 10.5, 0.2, R)
+    column.update_landmark([[10.0], [3.0]], 10.5, 0.2, R)
+    np.testing.assert_array_equal(flat.x, column.x)
+
+
+def test_predict_uses_the_terrain_factor_and_the_given_q():
+    """P <- F P F^T + Q with F the finite-difference Jacobian of the motion model at that terrain factor."""
+    x0, u, tau = np.array([1.0, 2.0, 0.4, 1.5]), np.array([2.5, 0.05]), 0.6
+    Q = np.diag([0.01, 0.02, 0.003, 0.004])
+    Q[0, 1] = Q[1, 0] = 0.005
+    F = np.empty((4, 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-6
+        F[:, j] = (step(x0 + e, u, LIM, DT, terrain_factor=tau) - step(x0 - e, u, LIM, DT, terrain_factor=tau)) / 2e-6
+    ekf = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    ekf.predict(u, DT, Q=Q, terrain_factor=tau)
+    np.testing.assert_allclose(ekf.x, step(x0, u, LIM, DT, terrain_factor=tau), atol=1e-12)
+    np.testing.assert_allclose(ekf.P, F @ P0 @ F.T + Q, atol=1e-7)
+    with pytest.raises(ValueError, match=r"^Q must have shape \(4, 4\), got \(3, 3\)$"):
+        ekf.predict(u, DT, Q=np.eye(3))
+
+
+def test_bad_matrices_are_named_and_float_noise_is_tolerated():
+    with pytest.raises(ValueError, match=r"^P must have shape \(4, 4\), got \(3, 3\)$"):
+        ExtendedKalmanFilter([0, 0, 0, 0], np.eye(3), LIM, NOISE)
+    bad = np.eye(4)
+    bad[0, 1] = math.nan
+    with pytest.raises(ValueError, match=r"^P must be finite$"):
+        ExtendedKalmanFilter([0, 0, 0, 0], bad, LIM, NOISE)
+    ekf = ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE)
+    for asym in ([[1.0, 0.5], [0.0, 1.0]], [[2.0, 1.0 + 1e-7], [1.0, 2.0]], [[1e-3, 1e-10], [0.0, 1e-3]]):
+        with pytest.raises(ValueError, match=r"^R must be symmetric$"):
+            ekf.update([0.0, 0.0], asym)
+    assert ekf.update([0.0, 0.0], [[1.0, 1e-13], [0.0, 1.0]]).accepted  # rounding-level asymmetry is fine
+
+
+def test_an_integer_start_state_is_wrapped_as_a_float():
+    ekf = ExtendedKalmanFilter([0, 0, 4, 1], P0, LIM, NOISE)
+    assert ekf.x[2] == pytest.approx(4 - 2 * math.pi)
+
+
+def test_a_fresh_filter_has_no_innovation_yet_and_bad_options_are_named():
+    ekf = ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE)
+    assert (ekf.y, ekf.S, ekf.K, ekf.nis) == (None, None, None, None)  # documented: None before the first update
+    for p in (0.0, 1.0, -0.5):
+        with pytest.raises(ValueError, match=rf"^gate_probability must be in \(0, 1\) or None, got {p!r}$"):
+            ExtendedKalmanFilter([0, 0, 0, 0], P0, LIM, NOISE, gate_probability=p)
+    with pytest.raises(ValueError, match=r"^z must be a vector, got shape \(2, 2\)$"):
+        ekf.update(np.zeros((2, 2)), np.eye(2))
+    # update_generic gates by default: a 50-sigma speed is refused.
+    res = ekf.update_generic([50.0], [[0.01]], lambda x: x[3:4], lambda x: np.array([[0.0, 0.0, 0.0, 1.0]]))
+    assert not res.accepted
+
+
+def test_a_landmark_bearing_across_the_seam_is_a_small_innovation():
+    # Landmark behind the rover: predicted bearing -pi + 0.01, measured pi - 0.01 (0.02 rad apart, not 2 pi).
+    x0 = np.array([0.0, 0.0, 0.0, 0.0])
+    lm = (-10.0, 10.0 * math.tan(-0.01))
+    r, b = 10.0 / math.cos(0.01), math.pi - 0.01
+    res = ExtendedKalmanFilter(x0, P0, LIM, NOISE).update_landmark(lm, r, b, np.diag([0.01, 0.02**2]))
+    assert res.accepted and res.nis < 2.0
+
+
+def test_h_and_the_residual_may_return_columns():
+    # update_generic's contract is "(m,)"-like: a column from h or from the residual is the same measurement.
+    x0, R, z = np.array([1.0, 2.0, 0.0, 0.0]), np.eye(2) * 0.1, np.array([1.5, 1.8])
+    flat = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    flat.update(z, R)
+    column_h = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    column_h.update_generic(z, R, lambda x: x[:2].reshape(2, 1), lambda x: H_POSITION)
+    column_y = ExtendedKalmanFilter(x0, P0, LIM, NOISE)
+    column_y.update_generic(z, R, lambda x: x[:2], lambda x: H_POSITION, residual=lambda a, b: (a - b).reshape(2, 1))
+    np.testing.assert_array_equal(column_h.x, flat.x)
+    np.testing.assert_array_equal(column_y.x, flat.x)

@@ -234,3 +234,95 @@ def test_fixes_compare_by_heading_too():
     turned = [RangeBearingMeasurement(m.range, m.bearing_rad + 1e-3, m.bearing_sigma_rad) for m in meas]
     other = resect(turned, POSE, MAP)
     assert other != a
+
+
+def test_two_gross_errors_among_four_are_refused_with_the_reason():
+    # (docs/mutation.md) Dropping any one landmark leaves the other error: no single landmark explains it.
+    meas = _corrupt(_corrupt(measure(POSE, LAYOUTS["spread"]), 0, d_range=8.0), 2, d_range=-9.0)
+    got = resect(meas, POSE, MAP)
+    assert isinstance(got, NoFix) and got.code == "inconsistent"
+    assert got.landmarks == ("L1", "L2", "L3", "L4")
+    assert got.reason.startswith("ranges and bearings are inconsistent (chi2 ")
+    assert got.reason.endswith(" dof): no single landmark explains it")
+    three = resect(_corrupt(measure(POSE, LAYOUTS["three ahead"]), 0, d_range=6.0), POSE, MAP)
+    assert three.landmarks == ("L1", "L2", "L3")
+    assert three.reason.endswith(" dof): too few landmarks to tell which is wrong")
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) The fix's bookkeeping fields against their definitions (trilateration.Fix's docstring), the
+# singular case and the read-only covariance.
+
+
+def test_the_fix_reports_its_start_method_iterations_and_range_residuals():
+    rng = np.random.default_rng(3)
+    lms = LAYOUTS["spread"]
+    meas = measure(POSE, lms, rng=rng)
+    start = (POSE[0] + 2.0, POSE[1] - 1.5, POSE[2] + 0.05)
+    fix = resect(meas, start, MAP)
+    assert isinstance(fix, ResectionFix)
+    assert fix.method == "resection" and fix.initial == (start[0], start[1])
+    assert isinstance(fix.iterations, int) and fix.iterations >= 1
+    res = [math.hypot(lx - fix.x, ly - fix.y) - m.range.range_m for (lx, ly), m in zip(lms, meas, strict=True)]
+    assert fix.residual_rms_m == pytest.approx(math.sqrt(np.mean(np.square(res))), rel=1e-9)
+    assert fix.residual_rms_m > 0.01  # noisy: the test has something to compare
+
+
+def test_landmarks_that_cannot_fix_a_pose_are_refused_with_the_reason():
+    # Two ids at one place: a range and a bearing twice over from one point leave the pose a circle.
+    meas = measure(POSE, [(120.0, 100.0), (120.0, 100.0)], range_sigma=0.3)
+    got = resect(meas, POSE, MAP, min_landmarks=2, alpha=None)
+    assert isinstance(got, NoFix)
+    assert (got.code, got.landmarks) == ("ill_conditioned", ("L1", "L2"))
+    assert got.reason == "the landmarks do not determine the pose (singular information matrix)"
+
+
+def test_pose_covariance_is_a_read_only_float_copy():
+    cov = np.diag([1, 2, 3])
+    fix = ResectionFix(1.0, 2.0, np.eye(2), 0.1, ("a",), 1, "resection", (0.0, 0.0), 0.5, pose_covariance=cov)
+    assert fix.pose_covariance.dtype == float and not fix.pose_covariance.flags.writeable
+    cov[0, 0] = 9
+    assert fix.pose_covariance[0, 0] == 1.0
+    with pytest.raises(ValueError, match=r"^pose_covariance must be 3x3, got shape \(2, 2\)$"):
+        ResectionFix(1.0, 2.0, np.eye(2), 0.1, ("a",), 1, "resection", (0.0, 0.0), 0.5, pose_covariance=np.eye(2))
+
+
+@pytest.mark.parametrize(
+    ("bounds", "check"),
+    [
+        ((0.0, 0.0, 95.0, 200.0), lambda f: f.x == pytest.approx(95.0, abs=1e-6)),
+        ((105.0, 0.0, 200.0, 200.0), lambda f: f.x == pytest.approx(105.0, abs=1e-6)),
+        ((0.0, 85.0, 200.0, 200.0), lambda f: f.y == pytest.approx(85.0, abs=1e-6)),
+        ((0.0, 0.0, 200.0, 75.0), lambda f: f.y == pytest.approx(75.0, abs=1e-6)),
+    ],
+)
+def test_the_fix_stays_in_the_bounds(bounds, check):
+    # The rover is at (100, 80): each box leaves it out on one side, so the fix lies on that edge.
+    fix = resect(measure(POSE, LAYOUTS["spread"]), POSE, bounds, alpha=None)
+    assert isinstance(fix, ResectionFix)
+    assert bounds[0] <= fix.x <= bounds[2] and bounds[1] <= fix.y <= bounds[3]
+    assert check(fix)
+
+
+@pytest.mark.parametrize("start", [(-50.0, 300.0, 0.6), (400.0, -20.0, 0.6)])
+def test_a_start_outside_the_bounds_is_moved_inside(start):
+    fix = resect(measure(POSE, LAYOUTS["spread"]), start, MAP)
+    assert isinstance(fix, ResectionFix)
+    assert (fix.x, fix.y) == pytest.approx(POSE[:2], abs=1e-6)
+
+
+def test_bearings_are_angles_a_turn_more_changes_nothing():
+    meas = measure(POSE, LAYOUTS["spread"], rng=np.random.default_rng(4))
+    turned = [
+        RangeBearingMeasurement(m.range, m.bearing_rad + 2 * math.pi * k, m.bearing_sigma_rad)
+        for k, m in zip((1, -1, 2, -3), meas, strict=True)
+    ]
+    a, b = resect(meas, POSE, MAP), resect(turned, POSE, MAP)
+    assert (b.x, b.y) == pytest.approx((a.x, a.y), abs=1e-7)
+    assert angle_diff(b.heading, a.heading) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_residuals_at_a_landmark_are_finite():
+    positions, ranges, sigmas, bearings, bearing_sigmas = arrays(measure(POSE, LAYOUTS["spread"]))
+    r, j = residuals(np.array([*positions[0], 0.3]), positions, ranges, sigmas, bearings, bearing_sigmas)
+    assert np.all(np.isfinite(r)) and np.all(np.isfinite(j))

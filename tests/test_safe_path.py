@@ -299,3 +299,75 @@ def test_repeated_points_are_dropped():
     geo = build_safe_path(_path([(0, 0), (0, 0), (10, 0), (10, 0), (10, 5)]))
     np.testing.assert_array_equal(geo.reference, [(0, 0), (10, 0), (10, 5)])
     assert [s.length_m for s in geo.segments] == [10.0, 5.0]
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) Clamping, the sign convention on the reference's own line, the hint's search order and the
+# errors' wording, on a straight 30 m path of three 10 m segments whose hulls share the edges x = 10 and x = 20.
+
+STRAIGHT = build_safe_path(_path([(0.0, 0.0), (30.0, 0.0)], margin=2.0, seg=10.0))
+
+
+def test_point_at_clamps_to_the_path_and_keeps_the_shape():
+    np.testing.assert_array_equal(STRAIGHT.point_at(-5.0), (0.0, 0.0))
+    np.testing.assert_array_equal(STRAIGHT.point_at(35.0), (30.0, 0.0))
+    np.testing.assert_array_equal(STRAIGHT.point_at([-1.0, 12.5, 99.0]), [(0.0, 0.0), (12.5, 0.0), (30.0, 0.0)])
+    np.testing.assert_array_equal(STRAIGHT.point_at(np.array([[3.0, 4.0]])), [(3.0, 0.0), (4.0, 0.0)])
+    with pytest.raises(ValueError, match=r"^s must be finite, got nan$"):
+        STRAIGHT.point_at(math.nan)
+
+
+def test_points_on_the_references_line_beyond_its_ends_count_as_left():
+    assert STRAIGHT.project((35.0, 0.0)) == (30.0, 5.0)
+    assert STRAIGHT.project((-2.0, 0.0)) == (0.0, 2.0)
+    assert STRAIGHT.project((12.0, -1.5)) == (12.0, -1.5)
+
+
+def test_segment_search_starts_at_the_hint_then_goes_back_one_by_one():
+    on_edge = (10.0, 0.0)  # in the hulls of segments 0 and 1
+    assert STRAIGHT.segment_at(on_edge) == 0  # the default hint is the first segment
+    assert STRAIGHT.segment_at(on_edge, hint=1) == 1
+    assert STRAIGHT.segment_at((5.0, 0.0), hint=2) == 0  # back from 2: 1, then 0
+    assert STRAIGHT.segment_at((5.0, 9.0), hint=2) is None
+
+
+def test_point_arguments_are_named_in_their_errors():
+    with pytest.raises(ValueError, match=r"^point must have shape \(2,\), got \(2, 2\)$"):
+        STRAIGHT.segment_at(np.zeros((2, 2)))
+    for call in (STRAIGHT.segment_at, STRAIGHT.project):
+        with pytest.raises(ValueError, match=r"^point must have shape \(2,\) or \(n, 2\), got \(3,\)$"):
+            call(np.zeros(3))
+
+
+def test_bad_paths_and_arguments_are_named_with_what_was_expected():
+    with pytest.raises(
+        ValueError, match=r"^safe path 'b1': points must be a list of \(x, y\) pairs, got shape \(2, 3\)$"
+    ):
+        build_safe_path(_path([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], pid="b1"))
+    with pytest.raises(ValueError, match=r"^safe path 'b2': points must be finite \(no NaN or inf\)$"):
+        build_safe_path(_path([(0.0, 0.0), (math.nan, 0.0)], pid="b2"))
+    with pytest.raises(ValueError, match=r"^safe path 'b3': margin_m must be a positive finite number, got -1\.0$"):
+        build_safe_path(_path([(0.0, 0.0), (5.0, 0.0)], margin=-1.0, pid="b3"))
+    with pytest.raises(
+        ValueError, match=r"^safe path 'b4': segment_length_m must be a positive finite number, got 0\.0$"
+    ):
+        build_safe_path(_path([(0.0, 0.0), (5.0, 0.0)], seg=0.0, pid="b4"))
+    with pytest.raises(ValueError, match=r"^safe path 'b5': degenerate reference, fewer than 2 distinct points$"):
+        build_safe_path(_path([(2.0, 2.0), (2.0, 2.0)], pid="b5"))
+    with pytest.raises(ValueError, match=r"^points must be finite \(no NaN or inf\)$"):
+        STRAIGHT.signed_distance([(1.0, math.nan)])
+    with pytest.raises(ValueError, match=r"^points must have shape \(2,\) or \(n, 2\), got \(3, 3\)$"):
+        STRAIGHT.contains(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"^hint must be a segment index in \[0, 3\), got 3$"):
+        STRAIGHT.segment_at((5.0, 0.0), hint=3)
+    with pytest.raises(ValueError, match=r"^s must be finite, got inf$"):
+        STRAIGHT.segment_for_arc_length(math.inf)
+
+
+def test_segments_start_and_end_on_the_reference_at_their_arc_lengths():
+    bend = build_safe_path(_path([(0.0, 0.0), (15.0, 0.0), (15.0, 12.0)], margin=2.0, seg=10.0))
+    for seg in (*STRAIGHT.segments, *bend.segments):
+        geo = STRAIGHT if seg in STRAIGHT.segments else bend
+        np.testing.assert_allclose(seg.start, geo.point_at(seg.s_start), atol=1e-12)
+        np.testing.assert_allclose(seg.end, geo.point_at(seg.s_end), atol=1e-12)
+    assert [tuple(s.start) for s in STRAIGHT.segments] == [(0.0, 0.0), (10.0, 0.0), (20.0, 0.0)]
