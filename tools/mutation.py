@@ -69,6 +69,10 @@ MODULES: dict[str, list[str]] = {
     "guidance/controller.py": ["secnav.guidance.controller.*"],
     "perception/trilateration.py": ["secnav.perception.trilateration.*"],
     "perception/resection.py": ["secnav.perception.resection.*"],
+    "estimation/integrity.py": ["secnav.estimation.integrity.*"],
+    "estimation/landmark_monitor.py": ["secnav.estimation.landmark_monitor.*"],
+    "guidance/corners.py": ["secnav.guidance.corners.*"],
+    "perception/raim.py": ["secnav.perception.raim.*"],
     "perception/stereo.py": [  # the range/bearing maths only
         f"secnav.perception.stereo.{f}__mutmut_*" for f in _STEREO_PURE
     ],
