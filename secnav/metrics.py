@@ -40,6 +40,7 @@ __all__ = [
     "length_error_pct",
     "min_margin_m",
     "path_metrics",
+    "path_metrics_many",
     "reached_goal",
     "resample_by_arc_length",
     "trajectory_length",
@@ -97,8 +98,11 @@ def resample_by_arc_length(xy: ArrayLike, n: int) -> np.ndarray:
     -------
     numpy.ndarray, shape (n, 2)
     """
-    pts = _xy(xy, "xy")
-    n = _count(n, "n")
+    return _resample(_xy(xy, "xy"), _count(n, "n"))
+
+
+def _resample(pts: np.ndarray, n: int) -> np.ndarray:
+    """:func:`resample_by_arc_length` on validated arguments."""
     s = _cumulative_length(pts)
     total = s[-1]
     if total <= 0.0:
@@ -279,3 +283,136 @@ def path_metrics(
         ape_mean_m=stats.mean_m,
         ape_max_m=stats.max_m,
     )
+
+
+def path_metrics_many(
+    truth_xy: Sequence[ArrayLike],
+    estimate_xy: Sequence[ArrayLike],
+    geometry: SafePathGeometry,
+    hazards: Sequence[Hazard],
+    goal_radius_m: float,
+    *,
+    corridor: str = "polygon",
+) -> list[PathMetrics]:
+    """:func:`path_metrics` of many runs on one safe path, the geometric tests of all their points done at once.
+
+    Each run's values are computed from its own points only, so they do not depend on the other runs.
+    ``corridor``: ``"polygon"`` gives exactly :func:`path_metrics`'s numbers (the corridor polygon, shapely's
+    buffer whose arcs are chords; the polygon is only consulted for the points near its edge, but the margin needs
+    the polygon distance of most points, ~2 µs each). ``"buffer"``, for the kinematic world's millions of points:
+    the corridor as the exact round buffer of the reference, so a point is inside when its distance d to the
+    reference is at most ``margin_m``, and its margin is ``margin_m − d``: exactly the signed distance to that
+    buffer's edge outside it and beside straight parts, and a lower bound at the inner side of a bend; it differs
+    from the polygon's by at most the chords' sagitta, ``margin_m (1 − cos(π/16))`` (8 cm at 4 m).
+    """
+    if corridor not in ("polygon", "buffer"):
+        raise ValueError(f"corridor must be 'polygon' or 'buffer', got {corridor!r}")
+    runs = [_xy(t, f"truth_xy[{i}]") for i, t in enumerate(truth_xy)]
+    ests = [_xy(e, f"estimate_xy[{i}]") for i, e in enumerate(estimate_xy)]
+    if len(runs) != len(ests) or any(len(t) != len(e) for t, e in zip(runs, ests, strict=False)):
+        raise ValueError("truth_xy and estimate_xy must hold the same runs with the same numbers of points")
+    if not runs:
+        return []
+    radius = _positive(goal_radius_m, "goal_radius_m")
+    counts = np.array([len(t) for t in runs])
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pts = np.concatenate(runs)
+    approx = geometry.margin_m - _polyline_distance(pts, geometry.reference)
+    # The corridor is the reference buffered by margin_m with its arcs cut into chords (8 per quarter circle): it
+    # lies inside the exact buffer and holds every point within margin_m - sag of the reference. So a point with
+    # approx > sag is inside, one with approx < 0 outside, and only the band in between needs the polygon test.
+    sag = geometry.margin_m * (1.0 - math.cos(math.pi / 16.0)) * 1.5 + 1e-9 * float(np.abs(pts).max())
+    if corridor == "buffer":
+        inside = approx >= 0.0
+        margin = np.minimum.reduceat(approx, starts)
+    else:
+        inside = approx > sag
+        band = np.nonzero((approx >= 0.0) & ~inside)[0]
+        if len(band):
+            inside[band] = np.asarray(geometry.contains(pts[band]), dtype=bool)
+        margin = _min_margins(pts, approx, sag, starts, counts, geometry)
+    inside_count = np.add.reduceat(inside.astype(np.int64), starts)
+    first = np.zeros(len(pts), dtype=bool)
+    first[starts] = True
+    intrusions = np.zeros(len(runs), dtype=np.int64)
+    for hz in hazards:
+        outline = np.asarray(hz.outline(), dtype=float)
+        lo, hi = outline.min(axis=0), outline.max(axis=0)
+        h = np.zeros(len(pts), dtype=bool)
+        near = np.nonzero(np.all((pts >= lo) & (pts <= hi), axis=1))[0]  # only points in its bounding box
+        if len(near):
+            h[near] = shapely.intersects_xy(shapely.Polygon(outline), pts[near, 0], pts[near, 1])
+        entered = h & (first | ~np.roll(h, 1))  # a run's first point inside counts, as hazard_intrusions does
+        intrusions += np.add.reduceat(entered.astype(np.int64), starts)
+    r = geometry.reference
+    r_len = trajectory_length(r)
+    out = []
+    r_points = {}  # the reference resampled, by point count
+    for i, (t, e) in enumerate(zip(runs, ests, strict=True)):
+        err = np.hypot(*(e - t).T)
+        k = max(len(t), len(r))
+        if k not in r_points:
+            r_points[k] = _resample(r, k)
+        diff = _resample(t, k) - r_points[k]
+        out.append(
+            PathMetrics(
+                reached_goal=bool(math.dist(t[-1], geometry.goal) <= radius),
+                inside_fraction=float(inside_count[i] / counts[i]),
+                min_margin_m=float(margin[i]),
+                hazard_intrusions=int(intrusions[i]),
+                ade_m=float(np.mean(np.hypot(diff[:, 0], diff[:, 1]))),
+                fde_m=float(math.dist(t[-1], r[-1])),
+                length_error_pct=abs(float(_cumulative_length(t)[-1]) - r_len) / r_len * 100.0,
+                ape_rmse_m=float(np.sqrt(np.mean(err**2))),
+                ape_mean_m=float(np.mean(err)),
+                ape_max_m=float(np.max(err)),
+            )
+        )
+    return out
+
+
+def _polyline_distance(points: np.ndarray, polyline: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Distance from each point (m, 2) to the polyline (k, 2), exact; in chunks of points that keep the (chunk,
+    edges) temporaries in cache."""
+    ax, ay = polyline[:-1, 0], polyline[:-1, 1]
+    ex, ey = np.diff(polyline[:, 0]), np.diff(polyline[:, 1])
+    inv = 1.0 / np.maximum(ex * ex + ey * ey, 1e-300)
+    out = np.empty(len(points))
+    for i in range(0, len(points), chunk):
+        p = points[i : i + chunk]
+        rx, ry = p[:, 0:1] - ax, p[:, 1:2] - ay
+        t = np.clip((rx * ex + ry * ey) * inv, 0.0, 1.0)
+        rx -= t * ex
+        ry -= t * ey
+        out[i : i + chunk] = np.sqrt((rx * rx + ry * ry).min(axis=1))
+    return out
+
+
+def _min_margins(
+    pts: np.ndarray, approx: np.ndarray, sag: float, starts: np.ndarray, counts: np.ndarray, geometry: SafePathGeometry
+) -> np.ndarray:
+    """Each run's smallest :meth:`SafePathGeometry.signed_distance`, evaluated exactly on its candidate points only.
+
+    ``approx`` (margin minus the distance to the reference) is exact for the buffer without chords outside it and a
+    lower bound inside it, and the chords move the edge by at most ``sag``; so ``signed >= approx - sag`` everywhere,
+    and a point whose ``approx - sag`` exceeds the least exact value found among the candidates cannot be a run's
+    minimum. Candidates: the points within ``2 sag + 0.05`` m of the run's least approx; a run whose candidates do
+    not settle it is evaluated whole.
+    """
+    out = np.empty(len(starts))
+    lowest = np.minimum.reduceat(approx, starts)
+    cand = np.nonzero(approx <= np.repeat(lowest, counts) + 2.0 * sag + 0.05)[0]
+    run_of = np.repeat(np.arange(len(starts)), counts)
+    exact = np.asarray(geometry.signed_distance(pts[cand]), dtype=float).reshape(-1)
+    best = np.full(len(starts), np.inf)
+    np.minimum.at(best, run_of[cand], exact)
+    # Unsettled: some point left out could still be lower (its bound approx - sag is below the best found).
+    bound = np.full(len(starts), np.inf)
+    left_out = np.ones(len(pts), dtype=bool)
+    left_out[cand] = False
+    np.minimum.at(bound, run_of[left_out], approx[left_out] - sag)
+    for i in np.nonzero(bound < best)[0]:
+        seg = slice(starts[i], starts[i] + counts[i])
+        best[i] = float(np.min(geometry.signed_distance(pts[seg])))
+    out[:] = best
+    return out

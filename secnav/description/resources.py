@@ -43,6 +43,8 @@ DETECTOR_DIR: Path = ASSETS_DIR / "detector"
 DETECTOR_WEIGHTS: Path = DETECTOR_DIR / "landmarks.onnx"
 STEREO_PARAMS: Path = ASSETS_DIR / "stereo_params.json"
 SENSOR_MODEL: Path = ASSETS_DIR / "sensor_model.json"
+PAPER_NOISE: Path = ASSETS_DIR / "paper_noise.json"
+"""The kinematic world's paper-noise profile (`secnav experiment fit-paper-noise`)."""
 
 
 def _user_cache_dir() -> Path:

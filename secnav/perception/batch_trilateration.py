@@ -1,0 +1,232 @@
+"""Trilateration of many fixes at once: :func:`secnav.perception.trilateration.trilaterate` over a batch axis.
+
+The kinematic world (:mod:`secnav.kinematic`) localises a thousand trials per capture tick; calling the scalar solver
+(L-BFGS-B through SciPy, ~0.7 ms a call) a thousand times per tick would cost more than everything else together.
+:func:`trilaterate_batch` solves the same problem for ``B`` fixes of up to ``n`` landmarks each in one numpy
+program, and gives the same answers as the scalar solver on the same inputs (``tests/test_kinematic.py`` compares
+them):
+
+- the same checks in the same order, with the same thresholds: fewer than ``min_landmarks`` landmarks
+  (``"too_few"``), the spread ratio of the landmark layout (``"collinear"``; relaxed to
+  :data:`~secnav.perception.trilateration.HINTED_COLLINEARITY_TOL` with a hint), the weighted linear system's
+  rank and condition number (``"ill_conditioned"``), the RMS residual gate (``"inconsistent"``) and the covariance's
+  determinant (``"ill_conditioned"``);
+- the same start (the hint, or the weighted linear least-squares solution, clipped into the bounds) and the same
+  cost, ``χ²(p) = Σ ((‖p − l_i‖ − r_i)/σ_i)²``, minimised by **Gauss–Newton** with a step-halving line search
+  instead of L-BFGS-B. Both converge to the minimum nearest the start; Gauss–Newton is the natural solver of a
+  small nonlinear least-squares problem and needs no per-fix optimiser object. Projected onto the bounds after
+  each step (the map bounds; a fix on them is rare, and there the two solvers may differ by the projection);
+- the same covariance ``(Jᵀ W J)⁻¹`` at the solution, RMS residual and χ².
+
+Each fix's landmarks are the rows of ``positions`` where ``valid`` is True, each landmark once (the scalar
+solver's de-duplication, :func:`~secnav.perception.trilateration.one_per_landmark`, is the caller's job here).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from secnav.perception.trilateration import DEFAULT_COLLINEARITY_TOL, HINTED_COLLINEARITY_TOL, Bounds
+
+__all__ = ["CODES", "BatchFix", "trilaterate_batch"]
+
+CODES = ("", "too_few", "collinear", "ill_conditioned", "inconsistent", "no_solution")
+"""``BatchFix.code`` indexes this: 0 is a fix, the others are :class:`~secnav.perception.trilateration.NoFix` codes."""
+OK, TOO_FEW, COLLINEAR, ILL_CONDITIONED, INCONSISTENT, NO_SOLUTION = range(6)
+
+_MAX_CONDITION = 1e10  # as the scalar solver
+_ITERATIONS = 30  # Gauss-Newton converges in 3-6 steps from the layout fit's start; the rest cost almost nothing
+_STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625)  # the line search's step fractions, largest first
+_STEP_TOL_M = 1e-7  # a step this short has converged (the scalar solver stops at ~1e-5 of the range sigma, ~1e-6 m)
+
+
+@dataclass(frozen=True)
+class BatchFix:
+    """``B`` fixes: ``ok`` (B,), ``xy`` (B, 2), ``covariance`` (B, 2, 2), ``residual_rms_m``, ``chi2`` (B,), ``code``
+    (B,) into :data:`CODES`. Where ``ok`` is False the numbers are NaN."""
+
+    ok: np.ndarray
+    xy: np.ndarray
+    covariance: np.ndarray
+    residual_rms_m: np.ndarray
+    chi2: np.ndarray
+    code: np.ndarray
+
+
+def _spread_ratio(pos: np.ndarray, valid: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Smallest over largest singular value of the centred positions of each fix's landmarks."""
+    m = valid[..., None]
+    mean = (pos * m).sum(axis=1) / np.maximum(count, 1)[:, None]
+    rel = (pos - mean[:, None, :]) * m
+    sxx = np.einsum("bn,bn->b", rel[..., 0], rel[..., 0])
+    syy = np.einsum("bn,bn->b", rel[..., 1], rel[..., 1])
+    sxy = np.einsum("bn,bn->b", rel[..., 0], rel[..., 1])
+    half_tr, root = 0.5 * (sxx + syy), np.sqrt(0.25 * (sxx - syy) ** 2 + sxy * sxy)
+    low, high = half_tr - root, half_tr + root
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(high > 0, np.sqrt(np.maximum(low, 0.0) / np.where(high > 0, high, 1.0)), 0.0)
+
+
+def _linear(
+    pos: np.ndarray, ranges: np.ndarray, sigmas: np.ndarray, valid: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The weighted linear least-squares positions (B, 2) and whether each system is well conditioned."""
+    sq_sd = np.where(valid, sigmas * np.sqrt(4.0 * ranges * ranges + 2.0 * sigmas * sigmas), np.inf)
+    smallest = sq_sd.min(axis=1, keepdims=True)
+    row_w = np.where(valid, np.where(np.isfinite(smallest), smallest, 1.0) / sq_sd, 0.0)
+    omega = row_w * row_w / np.maximum((row_w * row_w).sum(axis=1, keepdims=True), 1e-300)
+    centre = np.einsum("bn,bnk->bk", omega, pos)
+    rel = (pos - centre[:, None, :]) * valid[..., None]
+    k = np.einsum("bnk,bnk->bn", rel, rel) - np.where(valid, ranges * ranges, 0.0)
+    A = 2.0 * rel * row_w[..., None]
+    b = (k - np.einsum("bn,bn->b", omega, k)[:, None]) * row_w
+    ata = np.einsum("bni,bnj->bij", A, A)
+    atb = np.einsum("bni,bn->bi", A, b)
+    half_tr = 0.5 * (ata[:, 0, 0] + ata[:, 1, 1])
+    root = np.sqrt(0.25 * (ata[:, 0, 0] - ata[:, 1, 1]) ** 2 + ata[:, 0, 1] ** 2)
+    low, high = half_tr - root, half_tr + root  # squared singular values of A
+    well = (low > 0) & (np.sqrt(np.maximum(high, 0.0)) <= _MAX_CONDITION * np.sqrt(np.maximum(low, 0.0)))
+    det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] * ata[:, 1, 0]
+    well &= det != 0
+    safe = np.where(well, det, 1.0)
+    q = (
+        np.stack(
+            [ata[:, 1, 1] * atb[:, 0] - ata[:, 0, 1] * atb[:, 1], ata[:, 0, 0] * atb[:, 1] - ata[:, 1, 0] * atb[:, 0]],
+            axis=1,
+        )
+        / safe[:, None]
+    )
+    return centre + q, well & np.all(np.isfinite(q), axis=1)
+
+
+def _residuals(
+    qx: np.ndarray, qy: np.ndarray, px: np.ndarray, py: np.ndarray, r: np.ndarray, w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """At the points (qx, qy) (b,): offsets to the landmarks, distances, weighted residuals and the cost."""
+    dx, dy = qx[:, None] - px, qy[:, None] - py
+    d = np.sqrt(dx * dx + dy * dy)
+    e = (d - r) * w
+    return dx, dy, d, e, np.einsum("bn,bn->b", e, e)
+
+
+def _gauss_newton(
+    q: np.ndarray, pos: np.ndarray, ranges: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Minimise χ² from q (B, 2): Gauss-Newton steps, each the largest of :data:`_STEPS` that lowers the cost.
+
+    A fix stops when no step fraction lowers its cost or its step is below ``_STEP_TOL_M``; the iterations work on
+    the fixes still moving only, and each evaluates the distances once (at the new point, where the next step's
+    Jacobian is taken).
+    """
+    qx, qy = q[:, 0].copy(), q[:, 1].copy()
+    px, py = pos[..., 0], pos[..., 1]
+    live = np.arange(len(q))
+    dx, dy, d, e, cost = _residuals(qx, qy, px, py, ranges, w)
+    for _ in range(_ITERATIONS):
+        if not len(live):
+            break
+        wl = w[live]
+        inv = np.divide(wl, d, out=np.zeros_like(d), where=d > 0)
+        jx, jy = dx * inv, dy * inv
+        a, b, c = np.einsum("bn,bn->b", jx, jx), np.einsum("bn,bn->b", jx, jy), np.einsum("bn,bn->b", jy, jy)
+        gx, gy = np.einsum("bn,bn->b", jx, e), np.einsum("bn,bn->b", jy, e)
+        det = a * c - b * b
+        good = det > 1e-300
+        det = np.where(good, det, 1.0)
+        sx = np.where(good, -(c * gx - b * gy) / det, 0.0)
+        sy = np.where(good, -(a * gy - b * gx) / det, 0.0)
+        x0, y0 = qx[live], qy[live]
+        nx, ny = np.clip(x0 + sx, lo[0], hi[0]), np.clip(y0 + sy, lo[1], hi[1])
+        ndx, ndy, nd, ne, ncost = _residuals(nx, ny, px[live], py[live], ranges[live], wl)
+        worse = ~(ncost < cost)
+        for frac in _STEPS[1:]:  # the full step almost always lowers the cost; the shorter ones are for the rest
+            idx = np.nonzero(worse)[0]
+            if not len(idx):
+                break
+            hx = np.clip(x0[idx] + frac * sx[idx], lo[0], hi[0])
+            hy = np.clip(y0[idx] + frac * sy[idx], lo[1], hi[1])
+            hdx, hdy, hd, he, hcost = _residuals(hx, hy, px[live[idx]], py[live[idx]], ranges[live[idx]], wl[idx])
+            lower = hcost < cost[idx]
+            k = idx[lower]
+            nx[k], ny[k], ndx[k], ndy[k], nd[k], ne[k], ncost[k] = (
+                hx[lower],
+                hy[lower],
+                hdx[lower],
+                hdy[lower],
+                hd[lower],
+                he[lower],
+                hcost[lower],
+            )
+            worse[k] = False
+        moved = ~worse
+        qx[live[moved]], qy[live[moved]] = nx[moved], ny[moved]
+        keep = moved & (np.hypot(sx, sy) > _STEP_TOL_M)
+        live = live[keep]
+        dx, dy, d, e, cost = ndx[keep], ndy[keep], nd[keep], ne[keep], ncost[keep]
+    return np.stack([qx, qy], axis=1)
+
+
+def trilaterate_batch(
+    positions: np.ndarray,
+    ranges: np.ndarray,
+    sigmas: np.ndarray,
+    valid: np.ndarray,
+    bounds: Bounds | None,
+    *,
+    min_landmarks: int = 3,
+    collinearity_tol: float = DEFAULT_COLLINEARITY_TOL,
+    max_residual_m: float | None = None,
+    hint: np.ndarray | None = None,
+) -> BatchFix:
+    """``B`` fixes at once; the arguments are :func:`~secnav.perception.trilateration.trilaterate`'s, per row.
+
+    ``positions`` (B, n, 2) or (n, 2) (the same landmarks for every fix), ``ranges``, ``sigmas`` and ``valid``
+    (B, n): a fix uses the landmarks where ``valid``; ``hint`` (B, 2) or None.
+    """
+    ranges = np.asarray(ranges, dtype=float)
+    B, n = ranges.shape
+    pos = np.broadcast_to(np.asarray(positions, dtype=float), (B, n, 2))
+    valid = np.asarray(valid, dtype=bool) & np.isfinite(ranges) & (np.asarray(sigmas) > 0)
+    sig = np.where(valid, sigmas, 1.0)
+    rng = np.where(valid, ranges, 0.0)
+    w = np.where(valid, 1.0 / sig, 0.0)
+    count = valid.sum(axis=1)
+    code = np.zeros(B, dtype=np.int64)
+    code[count < min_landmarks] = TOO_FEW
+    tol = collinearity_tol if hint is None else min(collinearity_tol, HINTED_COLLINEARITY_TOL)
+    code[(code == OK) & (_spread_ratio(pos, valid, count) < tol)] = COLLINEAR
+    linear, well = _linear(pos, rng, sig, valid)
+    code[(code == OK) & ~well] = ILL_CONDITIONED
+    if bounds is None:
+        lo, hi = np.full(2, -np.inf), np.full(2, np.inf)
+    else:
+        lo, hi = np.array([bounds[0], bounds[1]], dtype=float), np.array([bounds[2], bounds[3]], dtype=float)
+    start = linear if hint is None else np.asarray(hint, dtype=float).reshape(B, 2)
+    start = np.clip(np.where(np.isfinite(start), start, 0.0), lo, hi)
+    q = start.copy()
+    go = np.nonzero(code == OK)[0]  # only the fixes still in the running are refined
+    q[go] = _gauss_newton(start[go], pos[go], rng[go], w[go], lo, hi)
+    code[(code == OK) & ~np.all(np.isfinite(q), axis=1)] = NO_SOLUTION
+
+    diff = q[:, None, :] - pos
+    d = np.hypot(diff[..., 0], diff[..., 1])
+    resid = np.where(valid, d - rng, 0.0)
+    rms = np.sqrt((resid * resid).sum(axis=1) / np.maximum(count, 1))
+    chi2 = ((resid * w) ** 2).sum(axis=1)
+    if max_residual_m is not None:
+        code[(code == OK) & (rms > max_residual_m)] = INCONSISTENT
+    unit = np.divide(diff, d[..., None], out=np.zeros_like(diff), where=d[..., None] > 0) * valid[..., None]
+    info = np.einsum("bni,bnj->bij", unit, unit * (w * w)[..., None])
+    det = info[:, 0, 0] * info[:, 1, 1] - info[:, 0, 1] * info[:, 1, 0]
+    code[(code == OK) & ~(det > 1e-12 * (info[:, 0, 0] + info[:, 1, 1]) ** 2)] = ILL_CONDITIONED
+    ok = code == OK
+    det = np.where(ok, det, 1.0)
+    cov = np.stack([np.stack([info[:, 1, 1], -info[:, 0, 1]], -1), np.stack([-info[:, 1, 0], info[:, 0, 0]], -1)], 1)
+    cov = cov / det[:, None, None]
+    nan = ~ok
+    xy = np.clip(q, lo, hi)
+    xy[nan] = np.nan
+    cov[nan] = np.nan
+    return BatchFix(ok, xy, cov, np.where(ok, rms, np.nan), np.where(ok, chi2, np.nan), code)
