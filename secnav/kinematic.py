@@ -51,7 +51,7 @@ from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V
 from secnav.files import atomic_write_text
 from secnav.guidance.batch import BatchGuidance
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
-from secnav.metrics import path_metrics_many
+from secnav.metrics import path_metrics_many, reference_clearance
 from secnav.navigator import NavigatorConfig
 from secnav.perception.batch_sensor_model import BatchSensorModel, scaled_params
 from secnav.perception.rig import RigCalibration
@@ -65,6 +65,7 @@ __all__ = [
     "KinematicProfile",
     "KinematicRun",
     "NoiseTape",
+    "kinematic_episode",
     "load_profile",
     "run_trials",
 ]
@@ -449,6 +450,60 @@ def _rows(
                     "truth": np.stack([tr[:, 0], tr[:, 1], tr[:, 4]], axis=1),
                     "estimate": np.stack([tr[:, 2], tr[:, 3], tr[:, 5]], axis=1),
                     "fix": tr[:, 6:8].copy(),
+                    "inside": reference_clearance(tr[:, 0:2], geometry) >= 0.0,
                 }
             )
     return rows, tracks
+
+
+@dataclass(frozen=True)
+class _Summary:
+    """A kinematic episode's ``summary.json`` object (the physics world's keys, in their order)."""
+
+    data: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.data
+
+
+@dataclass(frozen=True)
+class KinematicEpisode:
+    """One kinematic trial as ``secnav.episode.write_outputs`` writes it: ``summary`` (``to_dict()``), ``t``,
+    ``truth``, ``estimate`` (n, 3), ``fix`` (n, 2; NaN where none), ``inside`` (n,)."""
+
+    summary: _Summary
+    t: np.ndarray
+    truth: np.ndarray
+    estimate: np.ndarray
+    fix: np.ndarray
+    inside: np.ndarray
+
+
+def kinematic_episode(
+    scenario: Scenario, config: KinematicConfig, seed: int, scenario_file: str | None = None
+) -> KinematicEpisode:
+    """One trial (``secnav run --world kinematic``): the summary with the physics world's keys where they mean
+    something (no images, so ``timings_s`` holds the one stage ``kinematic``) and the per-tick tracks."""
+    run = run_trials(scenario, [seed], config, record=True)
+    row, track = run.rows[0], run.tracks[0]  # type: ignore[index]
+    metric_keys = ("reached_goal", "inside_fraction", "min_margin_m", "hazard_intrusions", "ade_m", "fde_m")
+    metric_keys += ("length_error_pct", "ape_rmse_m", "ape_mean_m", "ape_max_m")
+    wall = run.wall_time_s
+    data = {
+        "scenario": scenario_file if scenario_file is not None else scenario.name,
+        "path": run.path.id,
+        "path_class": run.path.path_class,
+        "approach": config.approach,
+        "perception": "model",
+        "seed": int(seed),
+        "status": row["status"],
+        **{k: row[k] for k in metric_keys},
+        **{k: row[k] for k in ("fixes", "captures", "fix_rate", "ticks", "sim_time_s", "path_length_m")},
+        "wall_time_s": round(wall, 3),
+        "real_time_factor": round(row["sim_time_s"] / wall, 3) if wall > 0 else None,
+        "timings_s": {"kinematic": round(wall, 4)},
+        "config": {"world": "kinematic", **config.to_dict(), "control_dt": scenario.timing.control_dt},
+    }
+    return KinematicEpisode(
+        _Summary(data), track["t"], track["truth"], track["estimate"], track["fix"], track["inside"]
+    )

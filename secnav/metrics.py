@@ -42,6 +42,7 @@ __all__ = [
     "path_metrics",
     "path_metrics_many",
     "reached_goal",
+    "reference_clearance",
     "resample_by_arc_length",
     "trajectory_length",
 ]
@@ -416,3 +417,10 @@ def _min_margins(
         best[i] = float(np.min(geometry.signed_distance(pts[seg])))
     out[:] = best
     return out
+
+
+def reference_clearance(points: ArrayLike, geometry: SafePathGeometry) -> np.ndarray:
+    """``margin_m`` minus each point's distance to the reference: the signed margin of ``path_metrics_many``'s
+    ``corridor="buffer"`` (>= 0: inside the exact round corridor)."""
+    pts = _xy(points, "points")
+    return geometry.margin_m - _polyline_distance(pts, np.asarray(geometry.reference, dtype=float))

@@ -26,12 +26,24 @@ from secnav.files import atomic_write_text
 APPROACHES = ("lanbloc", "ekf")
 """Approach 1 and approach 2 of the paper, in its order."""
 
-APPROACH_NAMES = MappingProxyType({"lanbloc": "approach 1 (BMM+LanBLoc)", "ekf": "approach 2 (BMM+EKF+LanBLoc)"})
-METRICS = ("length_error_pct", "ade_m", "fde_m", "ape_rmse_m")
+BASELINES = ("dead-reckoning", "oracle")
+"""Beyond the paper: odometry only (every fix ignored), and the true state into the same guidance."""
+APPROACH_NAMES = MappingProxyType(
+    {
+        "lanbloc": "approach 1 (BMM+LanBLoc)",
+        "ekf": "approach 2 (BMM+EKF+LanBLoc)",
+        "dead-reckoning": "dead reckoning (odometry only)",
+        "oracle": "oracle (true state into the guidance)",
+        "ekf-landmarks": "tightly coupled EKF (ekf-landmarks)",
+    }
+)
+METRICS = ("length_error_pct", "ade_m", "fde_m", "ape_rmse_m", "min_margin_m")
 """The per-episode numbers summarised by a mean and its 95 % interval."""
 
-WORLDS = ("physics",)
-"""Worlds the episodes can run in; the kinematic world of the paper is future work."""
+WORLDS = sweep.WORLDS
+"""``physics`` (the MuJoCo rover) or ``kinematic`` (the paper's motion model, :mod:`secnav.kinematic`)."""
+PHYSICS_APPROACHES = ("lanbloc", "ekf", "dead-reckoning", "ekf-landmarks")
+KINEMATIC_APPROACHES = ("lanbloc", "ekf", "dead-reckoning", "oracle")
 
 
 @dataclass(frozen=True)
@@ -79,21 +91,43 @@ class PaperTablesConfig:
     paths: tuple[str, ...] | None = None
     seed: int = 0
     world: str = "physics"
+    approaches: tuple[str, ...] | None = None  # None: the paper's two, and in the kinematic world the baselines
+    profile: str = "calibrated"  # the kinematic world's noise profile
 
     def __post_init__(self) -> None:
         if self.world not in WORLDS:
-            raise ValueError(f"world {self.world!r} is not available yet; known: {', '.join(WORLDS)}")
+            raise ValueError(f"world {self.world!r} is not one of {', '.join(WORLDS)}")
         if self.perception not in ("model", "rendered"):
             raise ValueError(f"perception must be model or rendered, got {self.perception!r}")
+        if self.world == "kinematic" and self.perception != "model":
+            raise ValueError("the kinematic world has model perception only (the fitted sensor model)")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
+        allowed = KINEMATIC_APPROACHES if self.world == "kinematic" else PHYSICS_APPROACHES
+        bad = [a for a in self.approaches or () if a not in allowed]
+        if bad:
+            raise ValueError(
+                f"approach(es) {', '.join(bad)} not in the {self.world} world; known: {', '.join(allowed)}"
+            )
+        if self.world == "physics" and self.profile != "calibrated":
+            raise ValueError("noise profiles are for the kinematic world; the physics world has its own noise")
+
+    @property
+    def chosen_approaches(self) -> tuple[str, ...]:
+        if self.approaches is not None:
+            return self.approaches
+        return APPROACHES + BASELINES if self.world == "kinematic" else APPROACHES
 
     def command(self, out: str | Path) -> str:
         """The ``secnav`` command that makes these tables (the backend options do not change a row)."""
         parts = ["secnav experiment paper-tables", f"--scenario {self.scenario}", f"--world {self.world}"]
+        if self.world == "kinematic":
+            parts.append(f"--profile {self.profile}")
         parts += [f"--perception {self.perception}", f"--trials {self.trials}", f"--seed {self.seed}"]
         if self.paths is not None:
             parts.append(f"--paths {','.join(self.paths)}")
+        if self.approaches is not None:
+            parts.append(f"--approaches {','.join(self.approaches)}")
         return " ".join([*parts, f"--out {out}"])
 
 
@@ -119,6 +153,7 @@ def _summary(rows: Sequence[Mapping[str, str]]) -> dict[str, Any]:
     for m in METRICS:
         mean, lo, hi = mean_ci95([float(r[m]) for r in rows])
         out[m] = {"mean": mean, "ci95": [lo, hi]}
+    out["min_margin_min_m"] = float(np.min([float(r["min_margin_m"]) for r in rows]))
     out["inside_share"] = float(np.mean([float(r["inside_fraction"]) == 1.0 for r in rows]))
     out["goal_share"] = float(np.mean([str(r["reached_goal"]) == "True" for r in rows]))
     out["episodes"] = len(rows)
@@ -131,8 +166,10 @@ def summarise(rows: Sequence[Mapping[str, str]]) -> dict[str, dict[str, dict[str
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for cls in [*map(str, classes), "all"]:
         sel = [r for r in rows if cls == "all" or str(r["path_class"]) == cls]
-        out[cls] = {ap: _summary([r for r in sel if r["approach"] == ap]) for ap in APPROACHES}
-        out[cls] = {ap: s for ap, s in out[cls].items() if s["episodes"]}
+        present = list(dict.fromkeys(r["approach"] for r in rows))
+        known = (*APPROACHES, *BASELINES)
+        order = [a for a in known if a in present] + [a for a in present if a not in known]
+        out[cls] = {ap: _summary(chosen) for ap in order if (chosen := [r for r in sel if r["approach"] == ap])}
     return out
 
 
@@ -159,6 +196,7 @@ def tables_dict(rows: Sequence[Mapping[str, str]], config: PaperTablesConfig, co
         "classes": summarise(rows),
         "paper": PAPER.to_dict(),
         "world": config.world,
+        "profile": config.profile if config.world == "kinematic" else None,
         "perception": config.perception,
         "trials": config.trials,
         "command": command,
@@ -192,7 +230,7 @@ def _table_i(classes: Mapping[str, Any]) -> list[str]:
         f"| mean of the classes | {means[0]} | {PAPER.length_error_pct['lanbloc']['mean']:.2f} | {means[1]} | "
         f"{PAPER.length_error_pct['ekf']['mean']:.2f} |"
     )
-    pooled = [_pm(classes["all"][ap]["length_error_pct"], 2) for ap in APPROACHES]
+    pooled = [_pm(classes["all"][ap]["length_error_pct"], 2) if ap in classes["all"] else "–" for ap in APPROACHES]
     lines.append(f"| all episodes | {pooled[0]} | | {pooled[1]} | |")
     return lines
 
@@ -203,6 +241,8 @@ def _table_ii(classes: Mapping[str, Any]) -> list[str]:
         "|---|---|---|---|---|",
     ]
     for ap in APPROACHES:
+        if ap not in classes["all"]:
+            continue
         for metric, paper in (("ade_m", PAPER.ade_m), ("fde_m", PAPER.fde_m)):
             name = "ADE m" if metric == "ade_m" else "FDE m"
             lines.append(
@@ -214,24 +254,48 @@ def _table_ii(classes: Mapping[str, Any]) -> list[str]:
 
 def _extra_table(classes: Mapping[str, Any]) -> list[str]:
     lines = [
-        "| path class | approach | episodes | APE RMSE m | inside share | goal share |",
-        "|---|---|---|---|---|---|",
+        "| path class | approach | episodes | length error % | ADE m | FDE m | APE RMSE m | inside share | "
+        "min margin m, mean | min margin m, least | goal share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cls, by_ap in classes.items():
         for ap, s in by_ap.items():
             lines.append(
-                f"| {cls} | {ap} | {s['episodes']} | {_pm(s['ape_rmse_m'], 3)} | {s['inside_share']:.3f} | "
-                f"{s['goal_share']:.3f} |"
+                f"| {cls} | {ap} | {s['episodes']} | {_pm(s['length_error_pct'], 2)} | {_pm(s['ade_m'], 3)} | "
+                f"{_pm(s['fde_m'], 3)} | {_pm(s['ape_rmse_m'], 3)} | {s['inside_share']:.3f} | "
+                f"{_pm(s['min_margin_m'], 3)} | {s['min_margin_min_m']:.3f} | {s['goal_share']:.3f} |"
             )
+    return lines
+
+
+def ekf_beats_lanbloc(classes: Mapping[str, Any], metric: str = "length_error_pct") -> dict[str, bool | None]:
+    """Per path class: whether approach 2's 95 % interval of ``metric`` lies wholly below approach 1's (None when a
+    class lacks one of them)."""
+    out: dict[str, bool | None] = {}
+    for cls, by_ap in classes.items():
+        if "ekf" in by_ap and "lanbloc" in by_ap:
+            out[cls] = bool(by_ap["ekf"][metric]["ci95"][1] < by_ap["lanbloc"][metric]["ci95"][0])
+        else:
+            out[cls] = None
+    return out
+
+
+def _verdicts(classes: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for metric in ("length_error_pct", "ade_m", "fde_m"):
+        verdict = ekf_beats_lanbloc(classes, metric)
+        cells = ", ".join(f"class {c}: {'yes' if v else 'no'}" for c, v in verdict.items() if v is not None)
+        lines.append(f"- {metric}: {cells}")
     return lines
 
 
 def tables_markdown(tables: Mapping[str, Any]) -> str:
     """``tables.md``: Table I and Table II, ours beside the paper's, and what the paper does not report."""
     classes = tables["classes"]
+    profile = f", noise profile `{tables['profile']}`" if tables.get("profile") else ""
     caption = (
-        f"World `{tables['world']}`, perception `{tables['perception']}`, {tables['trials']} trial(s) per path and "
-        f"approach. Ours: mean ± half-width of the Student-t 95 % interval of the mean over the episodes. "
+        f"World `{tables['world']}`{profile}, perception `{tables['perception']}`, {tables['trials']} trial(s) per "
+        f"path and approach. Ours: mean ± half-width of the Student-t 95 % interval of the mean over the episodes. "
         f"Command: `{tables['command']}`. Paper: {PAPER.source}."
     )
     parts = [
@@ -249,10 +313,18 @@ def tables_markdown(tables: Mapping[str, Any]) -> str:
         "",
         "## Also measured (not in the paper)",
         "",
-        "APE RMSE: the estimate against the true track; inside share: episodes that never left the corridor; "
-        "goal share: episodes that ended within the goal radius.",
+        "Every approach run, the baselines included (dead reckoning: odometry only, every fix ignored; oracle: the "
+        "true state into the same guidance), so the share of the error that is perception and the share that is "
+        "guidance can be read off. APE RMSE: the estimate against the true track; inside share: episodes that never "
+        "left the corridor; min margin: the least signed distance to the corridor's edge of an episode (negative: "
+        "outside), its mean over the episodes and the least of all; goal share: episodes that ended within the goal "
+        "radius.",
         "",
         *_extra_table(classes),
+        "",
+        "Approach 2 better than approach 1 with non-overlapping 95 % intervals:",
+        "",
+        *_verdicts(classes),
         "",
     ]
     return "\n".join(parts)
@@ -268,7 +340,8 @@ def write_tables(rows: Sequence[Mapping[str, str]], config: PaperTablesConfig, o
         "json": atomic_write_text(out / "tables.json", json.dumps(_finite(tables), indent=2) + "\n"),
         "md": atomic_write_text(out / "tables.md", tables_markdown(tables)),
     }
-    files["errors_png"] = plot_error_distributions(rows, out / "errors.png", approaches=APPROACHES)
+    present = list(dict.fromkeys(r["approach"] for r in rows))
+    files["errors_png"] = plot_error_distributions(rows, out / "errors.png", approaches=present)
     files["paper_png"] = plot_ours_vs_paper(_comparison_panels(tables["classes"]), out / "paper_vs_ours.png")
     return files
 
@@ -307,10 +380,10 @@ def _progress_reporter(total: int, quiet: bool) -> tuple[Any, RowCallback]:
     from secnav.progress import Progress
 
     bar = Progress(total, "episodes", quiet=quiet)
-    seen: dict[str, list[float]] = {ap: [] for ap in APPROACHES}
+    seen: dict[str, list[float]] = {}
 
     def report(done: int, _total: int, row: dict[str, Any]) -> None:
-        seen[row["approach"]].append(float(row["length_error_pct"]))
+        seen.setdefault(row["approach"], []).append(float(row["length_error_pct"]))
         means = ", ".join(f"{ap} {np.mean(v):.2f}" for ap, v in seen.items() if v)
         # ``done`` counts the rows a resumed sweep found already there: the bar jumps to it.
         bar.update(n=done - bar.n, info=f"mean length error % {means}; last {row['path']} {row['approach']}")
@@ -331,10 +404,12 @@ def run_paper_tables(
     specs = sweep.expand_grid(
         config.scenario,
         config.paths,
-        approaches=APPROACHES,
+        approaches=config.chosen_approaches,
         perceptions=(config.perception,),
         trials=config.trials,
         seed=config.seed,
+        world=config.world,
+        profile=config.profile,
     )
     out = Path(out)
     bar, report = _progress_reporter(len(specs), quiet)

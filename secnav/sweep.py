@@ -37,6 +37,9 @@ import numpy as np
 from secnav.files import atomic_write_text
 
 BACKENDS = ("serial", "loky", "ray")
+WORLDS = ("physics", "kinematic")
+"""``physics``: the MuJoCo rover, one episode per task; ``kinematic`` (:mod:`secnav.kinematic`): the paper's motion
+model, one path's trials (same approach, perception and profile) as one batched task."""
 
 SPEC_FIELDS = ("scenario", "path", "path_class", "approach", "perception", "world", "trial", "seed")
 SUMMARY_FIELDS = (
@@ -80,6 +83,7 @@ class EpisodeSpec:
     world: str = "physics"
     resolution: tuple[int, int] | None = None
     time_limit_s: float | None = None
+    profile: str = "calibrated"  # the kinematic world's noise profile (secnav.kinematic.PROFILES); physics: unused
 
     @property
     def key(self) -> tuple[str, ...]:
@@ -103,6 +107,8 @@ def expand_grid(
     seed: int = 0,
     resolution: tuple[int, int] | None = None,
     time_limit_s: float | None = None,
+    world: str = "physics",
+    profile: str = "calibrated",
 ) -> list[EpisodeSpec]:
     """Every (path, approach, perception, trial) of the grid as specs, in that nesting order.
 
@@ -110,11 +116,13 @@ def expand_grid(
     """
     from secnav.description.scenario import load_scenario
 
+    if world not in WORLDS:
+        raise ValueError(f"world must be one of {', '.join(WORLDS)}, got {world!r}")
     scenario = load_scenario(scenario_file)
     chosen = [scenario.path(p) for p in paths] if paths is not None else list(scenario.safe_paths)
     seeds = trial_seeds(seed, trials)
     return [
-        EpisodeSpec(str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, "physics", resolution, time_limit_s)
+        EpisodeSpec(str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, world, resolution, time_limit_s, profile)
         for sp in chosen
         for ap in approaches
         for pe in perceptions
@@ -129,7 +137,7 @@ def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
     from secnav.perception.stereo import set_opencv_threads
 
     if spec.world != "physics":
-        raise ValueError(f"world {spec.world!r} is not available; known: physics")
+        return run_batch([spec])[0]
     set_opencv_threads(1)  # one core per worker: the pool provides the parallelism
     config = EpisodeConfig(
         path_id=spec.path,
@@ -143,6 +151,53 @@ def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
     row = {k: getattr(spec, k) for k in SPEC_FIELDS}
     row.update({k: summary[k] for k in SUMMARY_FIELDS})
     return row
+
+
+def batch_key(spec: EpisodeSpec) -> tuple[Any, ...]:
+    """Specs with the same key run as one batch: one per episode in the physics world, one per path, approach,
+    perception and profile in the kinematic world (its trials differ only in their seeds)."""
+    if spec.world == "physics":
+        return dataclasses.astuple(spec)
+    return (spec.scenario, spec.path, spec.approach, spec.perception, spec.world, spec.profile, spec.time_limit_s)
+
+
+def batches(specs: Sequence[EpisodeSpec]) -> list[list[EpisodeSpec]]:
+    """The specs grouped by :func:`batch_key`, in the order each group first appears."""
+    groups: dict[tuple[Any, ...], list[EpisodeSpec]] = {}
+    for s in specs:
+        groups.setdefault(batch_key(s), []).append(s)
+    return list(groups.values())
+
+
+def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
+    """The rows of one batch (:func:`batches`), in the order of ``specs``.
+
+    Kinematic: one call of :func:`secnav.kinematic.run_trials` for all the trials. Each trial draws from its own
+    generator, so its row is the same whichever other trials share the batch (a resumed sweep reruns only the
+    missing ones and gets the rows an uninterrupted one would have written).
+    """
+    if not specs:
+        return []
+    if len({batch_key(s) for s in specs}) != 1:
+        raise ValueError("run_batch: the specs of a batch must share their batch_key")
+    head = specs[0]
+    if head.world == "physics":
+        return [run_spec(s) for s in specs]
+    from secnav.description.scenario import load_scenario
+    from secnav.kinematic import KinematicConfig, load_profile, run_trials
+
+    if head.perception != "model":
+        raise ValueError(f"the kinematic world has model perception only, got {head.perception!r}")
+    config = KinematicConfig(
+        path_id=head.path, approach=head.approach, profile=load_profile(head.profile), time_limit_s=head.time_limit_s
+    )
+    run = run_trials(load_scenario(head.scenario), [s.seed for s in specs], config)
+    out = []
+    for spec, summary in zip(specs, run.rows, strict=True):
+        row = {k: getattr(spec, k) for k in SPEC_FIELDS}
+        row.update({k: summary[k] for k in SUMMARY_FIELDS})
+        out.append(row)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -238,19 +293,22 @@ class ResultsFile:
 # Backends
 
 
-def _serial(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
-    for spec in specs:
-        yield run_spec(spec)
+Batch = list[EpisodeSpec]
 
 
-def _loky(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
+def _serial(work: Sequence[Batch], workers: int, address: str | None) -> Iterator[list[dict[str, Any]]]:
+    for batch in work:
+        yield run_batch(batch)
+
+
+def _loky(work: Sequence[Batch], workers: int, address: str | None) -> Iterator[list[dict[str, Any]]]:
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered")
-    yield from parallel(delayed(run_spec)(s) for s in specs)
+    yield from parallel(delayed(run_batch)(b) for b in work)
 
 
-def _ray(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Iterator[dict[str, Any]]:
+def _ray(work: Sequence[Batch], workers: int, address: str | None) -> Iterator[list[dict[str, Any]]]:
     try:
         import ray
     except ImportError as err:
@@ -260,8 +318,8 @@ def _ray(specs: Sequence[EpisodeSpec], workers: int, address: str | None) -> Ite
         ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False, log_to_driver=False)
     try:
         # max_retries: a task whose worker process died (OOM, a lost node) is run again elsewhere.
-        task = ray.remote(max_retries=3, num_cpus=1)(run_spec)
-        pending = [task.remote(s) for s in specs]
+        task = ray.remote(max_retries=3, num_cpus=1)(run_batch)
+        pending = [task.remote(b) for b in work]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             yield ray.get(ready[0])
@@ -298,17 +356,18 @@ def run_sweep(
     done = file.done()
     todo = [s for s in specs if s.key not in done]
     count = len(specs) - len(todo)
-    for row in _run(todo, backend, workers, address):
-        file.append(row)
-        count += 1
-        if progress is not None:
-            progress(count, len(specs), row)
+    for rows in _run(batches(todo), backend, workers, address):
+        for row in rows:
+            file.append(row)
+            count += 1
+            if progress is not None:
+                progress(count, len(specs), row)
     return file.finish(specs)
 
 
-def _run(todo: Sequence[EpisodeSpec], backend: str, workers: int, address: str | None) -> Iterable[dict[str, Any]]:
-    if not todo:
+def _run(work: Sequence[Batch], backend: str, workers: int, address: str | None) -> Iterable[list[dict[str, Any]]]:
+    if not work:
         return ()
-    if backend == "loky" and workers == 1:
-        backend = "serial"  # a pool of one process only adds start-up time
-    return _BACKENDS[backend](todo, workers, address)
+    if backend == "loky" and (workers == 1 or len(work) == 1):
+        backend = "serial"  # a pool of one process (or for one batch) only adds start-up time
+    return _BACKENDS[backend](work, workers, address)

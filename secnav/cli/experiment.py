@@ -1,4 +1,5 @@
-"""``secnav experiment``: sweeps that reproduce the paper's results (``paper-tables``: its Tables I and II)."""
+"""``secnav experiment``: sweeps that reproduce the paper's results (``paper-tables``: its Tables I and II;
+``fit-paper-noise``: the kinematic world's paper-noise profile)."""
 
 from __future__ import annotations
 
@@ -7,35 +8,71 @@ import time
 
 from secnav.cli.common import CliError, add_scenario_argument, positive_int
 
+WORLDS = ("physics", "kinematic")
+PROFILES = ("calibrated", "paper-noise")
 
-def _paths(text: str) -> tuple[str, ...]:
+
+def _ids(text: str) -> tuple[str, ...]:
     ids = tuple(p.strip() for p in text.split(",") if p.strip())
     if not ids:
-        raise argparse.ArgumentTypeError(f"expected comma-separated path ids such as pc1-p1,pc2-p1, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected comma-separated ids such as pc1-p1,pc2-p1, got {text!r}")
     return ids
 
 
 def _cmd_paper_tables(args: argparse.Namespace) -> int:
-    from secnav.paper_tables import WORLDS, PaperTablesConfig, run_paper_tables
+    from secnav.paper_tables import PaperTablesConfig, run_paper_tables
 
-    if args.world not in WORLDS:
-        raise CliError(f"--world {args.world}: not available yet (the kinematic world is future work); known: physics")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
-    config = PaperTablesConfig(
-        scenario=args.scenario,
-        perception=args.perception,
-        trials=args.trials,
-        paths=args.paths,
-        seed=args.seed,
-        world=args.world,
-    )
+    if args.world == "kinematic" and args.perception != "model":
+        raise CliError("--perception rendered: the kinematic world has model perception only (no images)")
+    if args.world == "physics" and args.profile != "calibrated":
+        raise CliError(f"--profile {args.profile}: noise profiles are for --world kinematic")
+    try:
+        config = PaperTablesConfig(
+            scenario=args.scenario,
+            perception=args.perception,
+            trials=args.trials,
+            paths=args.paths,
+            seed=args.seed,
+            world=args.world,
+            approaches=args.approaches,
+            profile=args.profile,
+        )
+    except ValueError as err:
+        raise CliError(f"--approaches: {err}") from None
+    if args.profile == "paper-noise":
+        from secnav.description.resources import PAPER_NOISE
+
+        if not PAPER_NOISE.exists():
+            raise CliError(
+                f"--profile paper-noise: {PAPER_NOISE} not found; make it with `secnav experiment fit-paper-noise`"
+            )
     t0 = time.perf_counter()
     _, files = run_paper_tables(
         config, args.out, backend=args.backend, workers=args.workers, address=args.address, quiet=args.quiet
     )
     print(files["md"].read_text(encoding="utf-8"))
     print(f"wrote {', '.join(str(p) for p in files.values())} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _cmd_fit_paper_noise(args: argparse.Namespace) -> int:
+    from secnav.paper_noise import fit_paper_noise
+
+    if not 0 < args.target < 100:
+        raise CliError(f"--target must be in (0, 100) percent, got {args.target}")
+    t0 = time.perf_counter()
+    profile, path = fit_paper_noise(
+        args.scenario, args.out, trials=args.trials, seed=args.seed, target_pct=args.target, workers=args.workers,
+        quiet=args.quiet,
+    )  # fmt: skip
+    info = profile.fit_info
+    print(
+        f"localization noise scale {profile.localization_noise_scale:.4g}: approach 1 mean length error "
+        f"{info['achieved_pct']:.2f} % (target {args.target:.2f} %), {len(info['evaluations'])} evaluations"
+    )
+    print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 
@@ -46,10 +83,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         "paper-tables", help="the paper's Tables I and II: both approaches on every path, per path class"
     )
     add_scenario_argument(t)
-    t.add_argument("--world", default="physics", help="the world the episodes run in (only physics today)")
+    t.add_argument("--world", choices=WORLDS, default="physics", help="physics (MuJoCo) or kinematic (the paper's)")
+    t.add_argument(
+        "--profile", choices=PROFILES, default="calibrated", help="kinematic world's noise (default %(default)s)"
+    )
     t.add_argument("--perception", choices=["model", "rendered"], default="model")
     t.add_argument("--trials", type=positive_int, default=1, help="episodes per path and approach (default 1)")
-    t.add_argument("--paths", type=_paths, default=None, help="comma-separated path ids (default: every safe path)")
+    t.add_argument("--paths", type=_ids, default=None, help="comma-separated path ids (default: every safe path)")
+    t.add_argument(
+        "--approaches",
+        type=_ids,
+        default=None,
+        help="comma-separated approaches (default: lanbloc,ekf; kinematic: also dead-reckoning,oracle)",
+    )
     t.add_argument("--backend", choices=["loky", "serial", "ray"], default="loky", help="where the episodes run")
     t.add_argument("--workers", type=positive_int, default=None, help="processes or Ray CPUs (default: every core)")
     t.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
@@ -57,3 +103,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--quiet", action="store_true", help="no progress (the tables still go to stdout)")
     t.add_argument("--out", default="out/paper-tables", help="output folder (default %(default)s)")
     t.set_defaults(func=_cmd_paper_tables)
+
+    f = experiments.add_parser(
+        "fit-paper-noise", help="fit the kinematic world's localization noise to the paper's approach-1 error"
+    )
+    add_scenario_argument(f)
+    f.add_argument("--trials", type=positive_int, default=16, help="trials per path per evaluation (default 16)")
+    f.add_argument("--target", type=float, default=10.49, help="approach 1's mean length error, %% (default 10.49)")
+    f.add_argument("--seed", type=int, default=0, help="sweep seed of the trials (default 0)")
+    f.add_argument("--workers", type=positive_int, default=None, help="processes (default: every core)")
+    f.add_argument("--quiet", action="store_true")
+    f.add_argument("--out", default=None, help="profile file (default: sim/assets/paper_noise.json in a checkout)")
+    f.set_defaults(func=_cmd_fit_paper_noise)

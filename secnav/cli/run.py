@@ -8,10 +8,67 @@ from pathlib import Path
 from secnav.cli.common import CliError, add_scenario_argument, parse_resolution
 
 
+def _cmd_run_kinematic(args: argparse.Namespace) -> int:
+    """``secnav run --world kinematic``: one trial of the kinematic world, the same files but the images."""
+    from secnav.description.scenario import load_scenario
+    from secnav.episode import write_outputs
+    from secnav.guidance.safe_path import build_safe_path
+    from secnav.kinematic import KinematicConfig, kinematic_episode, load_profile
+    from secnav.plots import plot_trajectory
+
+    for flag, value in (
+        ("--perception rendered", args.perception == "rendered"),
+        ("--approach ekf-landmarks", args.approach == "ekf-landmarks"),
+        ("--record", args.record),
+        ("--connect", args.connect),
+        ("--baseline", args.baseline is not None),
+        ("--resolution", args.resolution is not None),
+    ):
+        if value:
+            raise CliError(
+                f"{flag}: not available with --world kinematic (no images, no simulator; docs/experiments.md)"
+            )
+    scenario = load_scenario(args.scenario)
+    if args.path is not None:
+        scenario.path(args.path)
+    try:
+        profile = load_profile(args.profile)
+    except (FileNotFoundError, ValueError) as err:
+        raise CliError(f"--profile {args.profile}: {err}") from None
+    config = KinematicConfig(path_id=args.path, approach=args.approach, profile=profile, time_limit_s=args.time_limit)
+    result = kinematic_episode(scenario, config, args.seed, scenario_file=args.scenario)
+    out = write_outputs(result, args.out)
+    s = result.summary.to_dict()
+    path = scenario.path(s["path"])
+    title = (
+        f"{s['path']} ({s['approach']}, kinematic, seed {s['seed']}): {s['status']}, APE rmse {s['ape_rmse_m']:.3f} m"
+    )
+    plot_trajectory(
+        scenario, build_safe_path(path), result.truth, result.estimate, result.fix, out / "trajectory.png", title=title
+    )
+    print(
+        f"{s['path']} ({s['approach']}, kinematic {profile.name}, seed {s['seed']}): {s['status']}, "
+        f"reached_goal {s['reached_goal']}, inside {s['inside_fraction']:.3f}, min margin {s['min_margin_m']:.2f} m"
+    )
+    print(
+        f"  ADE {s['ade_m']:.3f} m, FDE {s['fde_m']:.3f} m, length error {s['length_error_pct']:.2f} %, "
+        f"APE rmse {s['ape_rmse_m']:.3f} m, fixes {s['fixes']}/{s['captures']}, {s['sim_time_s']:.1f} s simulated"
+    )
+    print(f"  {out / 'summary.json'}, {out / 'trajectory.png'}")
+    return 0 if s["status"] == "goal" else 1
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.world == "kinematic":
+        return _cmd_run_kinematic(args)
+    if args.approach == "oracle":
+        raise CliError("--approach oracle: only in the kinematic world (the navigator never sees the truth)")
+    if args.profile != "calibrated":
+        raise CliError(f"--profile {args.profile}: noise profiles are for --world kinematic")
     from secnav.description.scenario import load_scenario
     from secnav.episode import EpisodeConfig, print_progress, run_episode, write_outputs
 
+    args.perception = args.perception or "rendered"
     scenario = load_scenario(args.scenario)
     if args.path is not None:
         scenario.path(args.path)  # a clear error for an unknown id, before anything is built
@@ -119,8 +176,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="drive one closed-loop episode along a safe path")
     add_scenario_argument(p)
     p.add_argument("--path", default=None, help="safe path id (default: the first)")
-    p.add_argument("--approach", choices=["ekf", "lanbloc", "ekf-landmarks"], default="ekf")
-    p.add_argument("--perception", choices=["rendered", "model"], default="rendered")
+    p.add_argument("--world", choices=["physics", "kinematic"], default="physics", help="physics (MuJoCo) or kinematic")
+    p.add_argument("--approach", choices=["ekf", "lanbloc", "ekf-landmarks", "dead-reckoning", "oracle"], default="ekf")
+    p.add_argument(
+        "--perception", choices=["rendered", "model"], default=None, help="default: rendered (kinematic: model)"
+    )
+    p.add_argument("--profile", choices=["calibrated", "paper-noise"], default="calibrated", help="kinematic noise")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baseline", type=float, default=None, help="stereo baseline in metres")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")

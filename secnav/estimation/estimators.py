@@ -256,8 +256,31 @@ class LandmarkEkfEstimator(EkfEstimator):
         return UpdateResult(accepted=accepted, nis=nis, gate=gate)
 
 
-APPROACHES = ("ekf", "lanbloc", "ekf-landmarks")
-"""``ekf``: paper approach 2; ``lanbloc``: approach 1; ``ekf-landmarks``: the tightly coupled EKF."""
+class DeadReckoningEstimator(FixEstimator):
+    """``dead-reckoning``, a baseline beyond the paper: approach 1's prediction (motion model, encoder speed, gyro
+    heading change) with every fix ignored.
+
+    ``correct`` reports the fix as accepted although it does not use it, so that the navigator's safety stop (no
+    accepted fix for ``max_fix_age_s``), which guards the fix-based estimators, does not end the run: the baseline
+    measures how far odometry alone drifts over the whole path.
+    """
+
+    name = "dead-reckoning"
+
+    def correct(
+        self,
+        xy: tuple[float, float],
+        cov: np.ndarray,
+        heading: float | None,
+        heading_sigma: float | None,
+        landmarks: Sequence[LandmarkMeasurement] = (),
+    ) -> UpdateResult:
+        return UpdateResult(accepted=True, nis=math.nan, gate=math.inf)
+
+
+APPROACHES = ("ekf", "lanbloc", "ekf-landmarks", "dead-reckoning")
+"""``ekf``: paper approach 2; ``lanbloc``: approach 1; ``ekf-landmarks``: the tightly coupled EKF; ``dead-reckoning``:
+odometry only (a baseline)."""
 
 
 def make_estimator(
@@ -270,4 +293,6 @@ def make_estimator(
         return FixEstimator(start, limits, config)
     if approach == "ekf-landmarks":
         return LandmarkEkfEstimator(start, limits, config)
+    if approach == "dead-reckoning":
+        return DeadReckoningEstimator(start, limits, config)
     raise ValueError(f"approach must be one of {APPROACHES}, got {approach!r}")
