@@ -312,6 +312,8 @@ def run_trials(
     n = len(seeds)
     start = path.start_pose
     est = make_batch_estimator(config.approach, start, n, limits, nav.estimator)
+    # Dead reckoning and the oracle ignore every fix: the sensor is not run for them (their rows count no fixes).
+    uses_no_fixes = config.approach in ("dead-reckoning", "oracle")
     guide = BatchGuidance(geometry, limits, dt, n, nav.guidance)
     odo = _Odometry(scenario, n)
     tapes = [NoiseTape(np.random.SeedSequence([scenario.seed, int(s)]), sensor.n_landmarks, ce) for s in seeds]
@@ -337,13 +339,15 @@ def run_trials(
         if isinstance(est, BatchOracle):
             est.observe_truth(batch.truth)
         fix_xy = np.full((len(batch.ids), 2), np.nan)
-        if k % ce == 0:
+        if k % ce == 0 and not uses_no_fixes:
             ci = (k - cap_first) // ce
             obs = sensor.observe(batch.truth[:, :3], uniforms[:, ci], normals[:, ci, 0], normals[:, ci, 1])
             accepted = est.correct(obs.fix.xy, obs.fix.covariance, obs.heading, obs.heading_sigma)
             batch.fixes += obs.fix.ok
             batch.last_fix_time[accepted] = t
             fix_xy = obs.fix.xy
+        if uses_no_fixes:
+            batch.last_fix_time[:] = t  # never stopped for lack of fixes: it does not use them
         batch.no_fix |= t - batch.last_fix_time > nav.max_fix_age_s
         cmd = guide(est.state)
         v_des = np.where(batch.no_fix, 0.0, cmd.v_desired)

@@ -12,7 +12,8 @@ them):
   rank and condition number (``"ill_conditioned"``), the RMS residual gate (``"inconsistent"``) and the covariance's
   determinant (``"ill_conditioned"``);
 - the same start (the hint, or the weighted linear least-squares solution, clipped into the bounds) and the same
-  cost, ``χ²(p) = Σ ((‖p − l_i‖ − r_i)/σ_i)²``, minimised by **Gauss–Newton** with a step-halving line search
+  cost, ``χ²(p) = Σ ((‖p − l_i‖ − r_i)/σ_i)²``, minimised by **Newton** (Gauss–Newton where the Hessian is not
+  positive definite) with a step-halving line search
   instead of L-BFGS-B. Both converge to the minimum nearest the start; Gauss–Newton is the natural solver of a
   small nonlinear least-squares problem and needs no per-fix optimiser object. Projected onto the bounds after
   each step (the map bounds; a fix on them is rare, and there the two solvers may differ by the projection);
@@ -39,7 +40,7 @@ OK, TOO_FEW, COLLINEAR, ILL_CONDITIONED, INCONSISTENT, NO_SOLUTION = range(6)
 _MAX_CONDITION = 1e10  # as the scalar solver
 _ITERATIONS = 30  # Gauss-Newton converges in 3-6 steps from the layout fit's start; the rest cost almost nothing
 _STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625)  # the line search's step fractions, largest first
-_STEP_TOL_M = 1e-7  # a step this short has converged (the scalar solver stops at ~1e-5 of the range sigma, ~1e-6 m)
+_STEP_TOL_M = 1e-8  # a step this short has converged (the scalar solver stops at ~1e-5 of the range sigma, ~1e-6 m)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,8 @@ def _residuals(
 def _gauss_newton(
     q: np.ndarray, pos: np.ndarray, ranges: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> np.ndarray:
-    """Minimise χ² from q (B, 2): Gauss-Newton steps, each the largest of :data:`_STEPS` that lowers the cost.
+    """Minimise χ² from q (B, 2): Newton (or Gauss-Newton) steps, each the largest of :data:`_STEPS` that lowers the
+    cost.
 
     A fix stops when no step fraction lowers its cost or its step is below ``_STEP_TOL_M``; the iterations work on
     the fixes still moving only, and each evaluates the distances once (at the new point, where the next step's
@@ -132,6 +134,19 @@ def _gauss_newton(
         jx, jy = dx * inv, dy * inv
         a, b, c = np.einsum("bn,bn->b", jx, jx), np.einsum("bn,bn->b", jx, jy), np.einsum("bn,bn->b", jy, jy)
         gx, gy = np.einsum("bn,bn->b", jx, e), np.einsum("bn,bn->b", jy, e)
+        # Newton's Hessian adds the residuals' curvature, Σ e_i w_i (I − u uᵀ)/d_i: where it is positive definite
+        # its step converges quadratically also when the residuals are large (Gauss-Newton's alone crawls along a
+        # flat valley then); elsewhere the Gauss-Newton matrix, always positive semi-definite.
+        curv = np.divide(e * wl, d, out=np.zeros_like(d), where=d > 0)
+        ux, uy = (
+            np.divide(dx, d, out=np.zeros_like(d), where=d > 0),
+            np.divide(dy, d, out=np.zeros_like(d), where=d > 0),
+        )
+        ha = a + np.einsum("bn,bn->b", curv, 1.0 - ux * ux)
+        hb = b - np.einsum("bn,bn->b", curv, ux * uy)
+        hc = c + np.einsum("bn,bn->b", curv, 1.0 - uy * uy)
+        newton = (ha > 0) & (ha * hc - hb * hb > 1e-12 * (ha + hc) ** 2)
+        a, b, c = np.where(newton, ha, a), np.where(newton, hb, b), np.where(newton, hc, c)
         det = a * c - b * b
         good = det > 1e-300
         det = np.where(good, det, 1.0)

@@ -1,0 +1,274 @@
+"""The kinematic world against independent references: the scalar solver, a scalar loop of the scalar components,
+and the physics world.
+
+- batched trilateration equals :func:`secnav.perception.trilateration.trilaterate` on the same inputs (fixes,
+  covariances and the reasons for no fix);
+- one trial of the batched world equals a scalar reference loop written here from the scalar components
+  (:func:`secnav.estimation.motion.step`, :class:`~secnav.perception.visibility.Visibility` on the whole landmark
+  database, :func:`~secnav.perception.trilateration.trilaterate` from the rigid layout fit's translation,
+  :func:`~secnav.perception.identification.heading_from_bearings`, the paper's two estimators, :class:`Guidance`)
+  fed with the same noise tape;
+- the batched guidance, motion step and path metrics equal their scalar originals;
+- (slow) the kinematic and the physics world agree in distribution on a straight path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import BATTLEFIELD
+
+from secnav.description.geometry import wrap_angle
+from secnav.description.scenario import load_scenario
+from secnav.estimation import motion
+from secnav.estimation.batch import step_batch
+from secnav.estimation.estimators import EkfEstimator, FixEstimator
+from secnav.guidance.batch import BatchGuidance
+from secnav.guidance.controller import Guidance, GuidanceConfig
+from secnav.guidance.safe_path import build_safe_path
+from secnav.kinematic import BLOCK_TICKS, KinematicConfig, KinematicProfile, NoiseTape, rig_for, run_trials
+from secnav.metrics import path_metrics, path_metrics_many
+from secnav.perception.batch_sensor_model import BatchSensorModel, scaled_params
+from secnav.perception.batch_trilateration import CODES, trilaterate_batch
+from secnav.perception.identification import heading_from_bearings, rigid_fit
+from secnav.perception.sensor_model import load_sensor_model
+from secnav.perception.stereo import RangeBearing
+from secnav.perception.trilateration import Fix, RangeMeasurement, trilaterate
+from secnav.perception.visibility import Visibility, blockers_from_scenario
+
+PATH = "pc1-p1"  # the shortest path: 46 m, straight
+
+
+@pytest.fixture(scope="module")
+def battlefield():
+    return load_scenario(BATTLEFIELD)
+
+
+# ------------------------------------------------------------------------------------------------- trilateration
+
+
+@pytest.mark.parametrize("with_hint", [False, True])
+def test_batched_trilateration_equals_the_scalar_solver(with_hint):
+    rng = np.random.default_rng(11 + with_hint)
+    B, n = 150, 6
+    pos = rng.uniform(0, 100, (B, n, 2))
+    pos[:10, :, 1] = 50.0 + 0.01 * pos[:10, :, 0]  # collinear layouts
+    truth = rng.uniform(20, 80, (B, 2))
+    d = np.linalg.norm(pos - truth[:, None], axis=2)
+    sig = 0.01 * d + 0.05
+    r = d + sig * rng.standard_normal((B, n))
+    r[10:20, 0] += 15.0  # a gross error: inconsistent ranges
+    valid = rng.random((B, n)) < 0.75
+    hint = truth + rng.normal(0, 0.5, (B, 2)) if with_hint else None
+    bounds = (0.0, 0.0, 100.0, 100.0)
+    got = trilaterate_batch(pos, r, sig, valid, bounds, max_residual_m=3.0, hint=hint)
+    codes = set()
+    for b in range(B):
+        ms = [RangeMeasurement(str(i), tuple(pos[b, i]), r[b, i], sig[b, i]) for i in range(n) if valid[b, i]]
+        want = trilaterate(ms, bounds, max_residual_m=3.0, hint=None if hint is None else tuple(hint[b]))
+        codes.add(CODES[got.code[b]])
+        if isinstance(want, Fix):
+            assert got.ok[b], (b, CODES[got.code[b]])
+            np.testing.assert_allclose(got.xy[b], want.position, atol=2e-5)
+            np.testing.assert_allclose(got.covariance[b], want.covariance, rtol=1e-4, atol=1e-9)
+            assert got.residual_rms_m[b] == pytest.approx(want.residual_rms_m, abs=1e-5)
+        else:
+            assert not got.ok[b] and CODES[got.code[b]] == want.code, (b, want.reason)
+    assert {"", "too_few", "inconsistent"} <= codes  # the cases above were all exercised
+    assert with_hint or "collinear" in codes
+
+
+# ------------------------------------------------------------------------------------------------- components
+
+
+def test_the_batched_motion_step_is_the_scalar_one_at_every_branch():
+    lim = motion.MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.6)
+    rng = np.random.default_rng(3)
+    state = np.column_stack([rng.normal(0, 10, 400), rng.normal(0, 10, 400), rng.uniform(-4, 4, 400)])
+    v = rng.choice([0.0, 0.3, 1.5, 1.6, 2.0], 400) + rng.choice([0.0, 0.01], 400)
+    state = np.column_stack([state, v])
+    v_des = rng.choice([0.0, 0.3, 0.35, 1.5, 3.0, -0.2], 400)
+    dth = rng.choice([0.0, 0.06, -0.06, 0.02, -0.5, 0.5], 400)
+    for tau in (1.0, 0.6):
+        got = step_batch(state, v_des, dth, lim, 0.1, tau)[0]
+        want = np.array([motion.step(s, (a, b), lim, 0.1, terrain_factor=tau) for s, a, b in zip(state, v_des, dth)])
+        np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_the_batched_guidance_is_the_scalar_guidance(battlefield):
+    geometry = build_safe_path(battlefield.path("pc1-p3"))
+    lim = motion.MotionLimits.from_limits(battlefield.rover.limits)
+    rng = np.random.default_rng(5)
+    n = 60
+    s = rng.uniform(0, geometry.length_m, n)
+    base = geometry.point_at(s)
+    state = np.column_stack([base + rng.normal(0, 2.5, (n, 2)), rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1.5, n)])
+    batch = BatchGuidance(geometry, lim, 0.1, n, GuidanceConfig())
+    scalar = [Guidance(geometry, lim, 0.1, GuidanceConfig()) for _ in range(n)]
+    for step in range(3):  # several calls: progress and segment carry over
+        state[:, :2] += 0.5 * step
+        got = batch(state)
+        for i, g in enumerate(scalar):
+            want = g(state[i])
+            assert (got.v_desired[i], got.dtheta[i]) == pytest.approx((want.v_desired, want.dtheta), abs=1e-12)
+            assert bool(got.done[i]) == want.done and batch.segment[i] == g.segment
+            assert bool(got.safe[i]) == want.safe
+
+
+def test_path_metrics_many_equals_path_metrics(battlefield):
+    geometry = build_safe_path(battlefield.path("pc1-p3"))
+    rng = np.random.default_rng(2)
+    runs, ests = [], []
+    for k in range(40):
+        s = np.linspace(0, geometry.length_m, int(rng.integers(20, 300)))
+        runs.append(geometry.point_at(s) + rng.normal(0, rng.uniform(0.05, 5.0), (len(s), 2)))
+        ests.append(runs[-1] + rng.normal(0, 0.3, runs[-1].shape))
+    want = [path_metrics(t, e, geometry, battlefield.hazards, 1.0) for t, e in zip(runs, ests, strict=True)]
+    assert path_metrics_many(runs, ests, geometry, battlefield.hazards, 1.0) == want
+    # The exact round buffer differs from the chorded polygon by at most the chords' sagitta.
+    sag = geometry.margin_m * (1 - math.cos(math.pi / 16))
+    buffered = path_metrics_many(runs, ests, geometry, battlefield.hazards, 1.0, corridor="buffer")
+    for a, b in zip(want, buffered, strict=True):
+        assert b.min_margin_m <= a.min_margin_m + sag + 1e-9 and b.ade_m == a.ade_m and b.ape_rmse_m == a.ape_rmse_m
+
+
+# ------------------------------------------------------------------------------------------------- the world
+
+
+def _reference_loop(scenario, seed: int, config: KinematicConfig) -> dict:
+    """One trial of the kinematic world, written with the scalar components (see the module docstring)."""
+    path = scenario.path(config.path_id)
+    geometry = build_safe_path(path)
+    nav, prof = config.navigator, config.profile
+    limits = motion.MotionLimits.from_limits(scenario.rover.limits)
+    dt, ce = scenario.timing.control_dt, scenario.capture_every
+    params = scaled_params(load_sensor_model(), prof.localization_noise_scale)
+    rig = rig_for(scenario)
+    # The tape's layout (which landmark is which column) is the batched model's candidate list; visibility here is
+    # computed on the whole database, so a visible landmark missing from that list fails the test.
+    from shapely.geometry import LineString
+
+    reach = LineString(geometry.reference).buffer(geometry.margin_m + config.reach_m)
+    columns = {lm.id: j for j, lm in enumerate(BatchSensorModel(scenario, params, rig, reach).landmarks)}
+    whole = BatchSensorModel(scenario, params, rig)  # only for its database and gate configuration
+    vis = Visibility(whole.landmarks, blockers_from_scenario(scenario), rig.horizontal_fov_rad,
+                     scenario.camera.max_range_m, rig.camera_xy_body)  # fmt: skip
+    cfg = whole.config
+    tape = NoiseTape(np.random.SeedSequence([scenario.seed, seed]), len(columns), ce)
+    start = path.start_pose
+    est = (EkfEstimator if config.approach == "ekf" else FixEstimator)(start, limits, nav.estimator)
+    guide = Guidance(geometry, limits, dt, nav.guidance)
+    rv = scenario.rover
+    per_tick = 2 * math.pi / rv.encoder_ticks_per_rev
+    X = np.array([*start, 0.0])
+    dist = turned = 0.0
+
+    def angles() -> np.ndarray:
+        lr = np.array([dist - rv.track_m / 2 * turned, dist + rv.track_m / 2 * turned]) / rv.wheel_radius_m
+        return np.floor(lr / per_tick) * per_tick
+
+    prev = angles()
+    last_v, last_fix_t, no_fix, gyro_dth, v_odo = 0.0, 0.0, False, 0.0, 0.0
+    truth, estimate = [], []
+    step_limit = (2.0 * path.length_m / (nav.guidance.cruise_fraction * limits.v_max) + 60.0) / dt
+    k = 0
+    while True:
+        t = k * dt
+        if k % BLOCK_TICKS == 0:
+            mo, normals, uniforms = tape.draw(k // BLOCK_TICKS)
+            first = -(-k // ce) * ce
+        if k > 0:
+            est.predict(last_v, gyro_dth, dt, v_odo)
+        if k % ce == 0:
+            ci = (k - first) // ce
+            meas = []
+            for lm, r_true, b_true in vis(X[:3]):
+                j = columns[lm.id]
+                b = min(max(int(np.searchsorted(params.bins_m, r_true, side="right")) - 1, 0), params.n_bins - 1)
+                rel = params.range_bias_rel[b] + params.range_sigma_rel[b] * normals[ci, 0, j]
+                r = max(r_true * (1 + rel), 0.0)
+                if uniforms[ci, j] < params.p_detect[b] and r <= cfg.max_range_m:
+                    beta = b_true + params.bearing_sigma_rad[b] * normals[ci, 1, j]
+                    meas.append((lm, r, beta, max(params.reported_sigma_rel[b] * r, cfg.min_range_sigma_m)))
+            if len(meas) >= cfg.min_landmarks:
+                body = np.array([[r * math.cos(b), r * math.sin(b)] for _, r, b, _ in meas])
+                _, _, origin = rigid_fit(body, np.array([m[0].position for m in meas]))
+                rms = [RangeMeasurement(lm.id, lm.position, r, s) for lm, r, _, s in meas]
+                fix = trilaterate(rms, whole.bounds, max_residual_m=cfg.max_residual_m, hint=tuple(origin))
+                if isinstance(fix, Fix):
+                    h, hs = heading_from_bearings(fix, [(lm, RangeBearing(r, b, r, 0, s)) for lm, r, b, s in meas])
+                    if est.correct(fix.position, np.asarray(fix.covariance), h, hs).accepted:
+                        last_fix_t = t
+        no_fix = no_fix or t - last_fix_t > nav.max_fix_age_s
+        cmd = guide(est.state)
+        v_des, dth = (0.0, 0.0) if no_fix else (cmd.v_desired, cmd.dtheta)
+        done = abs(est.state[3]) < nav.guidance.stopped_speed if no_fix else cmd.done
+        truth.append(X[:3].copy())
+        estimate.append(est.state[:3].copy())
+        if done or k >= step_limit:
+            status = "goal" if done and not no_fix else ("no_fix" if done else "timeout")
+            break
+        off = k % BLOCK_TICKS
+        nxt = motion.step(X, (v_des, dth), limits, dt, terrain_factor=prof.terrain_factor)
+        v1, turn = nxt[3], float(wrap_angle(nxt[2] - X[2]))
+        nxt = nxt + prof.noise().std(dt) * mo[off, :4]
+        nxt[2] = wrap_angle(nxt[2])
+        dist, turned = dist + v1 * dt, turned + turn
+        now = angles()
+        v_odo = rv.wheel_radius_m * float((now - prev).mean()) / dt
+        prev = now
+        gyro_dth = (float(wrap_angle(nxt[2] - X[2])) / dt + prof.gyro_noise_std * mo[off, 4]) * dt
+        X, last_v = nxt, v_des
+        k += 1
+    return {"truth": np.array(truth), "estimate": np.array(estimate), "status": status}
+
+
+@pytest.mark.parametrize(("approach", "scale"), [("ekf", 1.0), ("lanbloc", 1.0), ("ekf", 6.0)])
+def test_one_trial_is_the_scalar_reference_loop(battlefield, approach, scale):
+    config = KinematicConfig(path_id=PATH, approach=approach, profile=KinematicProfile(localization_noise_scale=scale))
+    seed = 1234
+    run = run_trials(battlefield, [seed], config, record=True)
+    want = _reference_loop(battlefield, seed, config)
+    got = run.tracks[0]
+    assert run.rows[0]["status"] == want["status"]
+    assert len(got["truth"]) == len(want["truth"]) == run.rows[0]["ticks"]
+    np.testing.assert_allclose(got["truth"][:, :2], want["truth"][:, :2], atol=1e-6)
+    np.testing.assert_allclose(got["estimate"][:, :2], want["estimate"][:, :2], atol=1e-6)
+
+
+def test_a_trial_does_not_depend_on_its_batch(battlefield):
+    config = KinematicConfig(path_id=PATH, approach="ekf")
+    alone = run_trials(battlefield, [77], config).rows[0]
+    among = run_trials(battlefield, [5, 77, 9], config).rows[1]
+    assert {k: v for k, v in alone.items() if "wall" not in k} == {k: v for k, v in among.items() if "wall" not in k}
+
+
+# ------------------------------------------------------------------------------------------------- the two worlds
+
+
+def _mean_ci(x):
+    from secnav.paper_tables import mean_ci95
+
+    return mean_ci95(x)
+
+
+@pytest.mark.slow
+def test_the_kinematic_and_physics_worlds_agree_on_a_straight_path(battlefield):
+    """50 trials of approach 2 on the straight 46 m path in each world: each world's mean of the estimation and
+    tracking errors lies inside the other's 95 % interval. (Slow: 50 physics episodes.)"""
+    from secnav.episode import EpisodeConfig, run_episode
+    from secnav.sweep import trial_seeds
+
+    seeds = trial_seeds(0, 50)
+    kin = run_trials(battlefield, seeds, KinematicConfig(path_id=PATH, approach="ekf")).rows
+    phys = [
+        run_episode(battlefield, EpisodeConfig(path_id=PATH, approach="ekf", perception="model", seed=s)).summary
+        for s in seeds
+    ]
+    phys_rows = [{**p.metrics.to_dict(), "fix_rate": p.fix_rate} for p in phys]
+    for metric in ("ape_rmse_m", "fde_m", "fix_rate"):
+        mk, lk, hk = _mean_ci([r[metric] for r in kin])
+        mp, lp, hp = _mean_ci([r[metric] for r in phys_rows])
+        assert lp <= mk <= hp and lk <= mp <= hk, (metric, (mk, lk, hk), (mp, lp, hp))
