@@ -93,7 +93,9 @@ def test_the_batched_motion_step_is_the_scalar_one_at_every_branch():
     dth = rng.choice([0.0, 0.06, -0.06, 0.02, -0.5, 0.5], 400)
     for tau in (1.0, 0.6):
         got = step_batch(state, v_des, dth, lim, 0.1, tau)[0]
-        want = np.array([motion.step(s, (a, b), lim, 0.1, terrain_factor=tau) for s, a, b in zip(state, v_des, dth)])
+        want = np.array(
+            [motion.step(s, (a, b), lim, 0.1, terrain_factor=tau) for s, a, b in zip(state, v_des, dth, strict=True)]
+        )
         np.testing.assert_allclose(got, want, atol=1e-12)
 
 
@@ -121,7 +123,7 @@ def test_path_metrics_many_equals_path_metrics(battlefield):
     geometry = build_safe_path(battlefield.path("pc1-p3"))
     rng = np.random.default_rng(2)
     runs, ests = [], []
-    for k in range(40):
+    for _ in range(40):
         s = np.linspace(0, geometry.length_m, int(rng.integers(20, 300)))
         runs.append(geometry.point_at(s) + rng.normal(0, rng.uniform(0.05, 5.0), (len(s), 2)))
         ests.append(runs[-1] + rng.normal(0, 0.3, runs[-1].shape))
