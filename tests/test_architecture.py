@@ -106,6 +106,12 @@ def test_navigator_reads_observations_only():
     assert _violations("secnav.navigator", forbidden) == []
 
 
+def test_the_kinematic_world_needs_no_simulator():
+    # The paper's own protocol: the motion model, the sensor model and the navigator's maths, never MuJoCo.
+    forbidden = ("mujoco", "dm_control", "secnav.world", "secnav.env", "secnav.sensors", "secnav.episode")
+    assert _violations("secnav.kinematic", (*forbidden, "secnav.recording", "secnav.sweep")) == []
+
+
 def test_nothing_imports_the_cli():
     entry_points = ("secnav.cli", "secnav.__main__")
     bad = [
@@ -184,6 +190,7 @@ def test_mujoco_gl_is_set_in_one_place():
         "secnav.perception.lanbloc",
         "secnav.perception.sensor_model",
         "secnav.navigator",
+        "secnav.kinematic",
     ],
 )
 def test_pure_modules_load_no_simulator(module):

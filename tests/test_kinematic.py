@@ -274,3 +274,66 @@ def test_the_kinematic_and_physics_worlds_agree_on_a_straight_path(battlefield):
         mk, lk, hk = _mean_ci([r[metric] for r in kin])
         mp, lp, hp = _mean_ci([r[metric] for r in phys_rows])
         assert lp <= mk <= hp and lk <= mp <= hk, (metric, (mk, lk, hk), (mp, lp, hp))
+
+
+# ------------------------------------------------------------------------------------------------- sweep and CLI
+
+
+def _kinematic_specs(trials: int = 3):
+    from secnav import sweep
+
+    return sweep.expand_grid(
+        BATTLEFIELD, ("pc1-p1", "pc2-p1"), ("lanbloc", "ekf"), ("model",), trials=trials, seed=7, world="kinematic"
+    )
+
+
+def _no_wall(path) -> list[dict]:
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        return [{k: v for k, v in r.items() if "wall" not in k} for r in csv.DictReader(f)]
+
+
+def test_a_kinematic_sweep_runs_a_path_as_one_batch_and_gives_the_same_rows_anyhow(tmp_path):
+    from secnav import sweep
+
+    specs = _kinematic_specs()
+    assert len(sweep.batches(specs)) == 4  # one per path and approach
+    serial = sweep.run_sweep(specs, tmp_path / "serial.csv", backend="serial")
+    assert len(serial) == len(specs) and {r["world"] for r in serial} == {"kinematic"}
+    sweep.run_sweep(specs, tmp_path / "loky.csv", backend="loky", workers=2)
+    assert _no_wall(tmp_path / "loky.csv") == _no_wall(tmp_path / "serial.csv")
+    # Resuming: a file that holds some rows (as an interrupted sweep leaves it) is completed with the same rows.
+    lines = (tmp_path / "serial.csv").read_text().splitlines(keepends=True)
+    partial = tmp_path / "resumed.csv"
+    partial.write_text("".join(lines[:5]) + lines[5][:10])  # four rows and half a line
+    (tmp_path / "resumed.sweep.json").write_text((tmp_path / "serial.sweep.json").read_text())
+    sweep.run_sweep(specs, partial, backend="serial")
+    assert _no_wall(partial) == _no_wall(tmp_path / "serial.csv")
+    # The same trial on its own gives its row of the sweep.
+    alone = sweep.run_spec(specs[4])
+    assert {k: str(v) for k, v in alone.items() if "wall" not in k} == _no_wall(tmp_path / "serial.csv")[4]
+
+
+def test_secnav_run_in_the_kinematic_world_writes_the_run_files(tmp_path, capsys):
+    import json
+
+    from secnav.cli import main
+
+    out = tmp_path / "run"
+    code = main(["run", "--world", "kinematic", "--path", PATH, "--approach", "lanbloc", "--seed", "3",
+                 "--out", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "goal" and summary["perception"] == "model"
+    assert summary["config"]["world"] == "kinematic" and summary["timings_s"].keys() == {"kinematic"}
+    lines = (out / "trajectory.csv").read_text().splitlines()
+    assert lines[0] == "t,x_true,y_true,theta_true,x_est,y_est,theta_est,x_fix,y_fix,inside"
+    assert len(lines) == summary["ticks"] + 1
+    for name in ("truth.tum", "estimate.tum", "trajectory.png"):
+        assert (out / name).stat().st_size > 0
+    capsys.readouterr()
+    assert main(["run", "--world", "kinematic", "--perception", "rendered", "--out", str(out)]) == 2
+    assert "--perception rendered" in capsys.readouterr().err
+    assert main(["run", "--approach", "oracle", "--out", str(out)]) == 2
+    assert "kinematic" in capsys.readouterr().err

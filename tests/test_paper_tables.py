@@ -126,13 +126,20 @@ def test_a_rerun_resumes_without_running_an_episode(made):
         assert (made / name).read_bytes() == data, name
 
 
-def test_another_world_is_refused_in_one_line(capsys, tmp_path):
-    assert main([*_argv(tmp_path), "--world", "kinematic"]) == 2
+def test_an_unknown_world_and_images_in_the_kinematic_world_are_refused_in_one_line(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main([*_argv(tmp_path), "--world", "moon"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "--world" in err and "kinematic" in err and "physics" in err
+    assert main([*_argv(tmp_path), "--world", "kinematic", "--perception", "rendered"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--world kinematic" in err and "physics" in err
+    assert len(err.splitlines()) == 1 and "kinematic" in err and "rendered" in err
     assert not (tmp_path / "results.csv").exists()
-    with pytest.raises(ValueError, match="kinematic"):
-        PaperTablesConfig(scenario=str(BATTLEFIELD), world="kinematic")
+    with pytest.raises(ValueError, match="moon"):
+        PaperTablesConfig(scenario=str(BATTLEFIELD), world="moon")
+    with pytest.raises(ValueError, match="oracle"):
+        PaperTablesConfig(scenario=str(BATTLEFIELD), world="physics", approaches=("oracle",))
 
 
 def test_the_comparison_bars_stand_where_the_values_are(tmp_path):
