@@ -6,7 +6,8 @@ Runs ``secnav experiment paper-tables --world kinematic`` 's sweep (default: the
 trials x the paper's two approaches, 34,000 episodes, each path's trials of an approach one batched call) into a
 temporary folder and prints the episodes, the wall time, episodes per second, simulated seconds per wall second,
 the CPU seconds (with ``--workers 1``, when the sweep runs in this process) and the load average. Target (issue
-10): the full protocol in <= 120 s on 2 cores (goal 60 s). Nothing is asserted: the machine's load is part of the figure, so give it to the reader with it.
+10): the full protocol in <= 120 s on 2 cores (goal 60 s). Nothing is asserted: the machine's load is part of the
+figure, so report it with it.
 """
 
 from __future__ import annotations
