@@ -265,3 +265,85 @@ def plot_ours_vs_paper(
         ax.legend(fontsize=7, ncols=2, loc="upper center")
     fig.tight_layout()
     return _save(fig, path, dpi)
+
+
+APPROACH_COLOURS = {"lanbloc": "#d62728", "ekf": "#1f77b4", "dead-reckoning": "#9467bd", "oracle": "#2ca02c"}
+
+
+def plot_class_tracks(
+    scenario: Scenario,
+    path_class: int,
+    tracks: Mapping[tuple[str, str], Sequence[np.ndarray]],
+    path: str | Path,
+    *,
+    title: str = "",
+    dpi: int = 110,
+) -> Path:
+    """One path class: its paths' corridors and references, and sample true tracks per approach.
+
+    ``tracks[(path_id, approach)]``: (n, >=2) true positions of each sampled trial. Returns ``path``.
+    """
+    from matplotlib.patches import Polygon
+
+    from secnav.guidance.safe_path import build_safe_path
+
+    plt = _pyplot()
+    paths = [p for p in scenario.safe_paths if p.path_class == path_class]
+    geos = {p.id: build_safe_path(p) for p in paths}
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for i, h in enumerate(scenario.hazards):
+        ax.add_patch(Polygon(np.asarray(h.outline()), closed=True, fc=HAZARD, alpha=0.2, ec=HAZARD,
+                             label="hazard" if i == 0 else None))  # fmt: skip
+    for pid, g in geos.items():
+        ext = np.asarray(g.corridor.exterior.coords)
+        ax.add_patch(Polygon(ext, closed=True, fc=CORRIDOR, alpha=0.08, ec=CORRIDOR, lw=0.8))
+        ax.plot(*g.reference.T, color="grey", lw=0.6, ls="--")
+        ax.text(*g.reference[-1], pid, fontsize=7, ha="left", va="bottom")
+    shown: set[str] = set()
+    for (pid, ap), runs in tracks.items():
+        if pid not in geos:
+            continue
+        for tr in runs:
+            tr = np.asarray(tr, dtype=float)
+            ax.plot(tr[:, 0], tr[:, 1], color=APPROACH_COLOURS.get(ap, "k"), lw=0.6, alpha=0.5,
+                    label=None if ap in shown else ap)  # fmt: skip
+            shown.add(ap)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(title or f"path class {path_class}", fontsize=9)
+    ax.legend(loc="best", fontsize=7, framealpha=0.8)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def plot_error_along_paths(
+    curves: Mapping[tuple[int, str], tuple[np.ndarray, np.ndarray]],
+    path: str | Path,
+    *,
+    ylabel: str = "distance of the true track from the reference (m)",
+    title: str = "",
+    dpi: int = 110,
+) -> Path:
+    """Mean error against the fraction of the path done, one panel per path class, one line per approach.
+
+    ``curves[(path_class, approach)] = (fraction (k,), mean error (k,))``. Returns ``path``.
+    """
+    plt = _pyplot()
+    classes = sorted({c for c, _ in curves})
+    fig, axes = plt.subplots(1, len(classes), figsize=(4.2 * len(classes), 3.6), squeeze=False, sharey=True)
+    for ax, cls in zip(axes[0], classes, strict=True):
+        for (c, ap), (x, y) in curves.items():
+            if c == cls:
+                ax.plot(x, y, color=APPROACH_COLOURS.get(ap, "k"), lw=1.2, label=ap)
+        ax.set_title(f"path class {cls}", fontsize=9)
+        ax.set_xlabel("fraction of the path (arc length)")
+        ax.grid(True, lw=0.3, alpha=0.5)
+    axes[0][0].set_ylabel(ylabel, fontsize=8)
+    axes[0][-1].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
