@@ -337,3 +337,17 @@ def test_secnav_run_in_the_kinematic_world_writes_the_run_files(tmp_path, capsys
     assert "--perception rendered" in capsys.readouterr().err
     assert main(["run", "--approach", "oracle", "--out", str(out)]) == 2
     assert "kinematic" in capsys.readouterr().err
+
+
+def test_dead_reckoning_predicts_as_approach_1_and_ignores_every_fix():
+    from secnav.estimation.estimators import make_estimator
+
+    lim = motion.MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.6)
+    dr = make_estimator("dead-reckoning", (1.0, 2.0, 0.3), lim)
+    fix_only = FixEstimator((1.0, 2.0, 0.3), lim, EstimatorConfig())
+    for k in range(30):
+        for est in (dr, fix_only):
+            est.predict(1.0, 0.01 * (k % 5 - 2), 0.1, 0.9)
+        res = dr.correct((50.0, -40.0), np.eye(2), 2.0, 0.01)
+        assert res.accepted  # reported accepted, so the safety stop never fires, but not used:
+    np.testing.assert_array_equal(dr.state, fix_only.state)
