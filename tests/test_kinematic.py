@@ -24,7 +24,7 @@ from secnav.description.geometry import wrap_angle
 from secnav.description.scenario import load_scenario
 from secnav.estimation import motion
 from secnav.estimation.batch import step_batch
-from secnav.estimation.estimators import EkfEstimator, FixEstimator
+from secnav.estimation.estimators import EkfEstimator, EstimatorConfig, FixEstimator
 from secnav.guidance.batch import BatchGuidance
 from secnav.guidance.controller import Guidance, GuidanceConfig
 from secnav.guidance.safe_path import build_safe_path
