@@ -271,10 +271,13 @@ class _Batch:
     gyro_dtheta: np.ndarray
     odo_speed: np.ndarray
     block: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    scale: np.ndarray | None = None
 
     def take(self, keep: np.ndarray) -> None:
         for name in ("ids", "truth", "last_v_des", "last_fix_time", "no_fix", "fixes", "gyro_dtheta", "odo_speed"):
             setattr(self, name, getattr(self, name)[keep])
+        if self.scale is not None:
+            self.scale = self.scale[keep]
         self.tapes = [self.tapes[i] for i in np.nonzero(keep)[0]]
         if self.block is not None:
             self.block = tuple(a[keep] for a in self.block)  # type: ignore[assignment]
@@ -291,11 +294,13 @@ def run_trials(
     config: KinematicConfig | None = None,
     *,
     record: bool = False,
+    noise_scales: Sequence[float] | None = None,
 ) -> KinematicRun:
     """Run one trial per seed on ``config.path_id`` with ``config.approach``, all together; see the module docstring.
 
     ``record``: also return each trial's per-tick truth, estimate and fix (for ``secnav run --world kinematic`` and
-    the plots; a sweep needs only the rows).
+    the plots; a sweep needs only the rows). ``noise_scales``: one further localization-noise factor per trial, on
+    top of the profile's (several noise levels in one batch, for ``secnav experiment fit-paper-noise``).
     """
     config = config or KinematicConfig()
     wall0 = time.perf_counter()
@@ -322,6 +327,9 @@ def run_trials(
         np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n),
     )  # fmt: skip
     std = prof.noise().std(dt)
+    if noise_scales is not None and len(noise_scales) != n:
+        raise ValueError(f"noise_scales: expected one per seed ({n}), got {len(noise_scales)}")
+    batch.scale = None if noise_scales is None else np.asarray(noise_scales, dtype=float)
     width = 8 if record else 4
     current = np.full((n, width), np.nan)
     frames: list[np.ndarray] = []
@@ -341,7 +349,7 @@ def run_trials(
         fix_xy = np.full((len(batch.ids), 2), np.nan)
         if k % ce == 0 and not uses_no_fixes:
             ci = (k - cap_first) // ce
-            obs = sensor.observe(batch.truth[:, :3], uniforms[:, ci], normals[:, ci, 0], normals[:, ci, 1])
+            obs = sensor.observe(batch.truth[:, :3], uniforms[:, ci], normals[:, ci, 0], normals[:, ci, 1], batch.scale)
             accepted = est.correct(obs.fix.xy, obs.fix.covariance, obs.heading, obs.heading_sigma)
             batch.fixes += obs.fix.ok
             batch.last_fix_time[accepted] = t

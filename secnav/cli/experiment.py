@@ -63,14 +63,17 @@ def _cmd_fit_paper_noise(args: argparse.Namespace) -> int:
     if not 0 < args.target < 100:
         raise CliError(f"--target must be in (0, 100) percent, got {args.target}")
     t0 = time.perf_counter()
-    profile, path = fit_paper_noise(
-        args.scenario, args.out, trials=args.trials, seed=args.seed, target_pct=args.target, workers=args.workers,
-        quiet=args.quiet,
-    )  # fmt: skip
+    try:
+        profile, path = fit_paper_noise(
+            args.scenario, args.out, trials=args.trials, seed=args.seed, target_pct=args.target, passes=args.passes,
+            workers=args.workers, quiet=args.quiet,
+        )  # fmt: skip
+    except ValueError as err:
+        raise CliError(str(err)) from None
     info = profile.fit_info
     print(
-        f"localization noise scale {profile.localization_noise_scale:.4g}: approach 1 mean length error "
-        f"{info['achieved_pct']:.2f} % (target {args.target:.2f} %), {len(info['evaluations'])} evaluations"
+        f"localization noise factor {profile.localization_noise_scale:.4g} (between {info['bracket'][0]:.4g} and "
+        f"{info['bracket'][1]:.4g}), target {args.target:.2f} %, {len(info['evaluations'])} factors evaluated"
     )
     print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
@@ -108,7 +111,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fit-paper-noise", help="fit the kinematic world's localization noise to the paper's approach-1 error"
     )
     add_scenario_argument(f)
-    f.add_argument("--trials", type=positive_int, default=16, help="trials per path per evaluation (default 16)")
+    f.add_argument("--trials", type=positive_int, default=8, help="trials per path and factor (default 8)")
+    f.add_argument("--passes", type=positive_int, default=2, help="grids of factors, each finer (default 2)")
     f.add_argument("--target", type=float, default=10.49, help="approach 1's mean length error, %% (default 10.49)")
     f.add_argument("--seed", type=int, default=0, help="sweep seed of the trials (default 0)")
     f.add_argument("--workers", type=positive_int, default=None, help="processes (default: every core)")

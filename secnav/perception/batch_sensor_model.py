@@ -201,16 +201,30 @@ class BatchSensorModel:
         return clear
 
     def observe(
-        self, poses: np.ndarray, u_det: np.ndarray, z_range: np.ndarray, z_bearing: np.ndarray
+        self,
+        poses: np.ndarray,
+        u_det: np.ndarray,
+        z_range: np.ndarray,
+        z_bearing: np.ndarray,
+        noise_scale: np.ndarray | None = None,
     ) -> BatchObservation:
-        """One capture at the true poses (B, 3) with the given uniform and standard-normal draws (B, N) each."""
+        """One capture at the true poses (B, 3) with the given uniform and standard-normal draws (B, N) each.
+
+        ``noise_scale`` (B,): a further factor on each pose's localization noise (as :func:`scaled_params`), to
+        evaluate several noise levels in one batch (``secnav experiment fit-paper-noise``); None: 1.
+        """
         p = self._per_bin
         vis, r_true, b_true = self.visible(poses)
         bins = np.clip(np.searchsorted(self._bins, r_true, side="right") - 1, 0, len(self._bins) - 2)
-        rel = p["range_bias_rel"][bins] + p["range_sigma_rel"][bins] * z_range
+        spread, b_spread = p["range_sigma_rel"][bins], p["bearing_sigma_rad"][bins]
+        reported = p["reported_sigma_rel"][bins]
+        if noise_scale is not None:
+            k = np.asarray(noise_scale, dtype=float)[:, None]
+            spread, b_spread, reported = spread * k, b_spread * k, reported * k
+        rel = p["range_bias_rel"][bins] + spread * z_range
         r_meas = np.maximum(r_true * (1.0 + rel), 0.0)
-        b_meas = b_true + p["bearing_sigma_rad"][bins] * z_bearing
-        sigma = np.maximum(p["reported_sigma_rel"][bins] * r_meas, self.config.min_range_sigma_m)
+        b_meas = b_true + b_spread * z_bearing
+        sigma = np.maximum(reported * r_meas, self.config.min_range_sigma_m)
         ranged = vis & (u_det < p["p_detect"][bins]) & (r_meas <= self.config.max_range_m)
         # Each pose's ranged landmarks first, in database order, cut to the largest count: the fix's arrays are
         # then a few columns wide instead of every candidate's.
