@@ -351,3 +351,18 @@ def test_dead_reckoning_predicts_as_approach_1_and_ignores_every_fix():
         res = dr.correct((50.0, -40.0), np.eye(2), 2.0, 0.01)
         assert res.accepted  # reported accepted, so the safety stop never fires, but not used:
     np.testing.assert_array_equal(dr.state, fix_only.state)
+
+
+def test_per_trial_noise_factors_are_the_profiles_factor(battlefield):
+    # fit-paper-noise evaluates several factors in one batch: each trial must be the trial of that profile.
+    profile = KinematicProfile(localization_noise_scale=3.0)
+    alone = run_trials(battlefield, [5], KinematicConfig(path_id=PATH, approach="lanbloc", profile=profile)).rows
+    mixed = run_trials(
+        battlefield, [5, 5], KinematicConfig(path_id=PATH, approach="lanbloc"), noise_scales=[1.0, 3.0]
+    ).rows
+    calibrated = run_trials(battlefield, [5], KinematicConfig(path_id=PATH, approach="lanbloc")).rows
+
+    def same(a, b):
+        return {k: v for k, v in a.items() if "wall" not in k} == {k: v for k, v in b.items() if "wall" not in k}
+
+    assert same(mixed[1], alone[0]) and same(mixed[0], calibrated[0]) and not same(alone[0], calibrated[0])
