@@ -105,6 +105,7 @@ def fit_paper_noise(
         k, k0, k1 = _crossing(evaluations, target_pct)
         scales = [float(v) for v in np.geomspace(k0, k1, 6)[1:-1]]
     command = f"secnav experiment fit-paper-noise --scenario {scenario_file} --trials {trials} --seed {seed}"
+    command += f" --passes {passes}"
     profile = dataclasses.replace(
         KinematicProfile(name="paper-noise", localization_noise_scale=round(k, 4)),
         fit_info={
