@@ -1,6 +1,7 @@
 """Figures of the kinematic world's protocol: each path class with sample tracks, and the error along the paths.
 
-    python experiments/kinematic_figures.py [--profile calibrated|paper-noise] [--trials 20] [--sample 3] --out DIR
+    python experiments/kinematic_figures.py [--profile calibrated|paper-noise] [--trials 20] [--sample 3]
+        [--paths ID,...] [--approaches A,...] --out DIR
 
 Runs ``--trials`` kinematic trials (the first trials of the sweep's seeds, ``SeedSequence(0)``, so they are trials of
 ``secnav experiment paper-tables --world kinematic``) of every approach on every safe path, and writes:
@@ -37,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", default="calibrated", choices=["calibrated", "paper-noise"])
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--sample", type=int, default=3)
+    p.add_argument("--paths", default=None, help="comma-separated path ids (default: every safe path)")
+    p.add_argument("--approaches", default=",".join(APPROACHES))
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     scenario = load_scenario(DEFAULT_SCENARIO)
@@ -46,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     tracks: dict[tuple[str, str], list[np.ndarray]] = {}
     sums: dict[tuple[int, str], np.ndarray] = {}
     counts: dict[tuple[int, str], np.ndarray] = {}
-    for sp in scenario.safe_paths:
-        for ap in APPROACHES:
+    chosen = [scenario.path(i) for i in args.paths.split(",")] if args.paths else list(scenario.safe_paths)
+    for sp in chosen:
+        for ap in args.approaches.split(","):
             run = run_trials(scenario, seeds, KinematicConfig(path_id=sp.id, approach=ap, profile=profile), record=True)
             tracks[(sp.id, ap)] = [t["truth"][:, :2] for t in run.tracks[: args.sample]]
             key = (sp.path_class, ap)
@@ -59,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
                 np.add.at(sums[key], b, np.abs(lateral))
                 np.add.at(counts[key], b, 1)
         print(f"{sp.id} done", file=sys.stderr)
-    for cls in sorted({sp.path_class for sp in scenario.safe_paths}):
+    for cls in sorted({sp.path_class for sp in chosen}):
         title = f"path class {cls}, kinematic world ({args.profile}): {args.sample} true tracks per path and approach"
         plot_class_tracks(scenario, cls, tracks, out / f"class{cls}.png", title=title)
     x = (np.arange(BINS) + 0.5) / BINS
