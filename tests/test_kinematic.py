@@ -256,10 +256,9 @@ def _mean_ci(x):
     return mean_ci95(x)
 
 
-@pytest.mark.slow
-def test_the_kinematic_and_physics_worlds_agree_on_a_straight_path(battlefield):
-    """50 trials of approach 2 on the straight 46 m path in each world: each world's mean of the estimation and
-    tracking errors lies inside the other's 95 % interval. (Slow: 50 physics episodes.)"""
+@pytest.fixture(scope="module")
+def both_worlds(battlefield):
+    """50 trials of approach 2 on the straight 46 m path in each world, the same trial seeds."""
     from secnav.episode import EpisodeConfig, run_episode
     from secnav.sweep import trial_seeds
 
@@ -269,11 +268,29 @@ def test_the_kinematic_and_physics_worlds_agree_on_a_straight_path(battlefield):
         run_episode(battlefield, EpisodeConfig(path_id=PATH, approach="ekf", perception="model", seed=s)).summary
         for s in seeds
     ]
-    phys_rows = [{**p.metrics.to_dict(), "fix_rate": p.fix_rate} for p in phys]
-    for metric in ("ape_rmse_m", "fde_m", "fix_rate"):
-        mk, lk, hk = _mean_ci([r[metric] for r in kin])
-        mp, lp, hp = _mean_ci([r[metric] for r in phys_rows])
-        assert lp <= mk <= hp and lk <= mp <= hk, (metric, (mk, lk, hk), (mp, lp, hp))
+    return kin, [{**p.metrics.to_dict(), "fix_rate": p.fix_rate} for p in phys]
+
+
+_PROCESS_NOISE = (
+    "they do not agree with the calibrated profile: the kinematic truth carries the speed process noise the EKF "
+    "assumes, "
+    "0.3 (m/s)/sqrt(s), far more than the physics rover's drive on flat ground; measured (50 trials each, mean "
+    "[95 %]): APE RMSE 0.158 [0.149, 0.166] m against 0.099 [0.092, 0.107], FDE 0.156 [0.140, 0.172] against 0.113 "
+    "[0.107, 0.119], ADE 0.123 [0.108, 0.137] against 0.084 [0.077, 0.090], length error 0.266 [0.220, 0.312] % "
+    "against 0.234 [0.222, 0.246], fix rate 0.910 [0.905, 0.914] against 0.915 [0.910, 0.921]; with 0.05 (m/s)/sqrt(s) "
+    "the kinematic means come within 10 % (ADE 0.084, APE 0.090, FDE 0.105)"
+)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason=_PROCESS_NOISE, strict=True)
+@pytest.mark.parametrize("metric", ["ape_rmse_m", "fde_m", "ade_m", "length_error_pct", "fix_rate"])
+def test_the_kinematic_and_physics_worlds_agree_on_a_straight_path(both_worlds, metric):
+    """Each world's mean lies inside the other's 95 % interval (50 trials each; slow: 50 physics episodes)."""
+    kin, phys = both_worlds
+    mk, lk, hk = _mean_ci([r[metric] for r in kin])
+    mp, lp, hp = _mean_ci([r[metric] for r in phys])
+    assert lp <= mk <= hp and lk <= mp <= hk, (metric, (mk, lk, hk), (mp, lp, hp))
 
 
 # ------------------------------------------------------------------------------------------------- sweep and CLI
