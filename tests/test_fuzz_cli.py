@@ -364,7 +364,13 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
                     choices("off", "on", "all", "none"),
                 ),
             ),
-            opt("--approach", lambda t: t in ("ekf", "lanbloc", "ekf-landmarks"), choices("ekf", "lanbloc")),
+            opt(
+                "--approach",
+                lambda t: t in ("ekf", "lanbloc", "ekf-landmarks", "dead-reckoning"),
+                choices("ekf", "lanbloc", "dead-reckoning"),
+            ),
+            opt("--world", lambda t: t == "physics", choices("physics")),
+            opt("--profile", lambda t: t == "calibrated", choices("calibrated")),
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
             fixed("--record", out_files),
             fixed("--out", out_dirs),
@@ -443,6 +449,24 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
         [
             numeric("--trials", whole(1, 10**6), 1, 10**6),
             opt("--fault", fault_ok, faults()),
+            opt("--profile", lambda t: t == "calibrated", choices("calibrated")),
+            opt(
+                "--approaches",
+                lambda t: (
+                    bool([i for i in t.split(",") if i.strip()])
+                    and all(
+                        i.strip() in ("lanbloc", "ekf", "ekf-landmarks", "dead-reckoning")
+                        for i in t.split(",")
+                        if i.strip()
+                    )
+                ),
+                st.one_of(
+                    st.lists(st.sampled_from(["lanbloc", "ekf", "dead-reckoning", "oracle", "x", " "]), max_size=3).map(
+                        ",".join
+                    ),
+                    st.text(max_size=6),
+                ),
+            ),
             numeric("--workers", whole(1, 1024), 1, 1024),
             SEED,
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),

@@ -1,4 +1,5 @@
-"""``secnav experiment``: sweeps that reproduce the paper's results (``paper-tables``: its Tables I and II)."""
+"""``secnav experiment``: sweeps that reproduce the paper's results (``paper-tables``: its Tables I and II;
+``fit-paper-noise``: the kinematic world's paper-noise profile)."""
 
 from __future__ import annotations
 
@@ -13,47 +14,89 @@ from secnav.cli.common import (
     check_faults,
     check_path_ids,
     integer,
+    number,
     output_dir,
+    output_file,
 )
 from secnav.description.messages import shown
 
 MAX_TRIALS = 1_000_000
 MAX_WORKERS = 1024
 
+WORLDS = ("physics", "kinematic")
+PROFILES = ("calibrated", "paper-noise")
 
-def _paths(text: str) -> tuple[str, ...]:
+
+def _ids(text: str) -> tuple[str, ...]:
     ids = tuple(p.strip() for p in text.split(",") if p.strip())
     if not ids:
-        raise argparse.ArgumentTypeError(f"expected comma-separated path ids such as pc1-p1,pc2-p1, got {shown(text)}")
+        raise argparse.ArgumentTypeError(f"expected comma-separated ids such as pc1-p1,pc2-p1, got {shown(text)}")
     return ids
 
 
 def _cmd_paper_tables(args: argparse.Namespace) -> int:
     from secnav.description.faults import canonical_faults
     from secnav.description.scenario import load_scenario
-    from secnav.paper_tables import WORLDS, PaperTablesConfig, run_paper_tables
+    from secnav.paper_tables import PaperTablesConfig, run_paper_tables
 
-    if args.world not in WORLDS:
-        raise CliError(f"--world {args.world}: not available yet (the kinematic world is future work); known: physics")
-
+    if args.world == "kinematic" and args.perception != "model":
+        raise CliError("--perception rendered: the kinematic world has model perception only (no images)")
+    if args.world == "physics" and args.profile != "calibrated":
+        raise CliError(f"--profile {args.profile}: noise profiles are for --world kinematic")
+    if args.world == "kinematic" and args.faults:
+        raise CliError(
+            "--fault: the kinematic world takes no faults (they act in the MuJoCo world); use --world physics"
+        )
     scenario = load_scenario(args.scenario)  # its errors, and unknown --paths, before any episode is set up
     check_path_ids(scenario, args.paths or (), "--paths")
     faults = check_faults(args.faults, scenario) if args.faults else ()
-    config = PaperTablesConfig(
-        scenario=args.scenario,
-        perception=args.perception,
-        trials=args.trials,
-        paths=args.paths,
-        seed=args.seed,
-        world=args.world,
-        faults=canonical_faults(faults),
-    )
+    try:
+        config = PaperTablesConfig(
+            scenario=args.scenario,
+            perception=args.perception,
+            trials=args.trials,
+            paths=args.paths,
+            seed=args.seed,
+            world=args.world,
+            approaches=args.approaches,
+            profile=args.profile,
+            faults=canonical_faults(faults),
+        )
+    except ValueError as err:
+        raise CliError(f"--approaches: {err}") from None
+    if args.profile == "paper-noise":
+        from secnav.description.resources import PAPER_NOISE
+
+        if not PAPER_NOISE.exists():
+            raise CliError(
+                f"--profile paper-noise: {PAPER_NOISE} not found; make it with `secnav experiment fit-paper-noise`"
+            )
     t0 = time.perf_counter()
     _, files = run_paper_tables(
         config, args.out, backend=args.backend, workers=args.workers, address=args.address, quiet=args.quiet
     )
     print(files["md"].read_text(encoding="utf-8"))
     print(f"wrote {', '.join(str(p) for p in files.values())} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _cmd_fit_paper_noise(args: argparse.Namespace) -> int:
+    from secnav.paper_noise import fit_paper_noise
+
+    t0 = time.perf_counter()
+    try:
+        profile, path = fit_paper_noise(
+            args.scenario, args.out, trials=args.trials, seed=args.seed, target_pct=args.target, passes=args.passes,
+            workers=args.workers, quiet=args.quiet,
+        )  # fmt: skip
+    except ValueError as err:
+        raise CliError(str(err)) from None
+    info = profile.fit_info
+    print(
+        f"localization noise factor {profile.localization_noise_scale:.4g} (between {info['bracket'][0]:.4g} and "
+        f"{info['bracket'][1]:.4g}), target {args.target:.2f} %, {len(info['evaluations'])} factors evaluated"
+    )
+    print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 
@@ -64,12 +107,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         "paper-tables", help="the paper's Tables I and II: both approaches on every path, per path class"
     )
     add_scenario_argument(t)
-    t.add_argument("--world", default="physics", help="the world the episodes run in (only physics today)")
+    t.add_argument("--world", choices=WORLDS, default="physics", help="physics (MuJoCo) or kinematic (the paper's)")
+    t.add_argument(
+        "--profile", choices=PROFILES, default="calibrated", help="kinematic world's noise (default %(default)s)"
+    )
     t.add_argument("--perception", choices=["model", "rendered"], default="model")
     t.add_argument(
         "--trials", type=integer(1, MAX_TRIALS), default=1, help="episodes per path and approach (default 1)"
     )
-    t.add_argument("--paths", type=_paths, default=None, help="comma-separated path ids (default: every safe path)")
+    t.add_argument("--paths", type=_ids, default=None, help="comma-separated path ids (default: every safe path)")
+    t.add_argument(
+        "--approaches",
+        type=_ids,
+        default=None,
+        help="comma-separated approaches (default: lanbloc,ekf; kinematic: also dead-reckoning,oracle)",
+    )
     t.add_argument("--backend", choices=["loky", "serial", "ray"], default="loky", help="where the episodes run")
     t.add_argument(
         "--workers", type=integer(1, MAX_WORKERS), default=None, help="processes or Ray CPUs (default: every core)"
@@ -80,3 +132,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--quiet", action="store_true", help="no progress (the tables still go to stdout)")
     t.add_argument("--out", type=output_dir, default="out/paper-tables", help="output folder (default %(default)s)")
     t.set_defaults(func=_cmd_paper_tables)
+
+    f = experiments.add_parser(
+        "fit-paper-noise", help="fit the kinematic world's localization noise to the paper's approach-1 error"
+    )
+    add_scenario_argument(f)
+    f.add_argument("--trials", type=integer(1, 100_000), default=8, help="trials per path and factor (default 8)")
+    f.add_argument("--passes", type=integer(1, 10), default=2, help="grids of factors, each finer (default 2)")
+    f.add_argument(
+        "--target",
+        type=number(0, 100, open_lo=True, open_hi=True, unit="%"),
+        default=10.49,
+        help="approach 1's mean length error, %% (default 10.49)",
+    )
+    f.add_argument("--seed", type=SEED, default=0, help="sweep seed of the trials (default 0)")
+    f.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None, help="processes (default: every core)")
+    f.add_argument("--quiet", action="store_true")
+    f.add_argument(
+        "--out",
+        type=output_file,
+        default=None,
+        help="profile file (default: sim/assets/paper_noise.json in a checkout)",
+    )
+    f.set_defaults(func=_cmd_fit_paper_noise)
