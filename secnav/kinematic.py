@@ -473,6 +473,7 @@ class _Summary:
     """A kinematic episode's ``summary.json`` object (the physics world's keys, in their order)."""
 
     data: dict[str, Any]
+    defences: None = None  # no defences in the kinematic world (write_outputs writes integrity.csv only with them)
 
     def to_dict(self) -> dict[str, Any]:
         return self.data
@@ -489,6 +490,7 @@ class KinematicEpisode:
     estimate: np.ndarray
     fix: np.ndarray
     inside: np.ndarray
+    hpl: None = None  # no protection level without defences
 
 
 def kinematic_episode(
