@@ -42,7 +42,7 @@ import numpy as np
 from shapely.geometry import LineString
 
 from secnav.description.geometry import wrap_angle
-from secnav.description.resources import PAPER_NOISE, SENSOR_MODEL
+from secnav.description.resources import PAPER_NOISE, PHYSICS_NOISE, SENSOR_MODEL
 from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import SafePath, Scenario
 from secnav.estimation.batch import BATCH_APPROACHES, BatchOracle, make_batch_estimator, step_batch
@@ -71,10 +71,12 @@ __all__ = [
 ]
 
 APPROACHES = BATCH_APPROACHES
-PROFILES = ("calibrated", "paper-noise")
+PROFILES = ("calibrated", "paper-noise", "physics-matched")
 """``calibrated``: the fitted sensor model as it is; ``paper-noise``: its localization noise scaled by the factor
 fitted so that approach 1 gives the paper's Table I mean (``secnav experiment fit-paper-noise``, sim/assets/
-paper_noise.json)."""
+paper_noise.json); ``physics-matched``: the calibrated sensor model with the truth's process noise measured on the
+physics rover instead of the EKF's assumed one (``secnav experiment fit-process-noise``, sim/assets/
+physics_noise.json; :mod:`secnav.process_noise`)."""
 BLOCK_TICKS = 100
 """Ticks per block of a trial's noise tape (a multiple of every capture interval the scenarios allow is not
 needed: a block holds the captures of the ticks it covers)."""
@@ -152,6 +154,10 @@ def load_profile(name: str) -> KinematicProfile:
         if not PAPER_NOISE.exists():
             raise FileNotFoundError(f"{PAPER_NOISE}: not found; fit it with `secnav experiment fit-paper-noise`")
         return KinematicProfile.from_json(PAPER_NOISE)
+    if name == "physics-matched":
+        if not PHYSICS_NOISE.exists():
+            raise FileNotFoundError(f"{PHYSICS_NOISE}: not found; fit it with `secnav experiment fit-process-noise`")
+        return KinematicProfile.from_json(PHYSICS_NOISE)
     raise ValueError(f"profile must be one of {', '.join(PROFILES)}, got {name!r}")
 
 

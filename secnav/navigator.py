@@ -75,6 +75,7 @@ class TickLog:
     """What the navigator did this tick (for the episode's records and the recording)."""
 
     command: GuidanceCommand | None = None
+    applied: tuple[float, float] = (0.0, 0.0)  # (v_desired, dtheta) actually sent: the guidance's, or the stop's
     wheel_speeds: np.ndarray | None = None
     result: LanBLocResult | None = None  # on capture ticks with rendered perception
     fix_xy: tuple[float, float] | None = None  # the fix this tick, if any (either perception)
@@ -215,7 +216,7 @@ class Navigator:
         wheels = self.wheels(v_des, dtheta)
         self._last_v_des = v_des
         log.timings["guidance"] = time.perf_counter() - t2
-        log.command, log.wheel_speeds = cmd, wheels
+        log.command, log.wheel_speeds, log.applied = cmd, wheels, (float(v_des), float(dtheta))
         self.last = log
         return wheels
 

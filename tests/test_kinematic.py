@@ -28,7 +28,15 @@ from secnav.estimation.estimators import EkfEstimator, EstimatorConfig, FixEstim
 from secnav.guidance.batch import BatchGuidance
 from secnav.guidance.controller import Guidance, GuidanceConfig
 from secnav.guidance.safe_path import build_safe_path
-from secnav.kinematic import BLOCK_TICKS, KinematicConfig, KinematicProfile, NoiseTape, rig_for, run_trials
+from secnav.kinematic import (
+    BLOCK_TICKS,
+    KinematicConfig,
+    KinematicProfile,
+    NoiseTape,
+    load_profile,
+    rig_for,
+    run_trials,
+)
 from secnav.metrics import path_metrics, path_metrics_many
 from secnav.perception.batch_sensor_model import BatchSensorModel, scaled_params
 from secnav.perception.batch_trilateration import CODES, trilaterate_batch
@@ -263,7 +271,8 @@ def both_worlds(battlefield):
     from secnav.sweep import trial_seeds
 
     seeds = trial_seeds(0, 50)
-    kin = run_trials(battlefield, seeds, KinematicConfig(path_id=PATH, approach="ekf")).rows
+    profile = load_profile("physics-matched")  # the truth's process noise measured on the physics rover
+    kin = run_trials(battlefield, seeds, KinematicConfig(path_id=PATH, approach="ekf", profile=profile)).rows
     phys = [
         run_episode(battlefield, EpisodeConfig(path_id=PATH, approach="ekf", perception="model", seed=s)).summary
         for s in seeds
@@ -271,20 +280,34 @@ def both_worlds(battlefield):
     return kin, [{**p.metrics.to_dict(), "fix_rate": p.fix_rate} for p in phys]
 
 
-_PROCESS_NOISE = (
-    "they do not agree with the calibrated profile: the kinematic truth carries the speed process noise the EKF "
-    "assumes, "
-    "0.3 (m/s)/sqrt(s), far more than the physics rover's drive on flat ground; measured (50 trials each, mean "
-    "[95 %]): APE RMSE 0.158 [0.149, 0.166] m against 0.099 [0.092, 0.107], FDE 0.156 [0.140, 0.172] against 0.113 "
-    "[0.107, 0.119], ADE 0.123 [0.108, 0.137] against 0.084 [0.077, 0.090], length error 0.266 [0.220, 0.312] % "
-    "against 0.234 [0.222, 0.246], fix rate 0.910 [0.905, 0.914] against 0.915 [0.910, 0.921]; with 0.05 (m/s)/sqrt(s) "
-    "the kinematic means come within 10 % (ADE 0.084, APE 0.090, FDE 0.105)"
+# With the physics-matched profile (the truth's process noise measured on the physics rover, sim/assets/
+# physics_noise.json) the ADE agrees; four metrics still do not, each by 3-9 % (50 trials each, mean [95 %],
+# kinematic against physics). With the calibrated profile (the EKF's assumed noise as the truth, 0.3 (m/s)/sqrt(s))
+# the APE, FDE and ADE were 40-60 % larger (APE RMSE 0.158 [0.149, 0.166] m against 0.099).
+_SMALLER_ERROR = (
+    "the kinematic error is a little smaller: APE RMSE 0.090 [0.081, 0.098] m against 0.099 [0.092, 0.107], FDE 0.107 "
+    "[0.101, 0.112] against 0.113 [0.107, 0.119], length error 0.217 [0.206, 0.228] % against 0.234 [0.222, 0.246]; "
+    "presumably because the physics rover's departures from the motion model are not white: its speed lags the "
+    "model's ramp by 3.7 mm/s per tick on average and it slips sideways with a steady sign, which integrate to more "
+    "error than independent noise of the same per-tick size (not verified)"
+)
+_FIX_RATE = (
+    "the fix rate is not a matter of process noise: 0.909 [0.904, 0.914] against 0.915 [0.910, 0.921] with either "
+    "profile; the batched sensor model and the physics world's model sensor differ somewhere (not found)"
 )
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=_PROCESS_NOISE, strict=True)
-@pytest.mark.parametrize("metric", ["ape_rmse_m", "fde_m", "ade_m", "length_error_pct", "fix_rate"])
+@pytest.mark.parametrize(
+    "metric",
+    [
+        pytest.param("ape_rmse_m", marks=pytest.mark.xfail(reason=_SMALLER_ERROR, strict=True)),
+        pytest.param("fde_m", marks=pytest.mark.xfail(reason=_SMALLER_ERROR, strict=True)),
+        "ade_m",
+        pytest.param("length_error_pct", marks=pytest.mark.xfail(reason=_SMALLER_ERROR, strict=True)),
+        pytest.param("fix_rate", marks=pytest.mark.xfail(reason=_FIX_RATE, strict=True)),
+    ],
+)
 def test_the_kinematic_and_physics_worlds_agree_on_a_straight_path(both_worlds, metric):
     """Each world's mean lies inside the other's 95 % interval (50 trials each; slow: 50 physics episodes)."""
     kin, phys = both_worlds

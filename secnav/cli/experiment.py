@@ -1,5 +1,6 @@
 """``secnav experiment``: sweeps that reproduce the paper's results (``paper-tables``: its Tables I and II;
-``fit-paper-noise``: the kinematic world's paper-noise profile)."""
+``fit-paper-noise``: the kinematic world's paper-noise profile; ``fit-process-noise``: its physics-matched
+profile, the physics rover's measured process noise)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ MAX_TRIALS = 1_000_000
 MAX_WORKERS = 1024
 
 WORLDS = ("physics", "kinematic")
-PROFILES = ("calibrated", "paper-noise")
+PROFILES = ("calibrated", "paper-noise", "physics-matched")  # secnav.kinematic.PROFILES
 
 
 def _ids(text: str) -> tuple[str, ...]:
@@ -64,12 +65,13 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
         )
     except ValueError as err:
         raise CliError(f"--approaches: {err}") from None
-    if args.profile == "paper-noise":
-        from secnav.description.resources import PAPER_NOISE
+    if args.profile != "calibrated":
+        from secnav.description.resources import PAPER_NOISE, PHYSICS_NOISE
 
-        if not PAPER_NOISE.exists():
+        file, fit = (PAPER_NOISE, "paper") if args.profile == "paper-noise" else (PHYSICS_NOISE, "process")
+        if not file.exists():
             raise CliError(
-                f"--profile paper-noise: {PAPER_NOISE} not found; make it with `secnav experiment fit-paper-noise`"
+                f"--profile {args.profile}: {file} not found; make it with `secnav experiment fit-{fit}-noise`"
             )
     t0 = time.perf_counter()
     _, files = run_paper_tables(
@@ -98,6 +100,33 @@ def _cmd_fit_paper_noise(args: argparse.Namespace) -> int:
     )
     print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def _cmd_fit_process_noise(args: argparse.Namespace) -> int:
+    from secnav.description.scenario import load_scenario
+    from secnav.process_noise import fit_physics_profile
+
+    t0 = time.perf_counter()
+    check_path_ids(load_scenario(args.scenario), args.paths, "--paths")
+    profile, path = fit_physics_profile(args.scenario, list(args.paths), list(args.seeds), args.out)
+    info = profile.fit_info
+    print(
+        f"process noise over {info['episodes']} physics episodes ({info['ticks']} ticks): xy "
+        f"{profile.process_sigma_xy:.4g} m/sqrt(s), theta {profile.process_sigma_theta:.4g} rad/sqrt(s), v "
+        f"{profile.process_sigma_v:.4g} (m/s)/sqrt(s)"
+    )
+    print(f"wrote {path} ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
+    return seeds
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -155,3 +184,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="profile file (default: sim/assets/paper_noise.json in a checkout)",
     )
     f.set_defaults(func=_cmd_fit_paper_noise)
+
+    n = experiments.add_parser(
+        "fit-process-noise", help="measure the physics rover's process noise: the kinematic physics-matched profile"
+    )
+    add_scenario_argument(n)
+    n.add_argument(
+        "--paths",
+        type=_ids,
+        default=("pc1-p1", "pc2-p1", "pc3-p1"),
+        help="comma-separated path ids (default: %(default)s)",
+    )
+    n.add_argument("--seeds", type=_seeds, default=(100, 101, 102), help="episode seeds (default: 100,101,102)")
+    n.add_argument(
+        "--out",
+        type=output_file,
+        default=None,
+        help="profile file (default: sim/assets/physics_noise.json in a checkout)",
+    )
+    n.set_defaults(func=_cmd_fit_process_noise)

@@ -233,7 +233,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--perception", choices=["rendered", "model"], default=None, help="default: rendered (kinematic: model)"
     )
-    p.add_argument("--profile", choices=["calibrated", "paper-noise"], default="calibrated", help="kinematic noise")
+    p.add_argument(
+        "--profile",
+        choices=["calibrated", "paper-noise", "physics-matched"],
+        default="calibrated",
+        help="kinematic noise",
+    )
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--baseline", type=BASELINE, default=None, help="stereo baseline in metres (0.02..2)")
     p.add_argument("--resolution", type=parse_resolution, default=None, help="WxH, e.g. 640x480")

@@ -45,6 +45,9 @@ STEREO_PARAMS: Path = ASSETS_DIR / "stereo_params.json"
 SENSOR_MODEL: Path = ASSETS_DIR / "sensor_model.json"
 PAPER_NOISE: Path = ASSETS_DIR / "paper_noise.json"
 """The kinematic world's paper-noise profile (`secnav experiment fit-paper-noise`)."""
+PHYSICS_NOISE: Path = ASSETS_DIR / "physics_noise.json"
+"""The kinematic world's physics-matched profile: the physics rover's measured process noise
+(`secnav experiment fit-process-noise`)."""
 
 
 def _user_cache_dir() -> Path:
