@@ -89,7 +89,9 @@ class KinematicProfile:
     """The kinematic world's noise: the truth's process noise and terrain factor, the gyro, the localization noise.
 
     The process noise defaults to the one the estimators assume (:class:`EstimatorConfig`): the paper's EKF models
-    the motion as ``f(X, U) + W`` with the noise it is given, and here that model is the truth. The gyro's noise is
+    the motion as ``f(X, U) + W`` with the noise it is given, and here that model is the truth (the
+    ``physics-matched`` profile has the noise measured on the physics rover instead, :mod:`secnav.process_noise`;
+    the estimators' assumed noise is the same in every profile). The gyro's noise is
     the physics world's (``secnav.env.GYRO_NOISE_STD``, 0.002 rad/s). The terrain factor scales acceleration and top
     speed (:mod:`secnav.estimation.motion`): 1 on the battlefield's flat ground. ``localization_noise_scale``
     multiplies the fitted sensor model's range and bearing spreads and its reported sigma.
