@@ -440,7 +440,10 @@ def _result(
         defences=defences,
     )
     scale = np.asarray(trace.speed_scale, dtype=float)
-    return EpisodeResult(summary, t_arr, truth_arr, est_arr, fix_arr, inside, hpl, al, scale)
+    # By keyword: fault_events sits between inside and hpl (set by the caller when there are faults).
+    return EpisodeResult(
+        summary, t_arr, truth_arr, est_arr, fix_arr, inside, hpl=hpl, alert_limit=al, speed_scale=scale
+    )
 
 
 def _config_dict(config: EpisodeConfig, scenario: Scenario, geometry: SafePathGeometry) -> dict[str, Any]:

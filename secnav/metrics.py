@@ -343,3 +343,31 @@ def integrity_stats(hpl: ArrayLike, error: ArrayLike, alert_limit: ArrayLike) ->
         hpl_max_m=float(pl.max()) if len(pl) else 0.0,
         error_max_m=float(e.max()) if len(e) else 0.0,
     )
+
+
+STANFORD_TOP = 2.0
+"""The Stanford diagram's axes end at twice the alert limit (normalised error and protection level)."""
+STANFORD_BINS = 40
+
+
+def stanford_normalised(hpl: ArrayLike, error: ArrayLike, alert_limit: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Per finite epoch ``(error / AL, PL / AL)`` clipped to [0, :data:`STANFORD_TOP`]; an epoch with AL ≤ 0 (the
+    estimate outside the corridor) is put at the top edge, where it is drawn."""
+    pl, e, al = (np.asarray(a, dtype=float).reshape(-1) for a in (hpl, error, alert_limit))
+    ok = np.isfinite(pl) & np.isfinite(e) & np.isfinite(al)
+    pl, e, al = pl[ok], e[ok], al[ok]
+    safe_al = np.where(al > 0, al, np.nan)
+    x = np.clip(np.nan_to_num(e / safe_al, nan=STANFORD_TOP), 0, STANFORD_TOP)
+    y = np.clip(np.nan_to_num(pl / safe_al, nan=STANFORD_TOP), 0, STANFORD_TOP)
+    return x, y
+
+
+def stanford_histogram(
+    hpl: ArrayLike, error: ArrayLike, alert_limit: ArrayLike, bins: int = STANFORD_BINS
+) -> np.ndarray:
+    """(bins, bins) epoch counts of the Stanford diagram (x: error / AL, y: PL / AL, over [0, 2] each; bin
+    ``[i, j]``): what a sweep keeps per episode so that any number of episodes adds up to one diagram."""
+    x, y = stanford_normalised(hpl, error, alert_limit)
+    top = STANFORD_TOP
+    counts, _, _ = np.histogram2d(x, y, bins=bins, range=[[0, top], [0, top]])
+    return counts.astype(np.int64)

@@ -285,33 +285,95 @@ def stanford_diagram(
     corridor) are counted but drawn at the top edge. Returns ``path``."""
     from matplotlib.colors import LogNorm
 
-    from secnav.metrics import integrity_stats
+    from secnav.metrics import STANFORD_TOP, integrity_stats, stanford_normalised
 
     plt = _pyplot()
-    pl, e, al = (np.asarray(a, dtype=float).reshape(-1) for a in (hpl, error, alert_limit))
-    stats = integrity_stats(pl, e, al)
-    ok = np.isfinite(pl) & np.isfinite(e) & np.isfinite(al)
-    pl, e, al = pl[ok], e[ok], al[ok]
-    top = 2.0
-    safe_al = np.where(al > 0, al, np.nan)
-    x = np.clip(np.nan_to_num(e / safe_al, nan=top), 0, top)
-    y = np.clip(np.nan_to_num(pl / safe_al, nan=top), 0, top)
+    stats = integrity_stats(hpl, error, alert_limit)
+    x, y = stanford_normalised(hpl, error, alert_limit)
+    top = STANFORD_TOP
     fig, ax = plt.subplots(figsize=(5.6, 4.8))
     if len(x):
         h = ax.hist2d(x, y, bins=bins, range=[[0, top], [0, top]], norm=LogNorm(), cmap="viridis", cmin=1)
         fig.colorbar(h[3], ax=ax, label="epochs")
+    _stanford_frame(ax, stats.epochs, stats.available, stats.misleading, stats.hazardous, title)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def stanford_diagram_counts(
+    counts: np.ndarray,
+    regions: Mapping[str, int],
+    path: str | Path,
+    *,
+    title: str = "Stanford diagram",
+    dpi: int = 90,
+) -> Path:
+    """The Stanford diagram of pre-binned epochs (:func:`secnav.metrics.stanford_histogram`, summed over episodes)
+    as a PNG at ``path``; ``regions``: the exact ``epochs``, ``available``, ``misleading`` and ``hazardous`` counts
+    (a sweep's rows add them up; the bins cannot give them, the alert limit varies per epoch). Returns ``path``."""
+    from matplotlib.colors import LogNorm
+
+    from secnav.metrics import STANFORD_TOP
+
+    plt = _pyplot()
+    c = np.asarray(counts, dtype=float)
+    fig, ax = plt.subplots(figsize=(5.6, 4.8))
+    if c.sum() > 0:
+        edges = np.linspace(0, STANFORD_TOP, c.shape[0] + 1)
+        shown = np.where(c > 0, c, np.nan).T  # pcolormesh: rows are y
+        mesh = ax.pcolormesh(edges, edges, shown, norm=LogNorm(vmin=1, vmax=c.max()), cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="epochs")
+    r = regions
+    _stanford_frame(ax, r["epochs"], r["available"], r["misleading"], r["hazardous"], title)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def _stanford_frame(ax: Any, epochs: int, available: int, misleading: int, hazardous: int, title: str) -> None:
+    """The Stanford diagram's lines, region labels with their shares, axes and title."""
+    top = 2.0
     ax.plot([0, top], [0, top], "k-", lw=0.8)
     ax.axvline(1.0, color="k", lw=0.8, ls="--")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
-    n = max(stats.epochs, 1)
-    ax.text(0.03, 1.85, f"system unavailable (PL ≥ AL): {1 - stats.availability:.2%}", fontsize=7)
-    ax.text(0.55, 0.15, f"MI (error > PL, PL < AL): {stats.misleading} ({stats.misleading / n:.2e})", fontsize=7)
-    ax.text(1.05, 0.55, f"HMI (error > AL > PL):\n{stats.hazardous} ({stats.hazardous / n:.2e})", fontsize=7)
-    ax.text(0.03, 0.85, f"nominal ({stats.epochs} epochs,\navailability {stats.availability:.2%})", fontsize=7)
+    n = max(epochs, 1)
+    availability = available / epochs if epochs else 0.0
+    ax.text(0.03, 1.85, f"system unavailable (PL ≥ AL): {1 - availability:.2%}", fontsize=7)
+    ax.text(0.55, 0.15, f"MI (error > PL, PL < AL): {misleading} ({misleading / n:.2e})", fontsize=7)
+    ax.text(1.05, 0.55, f"HMI (error > AL > PL):\n{hazardous} ({hazardous / n:.2e})", fontsize=7)
+    ax.text(0.03, 0.85, f"nominal ({epochs} epochs,\navailability {availability:.2%})", fontsize=7)
     ax.set_xlabel("true horizontal error / alert limit")
     ax.set_ylabel("horizontal protection level / alert limit")
     ax.set_xlim(0, top)
     ax.set_ylim(0, top)
     ax.set_title(title, fontsize=9)
+
+
+def plot_robustness_fault(
+    strengths: Sequence[str],
+    series: Sequence[str],
+    inside: Sequence[float],
+    outside: Sequence[float],
+    path: str | Path,
+    *,
+    title: str = "",
+    dpi: int = 90,
+) -> Path:
+    """One fault of the robustness sweep as a PNG: per strength (x), for each series (approach and defences), the
+    share of trials fully inside the corridor (solid) and ending outside it (dashed). Point ``i`` is
+    ``(strengths[i], series[i], inside[i], outside[i])``. Returns ``path``."""
+    plt = _pyplot()
+    order = list(dict.fromkeys(strengths))
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for k, name in enumerate(dict.fromkeys(series)):
+        idx = [i for i, s in enumerate(series) if s == name]
+        x = [order.index(strengths[i]) + (k - 1.5) * 0.03 for i in idx]  # a nudge: equal points stay visible
+        colour = f"C{k}"
+        ax.plot(x, [inside[i] for i in idx], "o-", color=colour, label=f"{name}: fully inside")
+        ax.plot(x, [outside[i] for i in idx], "x--", color=colour, label=f"{name}: ends outside")
+    ax.set_xticks(range(len(order)), order, fontsize=7, rotation=10)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_ylabel("share of trials")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=6, ncols=2, loc="center left")
     fig.tight_layout()
     return _save(fig, path, dpi)

@@ -30,15 +30,29 @@ import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from secnav.files import atomic_write_text
 
+if TYPE_CHECKING:
+    from secnav.episode import EpisodeResult
+
 BACKENDS = ("serial", "loky", "ray")
 
-SPEC_FIELDS = ("scenario", "path", "path_class", "approach", "perception", "world", "trial", "seed", "faults")
+SPEC_FIELDS = (
+    "scenario",
+    "path",
+    "path_class",
+    "approach",
+    "perception",
+    "world",
+    "trial",
+    "seed",
+    "faults",
+    "defences",
+)
 SUMMARY_FIELDS = (
     "status",
     "reached_goal",
@@ -57,10 +71,40 @@ SUMMARY_FIELDS = (
     "ticks",
     "sim_time_s",
     "path_length_m",
-    "wall_time_s",
 )
-FIELDS = SPEC_FIELDS + SUMMARY_FIELDS
+DEFENCE_FIELDS = (
+    "raim_detections",
+    "raim_exclusions",
+    "raim_flagged",
+    "monitor_exclusions",
+    "gate_rejections",
+    "gate_faults",
+    "slowdowns",
+    "stops",
+)
+"""The defences' counters of ``summary.json`` (empty in a row without defences)."""
+EPISODE_FIELDS = (
+    "end_inside",
+    "epochs",
+    "available",
+    "misleading",
+    "hazardous",
+    "fault_active_s",
+    "fault_landmark",
+    "fault_2m_s",
+    "first_exclusion_s",
+    "first_excluded",
+    "stanford",
+)
+"""Per-episode figures from the per-tick arrays: whether the rover ended inside the corridor, the Stanford
+diagram's counts (:func:`secnav.metrics.integrity_stats`, every episode, defended or not), the first fault's start,
+its landmark and when that landmark's displacement reached 2 m (spoofs), the monitor's first declaration, and the
+episode's Stanford histogram (:func:`secnav.metrics.stanford_histogram`, :func:`encode_histogram`)."""
+FIELDS = SPEC_FIELDS + SUMMARY_FIELDS + DEFENCE_FIELDS + EPISODE_FIELDS + ("wall_time_s",)
 """Columns of ``results.csv``, in order. Only ``wall_time_s`` depends on the machine."""
+LEGACY_FIELDS = tuple(f for f in FIELDS if f not in ("defences", *DEFENCE_FIELDS, *EPISODE_FIELDS))
+"""The columns before defences existed: such a file is read (its rows without defences) and rewritten in FIELDS."""
+DISPLACEMENT_FOR_DELAY_M = 2.0
 
 Progress = Callable[[int, int, dict[str, Any]], None]
 """Called after each finished episode with (done, total, row)."""
@@ -81,12 +125,22 @@ class EpisodeSpec:
     resolution: tuple[int, int] | None = None
     time_limit_s: float | None = None
     faults: str = ""  # secnav.description.faults.canonical_faults of the injected faults; "" for none
+    defences: str = ""  # canonical_defences of the defences on ("raim,monitor,gate,integrity"); "" for none
 
     @property
     def key(self) -> tuple[str, ...]:
         """What identifies the spec's row in ``results.csv`` (for resuming)."""
-        values = (self.scenario, self.path, self.approach, self.perception, self.world, self.trial, self.faults)
-        return tuple(str(v) for v in values)
+        return tuple(str(getattr(self, k)) for k in KEY_FIELDS)
+
+
+KEY_FIELDS = ("scenario", "path", "approach", "perception", "world", "trial", "faults", "defences")
+
+
+def canonical_defences(text: str) -> str:
+    """The one string form of ``--defences`` text: the enabled defences in their order, ``""`` for off."""
+    from secnav.defences import DefenceConfig
+
+    return ",".join(DefenceConfig.parse(text).enabled)
 
 
 def trial_seeds(seed: int, trials: int) -> list[int]:
@@ -106,19 +160,24 @@ def expand_grid(
     resolution: tuple[int, int] | None = None,
     time_limit_s: float | None = None,
     faults: str = "",
+    defences: str = "",
 ) -> list[EpisodeSpec]:
     """Every (path, approach, perception, trial) of the grid as specs, in that nesting order.
 
     ``paths`` None: every safe path of the scenario. Unknown path ids raise the scenario's error. ``faults``: the
-    canonical string (:func:`secnav.description.faults.canonical_faults`) injected into every episode.
+    canonical string (:func:`secnav.description.faults.canonical_faults`) injected into every episode;
+    ``defences`` the defences on in every episode (any ``--defences`` text; stored by :func:`canonical_defences`).
     """
     from secnav.description.scenario import load_scenario
 
     scenario = load_scenario(scenario_file)
     chosen = [scenario.path(p) for p in paths] if paths is not None else list(scenario.safe_paths)
     seeds = trial_seeds(seed, trials)
+    d = canonical_defences(defences)
     return [
-        EpisodeSpec(str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, "physics", resolution, time_limit_s, faults)
+        EpisodeSpec(
+            str(scenario_file), sp.id, sp.path_class, ap, pe, i, s, "physics", resolution, time_limit_s, faults, d
+        )
         for sp in chosen
         for ap in approaches
         for pe in perceptions
@@ -128,9 +187,11 @@ def expand_grid(
 
 def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
     """Run one episode and return its ``results.csv`` row (a dict over :data:`FIELDS`)."""
+    from secnav.defences import DefenceConfig
     from secnav.description.faults import faults_from_canonical
     from secnav.description.scenario import load_scenario
     from secnav.episode import EpisodeConfig, run_episode
+    from secnav.navigator import NavigatorConfig
     from secnav.perception.stereo import set_opencv_threads
 
     if spec.world != "physics":
@@ -144,11 +205,79 @@ def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
         resolution=spec.resolution,
         time_limit_s=spec.time_limit_s,
         faults=faults_from_canonical(spec.faults),
+        navigator=NavigatorConfig(approach=spec.approach, defences=DefenceConfig.parse(spec.defences or "off")),
     )
-    summary = run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario).summary.to_dict()
+    result = run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario)
+    summary = result.summary.to_dict()
     row = {k: getattr(spec, k) for k in SPEC_FIELDS}
     row.update({k: summary[k] for k in SUMMARY_FIELDS})
+    counts = summary.get("defences")
+    row.update({k: counts[k] if counts is not None else "" for k in DEFENCE_FIELDS})
+    row.update(episode_columns(result))
+    row["wall_time_s"] = summary["wall_time_s"]
     return row
+
+
+def episode_columns(result: EpisodeResult) -> dict[str, Any]:
+    """The :data:`EPISODE_FIELDS` of one episode's result (see there)."""
+    from secnav.metrics import integrity_stats, stanford_histogram
+
+    err = result.horizontal_error
+    hpl = result.hpl if result.hpl is not None else np.full(len(err), np.nan)
+    al = result.alert_limit if result.alert_limit is not None else np.full(len(err), np.nan)
+    stats = integrity_stats(hpl, err, al)
+    faults = result.summary.faults
+    first = faults[0] if faults else {}
+    exclusions = (result.summary.defences or {}).get("excluded_landmarks") or []
+    return {
+        "end_inside": int(bool(result.inside[-1])) if len(result.inside) else 0,
+        "epochs": stats.epochs,
+        "available": stats.available,
+        "misleading": stats.misleading,
+        "hazardous": stats.hazardous,
+        "fault_active_s": _blank(first.get("active_from_s")),
+        "fault_landmark": first.get("landmark") or "",
+        "fault_2m_s": _blank(_displacement_reached_s(first, DISPLACEMENT_FOR_DELAY_M)),
+        "first_exclusion_s": _blank(exclusions[0]["t_s"] if exclusions else None),
+        "first_excluded": exclusions[0]["landmark"] if exclusions else "",
+        "stanford": encode_histogram(stanford_histogram(hpl, err, al)),
+    }
+
+
+def _blank(value: float | None) -> float | str:
+    return "" if value is None else round(float(value), 3)
+
+
+def _displacement_reached_s(fault: dict[str, Any], metres: float) -> float | None:
+    """When a spoofed landmark had moved ``metres`` (a step: at its start; a ramp: ``metres / rate`` later), or None
+    (another fault, never active, or a spoof that stays shorter)."""
+    t0, name, value = fault.get("active_from_s"), fault.get("name"), fault.get("value")
+    if t0 is None or value is None:
+        return None
+    if name == "spoof":
+        return float(t0) if float(value) >= metres else None
+    if name == "spoof_ramp":
+        cap = fault.get("max_m")
+        return float(t0) + metres / float(value) if cap is None or float(cap) >= metres else None
+    return None
+
+
+def encode_histogram(counts: np.ndarray) -> str:
+    """A sparse text form of a 2-D count array: ``i.j:n`` for each non-zero bin, space-separated (row-major)."""
+    ii, jj = np.nonzero(counts)
+    return " ".join(f"{i}.{j}:{int(counts[i, j])}" for i, j in zip(ii, jj, strict=True))
+
+
+def decode_histogram(text: str, shape: tuple[int, int]) -> np.ndarray:
+    """The array :func:`encode_histogram` wrote (``shape``: its bins); ValueError on a bin outside it."""
+    out = np.zeros(shape, dtype=np.int64)
+    for item in text.split():
+        ij, n = item.split(":")
+        i, j = (int(v) for v in ij.split("."))
+        if not (0 <= i < shape[0] and 0 <= j < shape[1]):
+            raise ValueError(f"histogram bin {i}.{j} is outside {shape}")
+        out[i, j] += int(n)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -171,13 +300,16 @@ def read_rows(path: Path) -> list[dict[str, str]]:
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
     reader = csv.DictReader(io.StringIO(text))
-    if tuple(reader.fieldnames or ()) != FIELDS:
+    columns = tuple(reader.fieldnames or ())
+    if columns == LEGACY_FIELDS:  # a sweep from before defences: no defences, no per-episode figures
+        return [{k: r.get(k, "") for k in FIELDS} for r in reader]
+    if columns != FIELDS:
         raise ValueError(f"{path}: columns {reader.fieldnames} are not a sweep's results ({', '.join(FIELDS)})")
     return list(reader)
 
 
 def _row_key(row: dict[str, Any]) -> tuple[str, ...]:
-    return tuple(str(row[k]) for k in ("scenario", "path", "approach", "perception", "world", "trial", "faults"))
+    return tuple(str(row[k]) for k in KEY_FIELDS)
 
 
 def fingerprint(specs: Sequence[EpisodeSpec]) -> str:
@@ -188,8 +320,9 @@ def fingerprint(specs: Sequence[EpisodeSpec]) -> str:
 
 def _fingerprinted(spec: EpisodeSpec) -> dict[str, Any]:
     d = dataclasses.asdict(spec)
-    if not d["faults"]:
-        d.pop("faults")  # a fault-free sweep keeps the fingerprint it had before faults existed
+    for k in ("faults", "defences"):
+        if not d[k]:
+            d.pop(k)  # a fault-free, undefended sweep keeps the fingerprint it had before faults and defences
     return d
 
 
@@ -217,8 +350,10 @@ class ResultsFile:
             atomic_write_text(self.meta, json.dumps({"fingerprint": digest, "episodes": len(specs)}, indent=2) + "\n")
         if self.path.exists():
             rows = read_rows(self.path)  # validates the columns
-            if not self.path.read_text(encoding="utf-8").endswith("\n"):
-                # A kill in the middle of an append left a partial line: drop it before appending again.
+            text = self.path.read_text(encoding="utf-8")
+            if not text.endswith("\n") or not text.startswith(_header()):
+                # A kill in the middle of an append left a partial line, or the file has the legacy columns:
+                # rewrite it (complete rows, FIELDS) before appending again.
                 atomic_write_text(self.path, _header() + "".join(_csv_line(r) for r in rows))
         else:
             atomic_write_text(self.path, _header())
@@ -304,7 +439,7 @@ def run_sweep(
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError(
-            "the sweep lists a spec twice (same scenario, path, approach, perception, world, trial, faults)"
+            "the sweep lists a spec twice (same scenario, path, approach, perception, world, trial, faults, defences)"
         )
     workers = workers or os.cpu_count() or 1
     if workers < 1:
