@@ -9,7 +9,6 @@ goal, stop safely inside, end outside; the monitor's detection delay and exclusi
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,7 +121,8 @@ def classify(row: Mapping[str, Any]) -> dict[str, Any]:
         outcome = "safe_stop"
     else:
         outcome = "other"
-    return {"inside": float(row["inside_fraction"]) >= 1.0, "outcome": outcome}
+    # inside_fraction counts ticks: a last tick outside is in it, but both are asked so a row cannot contradict.
+    return {"inside": end_inside and float(row["inside_fraction"]) >= 1.0, "outcome": outcome}
 
 
 @dataclass(frozen=True)
@@ -260,7 +260,7 @@ def write_report(
     images = out / "robustness"
     cells = cell_stats(rows)
     files: dict[str, Path] = {}
-    parts = [f"# Robustness: faults against the defences\n\nRegenerate: `{command}`\n\n{note}"]
+    parts = [f"# Robustness: faults against the defences\n\nRegenerate: `{command}`\n\n{note}{_scope(config, rows)}"]
     counts, regions = stanford_total(rows)
     title = f"every epoch of the robustness runs ({len(rows)} episodes, {config.path})"
     files["stanford"] = stanford_diagram_counts(counts, regions, images / "stanford.png", title=title)
@@ -317,6 +317,37 @@ def run_robustness(
     return rows, files
 
 
-def estimated_cost_s(episodes: int, seconds_per_episode: float, workers: int) -> float:
-    """Wall seconds of a sweep of ``episodes`` at ``seconds_per_episode`` each on ``workers`` processes."""
-    return math.ceil(episodes / max(workers, 1)) * seconds_per_episode
+FULL_TRIALS = 100
+RENDERED_FAULTS = ("spoof", "decoy", "blind", "slip")
+RENDERED_TRIALS = 5
+RENDERED_SLOWDOWN = 25.0
+"""Rendered over model perception, core seconds per episode (docs/experiments.md: 15-90 s against 0.6-6 s)."""
+
+
+def _scope(config: RobustnessConfig, rows: Sequence[Mapping[str, Any]]) -> str:
+    """What the run is: path, cells, trials; if reduced, the full runs' commands and their cost at this run's
+    measured core seconds per episode."""
+    cells = len({(r["faults"], r["approach"], r["defences"]) for r in rows})
+    walls = [float(r["wall_time_s"]) for r in rows if r["wall_time_s"] not in ("", None)]
+    per = float(np.mean(walls)) if walls else 0.0
+    text = (
+        f"Path `{config.path}`, {config.perception} perception, seed {config.seed}: {cells} cells (fault and "
+        f"strength × approach × undefended / defended) × {config.trials} trials = {len(rows)} episodes, "
+        f"{per:.1f} core seconds per episode measured here. Defended sets: "
+        + ", ".join(f"{a} `{DEFENDED[a]}`" for a in config.approaches)
+        + " (docs/experiments.md, Robustness).\n\n"
+    )
+    if config.trials >= FULL_TRIALS:
+        return text
+    full = cells * FULL_TRIALS
+    rendered = sum(1 for r in rows if _fault_name(r["faults"]) in RENDERED_FAULTS) // max(config.trials, 1)
+    rendered *= RENDERED_TRIALS
+    return text + (
+        f"**REDUCED RUN** ({config.trials} trials per cell): shares are of {config.trials} trials and decide "
+        f"nothing at the 1 % level. The full run — `secnav experiment robustness --trials {FULL_TRIALS} --out "
+        f"out/robustness-full` ({full} episodes, ≈ {full * per / 3600:.1f} core hours at the rate above) and "
+        f"`secnav experiment robustness --perception rendered --faults {','.join(RENDERED_FAULTS)} --trials "
+        f"{RENDERED_TRIALS} --out out/robustness-rendered` ({rendered} episodes, ≈ "
+        f"{rendered * per * RENDERED_SLOWDOWN / 3600:.1f} core hours at ~{RENDERED_SLOWDOWN:g}× the model's "
+        "cost) — is not done here.\n\n"
+    )

@@ -96,6 +96,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         faults=args.faults,
         approaches=args.approaches,
         time_limit_s=args.time_limit,
+        perception=args.perception,
     )
     command = "secnav " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.command is None else args.command
     t0 = time.perf_counter()
@@ -132,6 +133,7 @@ def _register_robustness(experiments: argparse._SubParsersAction) -> None:
     add_scenario_argument(t)
     t.add_argument("--path", default=DEFAULT_PATH, help="the path every episode drives (default %(default)s)")
     t.add_argument("--trials", type=integer(1, MAX_TRIALS), default=3, help="episodes per cell (default 3)")
+    t.add_argument("--perception", choices=["model", "rendered"], default="model")
     t.add_argument(
         "--faults", type=_faults, default=tuple(FAULT_GRID), help="comma-separated faults (default: all, and none)"
     )
