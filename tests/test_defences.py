@@ -16,6 +16,7 @@ from secnav.description.scenario import load_scenario
 from secnav.env import EnvConfig, make_env, true_pose
 from secnav.episode import EpisodeConfig, rig_calibration, run_episode, write_outputs
 from secnav.guidance.safe_path import build_safe_path
+from secnav.metrics import integrity_stats
 from secnav.navigator import Navigator, NavigatorConfig
 from secnav.perception.identification import LandmarkIdentifier
 from secnav.perception.sensor_model import SensorModel, load_sensor_model
@@ -90,6 +91,10 @@ def test_clean_episode_with_defences_counts_and_writes_integrity_csv(tmp_path):
     d = res.summary.to_dict()["defences"]
     assert d["monitor_exclusions"] == 0 and d["stops"] == 0 and d["hmi_epochs"] == 0
     assert d["epochs"] == len(res.t) and res.hpl.shape == res.t.shape
+    # The result's arrays are those the summary's figures came from (they were once shifted by one field).
+    stats = integrity_stats(res.hpl, res.horizontal_error, res.alert_limit).to_dict()
+    assert {k: d[k] for k in stats} == stats
+    assert res.fault_events == [] and np.all((res.speed_scale >= 0) & (res.speed_scale <= 1))
     write_outputs(res, tmp_path)
     rows = (tmp_path / "integrity.csv").read_text().splitlines()
     assert rows[0] == "t,hpl_m,alert_limit_m,h_error_m,speed_scale" and len(rows) == len(res.t) + 1
