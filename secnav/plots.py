@@ -363,7 +363,7 @@ def plot_robustness_fault(
     ``(strengths[i], series[i], inside[i], outside[i])``. Returns ``path``."""
     plt = _pyplot()
     order = list(dict.fromkeys(strengths))
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for k, name in enumerate(dict.fromkeys(series)):
         idx = [i for i, s in enumerate(series) if s == name]
         x = [order.index(strengths[i]) + (k - 1.5) * 0.03 for i in idx]  # a nudge: equal points stay visible
@@ -374,6 +374,6 @@ def plot_robustness_fault(
     ax.set_ylim(-0.05, 1.05)
     ax.set_ylabel("share of trials")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=6, ncols=2, loc="center left")
+    ax.legend(fontsize=6, ncols=2, loc="upper center", bbox_to_anchor=(0.5, -0.14))  # below: the lines stay clear
     fig.tight_layout()
     return _save(fig, path, dpi)

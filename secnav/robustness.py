@@ -248,6 +248,22 @@ def _fault_name(faults: str) -> str:
     return faults.split("=")[0].split(",")[0] if faults else "none"
 
 
+def _integrity_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The Stanford diagram's regions per approach and defences, over every fault (clean cell included)."""
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["approach"], r["defences"]), []).append(r)
+    lines = ["| approach | defences | episodes | epochs | availability | MI | HMI |", "|---|---|---|---|---|---|---|"]
+    for (approach, defences), group in groups.items():
+        _, g = stanford_total([{**r, "stanford": ""} for r in group])
+        avail = g["available"] / g["epochs"] if g["epochs"] else 0.0
+        lines.append(
+            f"| {approach} | {defences or 'off'} | {len(group)} | {g['epochs']} | {avail:.4f} | {g['misleading']} | "
+            f"{g['hazardous']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def write_report(
     config: RobustnessConfig, rows: Sequence[Mapping[str, Any]], out: str | Path, command: str, note: str = ""
 ) -> dict[str, Path]:
@@ -269,7 +285,7 @@ def write_report(
         f"## Stanford diagram\n\nEvery epoch of every run above, defended and undefended: {regions['epochs']} "
         f"epochs, availability {regions['available'] / n:.4f}, MI {regions['misleading']} "
         f"({regions['misleading'] / n:.2e}), HMI {regions['hazardous']} ({regions['hazardous'] / n:.2e}).\n\n"
-        f"![Stanford diagram](robustness/stanford.png)\n"
+        f"{_integrity_table(rows)}\n![Stanford diagram](robustness/stanford.png)\n"
     )
     for name in config.faults:
         mine = [c for c in cells if _fault_name(c.faults) == name]
