@@ -353,6 +353,13 @@ def _scope(config: RobustnessConfig, rows: Sequence[Mapping[str, Any]]) -> str:
         + ", ".join(f"{a} `{DEFENDED[a]}`" for a in config.approaches)
         + " (docs/experiments.md, Robustness).\n\n"
     )
+    if config.path == DEFAULT_PATH:
+        text += (
+            f"Why `{DEFAULT_PATH}`: the shortest class-1 path of the battlefield (46 m, ~40 s driven, so ~1-2 core "
+            "seconds an episode) and the path of docs/faults.md's table of effects, so the two can be read together. "
+            "It is not a path chosen for ≥ 4 landmarks in view: where only 3 are, RAIM can flag a fix but not "
+            "exclude a landmark (docs/integrity.md).\n\n"
+        )
     if config.trials >= FULL_TRIALS:
         return text
     full = cells * FULL_TRIALS

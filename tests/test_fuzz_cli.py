@@ -52,7 +52,7 @@ TRIPWIRES = {
     "train-detector": [("secnav.detector_training", "train_detector")],
     "battlefield": [("secnav.battlefield", "generate_with_stats")],
     "assets": [("secnav.world.assets", "generate_assets")],
-    "experiment": [("secnav.paper_tables", "run_paper_tables")],
+    "experiment": [("secnav.paper_tables", "run_paper_tables"), ("secnav.robustness", "run_robustness")],
     "snapshot": [("secnav.snapshot", "snapshot")],
     "view": [("secnav.recording", "view")],
 }
