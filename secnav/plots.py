@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import io
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -351,29 +352,36 @@ def _stanford_frame(ax: Any, epochs: int, available: int, misleading: int, hazar
 def plot_robustness_fault(
     strengths: Sequence[str],
     series: Sequence[str],
-    inside: Sequence[float],
-    outside: Sequence[float],
+    shares: Mapping[str, Sequence[float]],
     path: str | Path,
     *,
     title: str = "",
     dpi: int = 90,
 ) -> Path:
-    """One fault of the robustness sweep as a PNG: per strength (x), for each series (approach and defences), the
-    share of trials fully inside the corridor (solid) and ending outside it (dashed). Point ``i`` is
-    ``(strengths[i], series[i], inside[i], outside[i])``. Returns ``path``."""
+    """One fault of the robustness sweep as a PNG: one panel per entry of ``shares`` (e.g. fully inside, goal,
+    safe stop, ends outside), each the share of trials per strength (x) for each series (approach and defences).
+    Point ``i`` of every panel is ``(strengths[i], series[i], shares[panel][i])``. Returns ``path``."""
     plt = _pyplot()
     order = list(dict.fromkeys(strengths))
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for k, name in enumerate(dict.fromkeys(series)):
-        idx = [i for i, s in enumerate(series) if s == name]
-        x = [order.index(strengths[i]) + (k - 1.5) * 0.03 for i in idx]  # a nudge: equal points stay visible
-        colour = f"C{k}"
-        ax.plot(x, [inside[i] for i in idx], "o-", color=colour, label=f"{name}: fully inside")
-        ax.plot(x, [outside[i] for i in idx], "x--", color=colour, label=f"{name}: ends outside")
-    ax.set_xticks(range(len(order)), order, fontsize=7, rotation=10)
-    ax.set_ylim(-0.05, 1.05)
-    ax.set_ylabel("share of trials")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=6, ncols=2, loc="upper center", bbox_to_anchor=(0.5, -0.14))  # below: the lines stay clear
-    fig.tight_layout()
+    names = list(dict.fromkeys(series))
+    cols = 2
+    rows = math.ceil(len(shares) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(7.6, 2.4 * rows + 0.9), sharex=True, sharey=True, squeeze=False)
+    for ax, (panel, values) in zip(axes.flat, shares.items(), strict=False):
+        for k, name in enumerate(names):
+            idx = [i for i, s in enumerate(series) if s == name]
+            x = [order.index(strengths[i]) + (k - 1.5) * 0.04 for i in idx]  # a nudge: equal points stay visible
+            ax.plot(x, [values[i] for i in idx], "o-", color=f"C{k}", ms=4, label=name)
+        ax.set_title(panel, fontsize=8)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xticks(range(len(order)), order, fontsize=6, rotation=12)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(shares) :]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("share of trials", fontsize=7)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, ncols=len(names), loc="lower center")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, path, dpi)

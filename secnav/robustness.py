@@ -294,8 +294,12 @@ def write_report(
         png = plot_robustness_fault(
             [_strength(c.faults) for c in mine],
             [f"{c.approach} {'defended' if c.defences else 'undefended'}" for c in mine],
-            [c.inside for c in mine],
-            [c.outcomes["outside"] for c in mine],
+            {
+                "fully inside the corridor": [c.inside for c in mine],
+                "reached the goal": [c.outcomes["goal"] for c in mine],
+                "stopped safely inside": [c.outcomes["safe_stop"] for c in mine],
+                "ended outside": [c.outcomes["outside"] for c in mine],
+            },
             images / f"{name}.png",
             title=f"{name}: {config.path}, {config.perception} perception, {mine[0].n} trials per cell",
         )
