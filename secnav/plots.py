@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import io
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -285,29 +286,62 @@ def stanford_diagram(
     corridor) are counted but drawn at the top edge. Returns ``path``."""
     from matplotlib.colors import LogNorm
 
-    from secnav.metrics import integrity_stats
+    from secnav.metrics import STANFORD_TOP, integrity_stats, stanford_normalised
 
     plt = _pyplot()
-    pl, e, al = (np.asarray(a, dtype=float).reshape(-1) for a in (hpl, error, alert_limit))
-    stats = integrity_stats(pl, e, al)
-    ok = np.isfinite(pl) & np.isfinite(e) & np.isfinite(al)
-    pl, e, al = pl[ok], e[ok], al[ok]
-    top = 2.0
-    safe_al = np.where(al > 0, al, np.nan)
-    x = np.clip(np.nan_to_num(e / safe_al, nan=top), 0, top)
-    y = np.clip(np.nan_to_num(pl / safe_al, nan=top), 0, top)
+    stats = integrity_stats(hpl, error, alert_limit)
+    x, y = stanford_normalised(hpl, error, alert_limit)
+    top = STANFORD_TOP
     fig, ax = plt.subplots(figsize=(5.6, 4.8))
     if len(x):
         h = ax.hist2d(x, y, bins=bins, range=[[0, top], [0, top]], norm=LogNorm(), cmap="viridis", cmin=1)
         fig.colorbar(h[3], ax=ax, label="epochs")
+    _stanford_frame(ax, stats.epochs, stats.available, stats.misleading, stats.hazardous, title)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def stanford_diagram_counts(
+    counts: np.ndarray,
+    regions: Mapping[str, int],
+    path: str | Path,
+    *,
+    title: str = "Stanford diagram",
+    dpi: int = 90,
+) -> Path:
+    """The Stanford diagram of pre-binned epochs (:func:`secnav.metrics.stanford_histogram`, summed over episodes)
+    as a PNG at ``path``; ``regions``: the exact ``epochs``, ``available``, ``misleading`` and ``hazardous`` counts
+    (a sweep's rows add them up; the bins cannot give them, the alert limit varies per epoch). Returns ``path``."""
+    from matplotlib.colors import LogNorm
+
+    from secnav.metrics import STANFORD_TOP
+
+    plt = _pyplot()
+    c = np.asarray(counts, dtype=float)
+    fig, ax = plt.subplots(figsize=(5.6, 4.8))
+    if c.sum() > 0:
+        edges = np.linspace(0, STANFORD_TOP, c.shape[0] + 1)
+        shown = np.where(c > 0, c, np.nan).T  # pcolormesh: rows are y
+        mesh = ax.pcolormesh(edges, edges, shown, norm=LogNorm(vmin=1, vmax=c.max()), cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="epochs")
+    r = regions
+    _stanford_frame(ax, r["epochs"], r["available"], r["misleading"], r["hazardous"], title)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
+
+
+def _stanford_frame(ax: Any, epochs: int, available: int, misleading: int, hazardous: int, title: str) -> None:
+    """The Stanford diagram's lines, region labels with their shares, axes and title."""
+    top = 2.0
     ax.plot([0, top], [0, top], "k-", lw=0.8)
     ax.axvline(1.0, color="k", lw=0.8, ls="--")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
-    n = max(stats.epochs, 1)
-    ax.text(0.03, 1.85, f"system unavailable (PL ≥ AL): {1 - stats.availability:.2%}", fontsize=7)
-    ax.text(0.55, 0.15, f"MI (error > PL, PL < AL): {stats.misleading} ({stats.misleading / n:.2e})", fontsize=7)
-    ax.text(1.05, 0.55, f"HMI (error > AL > PL):\n{stats.hazardous} ({stats.hazardous / n:.2e})", fontsize=7)
-    ax.text(0.03, 0.85, f"nominal ({stats.epochs} epochs,\navailability {stats.availability:.2%})", fontsize=7)
+    n = max(epochs, 1)
+    availability = available / epochs if epochs else 0.0
+    ax.text(0.03, 1.85, f"system unavailable (PL ≥ AL): {1 - availability:.2%}", fontsize=7)
+    ax.text(0.55, 0.15, f"MI (error > PL, PL < AL): {misleading} ({misleading / n:.2e})", fontsize=7)
+    ax.text(1.05, 0.55, f"HMI (error > AL > PL):\n{hazardous} ({hazardous / n:.2e})", fontsize=7)
+    ax.text(0.03, 0.85, f"nominal ({epochs} epochs,\navailability {availability:.2%})", fontsize=7)
     ax.set_xlabel("true horizontal error / alert limit")
     ax.set_ylabel("horizontal protection level / alert limit")
     ax.set_xlim(0, top)
@@ -394,4 +428,41 @@ def plot_error_along_paths(
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
+
+
+def plot_robustness_fault(
+    strengths: Sequence[str],
+    series: Sequence[str],
+    shares: Mapping[str, Sequence[float]],
+    path: str | Path,
+    *,
+    title: str = "",
+    dpi: int = 90,
+) -> Path:
+    """One fault of the robustness sweep as a PNG: one panel per entry of ``shares`` (e.g. fully inside, goal,
+    safe stop, ends outside), each the share of trials per strength (x) for each series (approach and defences).
+    Point ``i`` of every panel is ``(strengths[i], series[i], shares[panel][i])``. Returns ``path``."""
+    plt = _pyplot()
+    order = list(dict.fromkeys(strengths))
+    names = list(dict.fromkeys(series))
+    cols = 2
+    rows = math.ceil(len(shares) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(7.6, 2.4 * rows + 0.9), sharex=True, sharey=True, squeeze=False)
+    for ax, (panel, values) in zip(axes.flat, shares.items(), strict=False):
+        for k, name in enumerate(names):
+            idx = [i for i, s in enumerate(series) if s == name]
+            x = [order.index(strengths[i]) + (k - 1.5) * 0.04 for i in idx]  # a nudge: equal points stay visible
+            ax.plot(x, [values[i] for i in idx], "o-", color=f"C{k}", ms=4, label=name)
+        ax.set_title(panel, fontsize=8)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xticks(range(len(order)), order, fontsize=6, rotation=12)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(shares) :]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("share of trials", fontsize=7)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, ncols=len(names), loc="lower center")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, path, dpi)
