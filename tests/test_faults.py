@@ -369,7 +369,7 @@ def test_a_sweep_carries_its_faults_into_every_episode_and_row(tmp_path):
     from secnav import sweep
 
     specs = sweep.expand_grid(DEFAULT_SCENARIO, ["pc1-p1"], ("ekf",), trials=1, time_limit_s=2.0, faults="drop=1")
-    assert specs[0].faults == "drop=1" and specs[0].key[-1] == "drop=1"
+    assert specs[0].faults == "drop=1" and specs[0].key[sweep.KEY_FIELDS.index("faults")] == "drop=1"
     (row,) = sweep.run_sweep(specs, tmp_path / "results.csv", backend="serial")
     assert row["faults"] == "drop=1" and int(row["fixes"]) == 0
     clean = sweep.expand_grid(DEFAULT_SCENARIO, ["pc1-p1"], ("ekf",), trials=1, time_limit_s=2.0)
