@@ -1,7 +1,8 @@
 """Hostile command lines: every option of every command, fuzzed in-process against the documented ranges.
 
-Each example is one command line: the command's valid base arguments plus one to three options with drawn values.
-The oracle is this file's own reading of docs/design.md's ranges (``OPTIONS``). A command line with a value outside
+Each example is one command line: the command's valid base arguments plus one to three options with drawn values
+(each subcommand of ``experiment`` is an entry of its own, ``"experiment robustness"``, with its own tripwire).
+The oracle is this file's own reading of docs/design.md's ranges (``COMMANDS``). A command line with a value outside
 them must end in exactly one stderr line naming the option, exit status 2, nothing on stdout and nothing written;
 one with every value inside must get through validation to the command's real work. That point is marked by a
 tripwire on the command's first expensive call (building the world, generating the dataset, starting the sweep,
@@ -14,6 +15,7 @@ Budget: ``tests/fuzz_budget.py`` (``SECNAV_FUZZ_EXAMPLES``, ``SECNAV_FUZZ_SEED``
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib
 import io
@@ -52,7 +54,10 @@ TRIPWIRES = {
     "train-detector": [("secnav.detector_training", "train_detector")],
     "battlefield": [("secnav.battlefield", "generate_with_stats")],
     "assets": [("secnav.world.assets", "generate_assets")],
-    "experiment": [("secnav.paper_tables", "run_paper_tables"), ("secnav.robustness", "run_robustness")],
+    "experiment paper-tables": [("secnav.paper_tables", "run_paper_tables")],
+    "experiment robustness": [("secnav.robustness", "run_robustness")],
+    "experiment fit-paper-noise": [("secnav.paper_noise", "fit_paper_noise")],
+    "experiment fit-process-noise": [("secnav.process_noise", "fit_physics_profile")],
     "snapshot": [("secnav.snapshot", "snapshot")],
     "view": [("secnav.recording", "view")],
 }
@@ -102,10 +107,12 @@ def _float(text: str) -> float | None:
         return None
 
 
-def real(lo: float, hi: float, open_lo: bool = False) -> Callable[[str], bool]:
+def real(lo: float, hi: float, open_lo: bool = False, open_hi: bool = False) -> Callable[[str], bool]:
     def ok(text: str) -> bool:
         v = _float(text)
-        return v is not None and math.isfinite(v) and (v > lo if open_lo else v >= lo) and v <= hi
+        return (
+            v is not None and math.isfinite(v) and (v > lo if open_lo else v >= lo) and (v < hi if open_hi else v <= hi)
+        )
 
     return ok
 
@@ -133,9 +140,34 @@ def split_ok(text: str) -> bool:
     return len(parts) == 3 and all(p is not None and 0 <= p <= 1e6 for p in parts) and sum(parts) > 0
 
 
-def paths_ok(text: str) -> bool:
-    ids = [p.strip() for p in text.split(",") if p.strip()]
-    return bool(ids) and all(i in PG_PATHS for i in ids)
+def listed(allowed: Callable[[str], bool]) -> Callable[[str], bool]:
+    """A comma list (spaces around an item and empty items ignored): at least one item, each allowed, none twice."""
+
+    def ok(text: str) -> bool:
+        items = [i.strip() for i in text.split(",") if i.strip()]
+        return bool(items) and all(allowed(i) for i in items) and len(set(items)) == len(items)
+
+    return ok
+
+
+paths_ok = listed(lambda i: i in PG_PATHS)
+
+
+def seeds_ok(text: str) -> bool:
+    """Comma-separated seeds, each one ``--seed`` takes, none twice (as integers: ``7`` and ``07`` are one)."""
+    try:
+        seeds = [int(i) for i in text.split(",") if i.strip()]
+    except ValueError:
+        return False
+    return bool(seeds) and all(0 <= s <= 2**32 - 1 for s in seeds) and len(set(seeds)) == len(seeds)
+
+
+def utf8_ok(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def image_size_ok(text: str) -> bool:
@@ -258,6 +290,21 @@ def faults() -> st.SearchStrategy[str]:
 
 NAMES = st.text(st.characters(blacklist_characters="/\x00", blacklist_categories=("Cs",)), min_size=1, max_size=20)
 
+# docs/design.md's `experiment robustness --faults` names (the robustness grid's faults, and the clean cell)
+GRID_FAULTS = ("none", "spoof", "spoof_ramp", "decoy", "remove", "blind", "drop", "miss", "false", "confuse")
+GRID_FAULTS += ("baseline_error", "slip", "kidnap")
+
+
+def comma_lists(items: list[str], text_size: int = 6) -> st.SearchStrategy[str]:
+    return st.one_of(st.lists(st.sampled_from(items), max_size=4).map(",".join), st.text(max_size=text_size))
+
+
+# free text: lone surrogates (an undecodable byte of a real command line), line breaks, controls, markdown
+TEXTS = st.one_of(
+    st.sampled_from(["", "x", "\udcff", "a\udc80b", "a\nb", "\x00", "\t", "# note\n\n*x*\n", "`x`", "\u2028"]),
+    st.text(st.characters(blacklist_categories=()), max_size=12),
+)
+
 
 @dataclass(frozen=True)
 class Option:
@@ -343,6 +390,11 @@ RESOLUTION = opt("--resolution", size(16, 4096), sizes(16, 4096))
 BASELINE = numeric("--baseline", real(0.02, 2.0), 0.02, 2.0)
 PATH = opt("--path", lambda t: t in PG_PATHS, st.one_of(st.sampled_from(PG_PATHS), st.text(max_size=6)))
 VIEWS = numeric("--views", whole(1, 10**6), 1, 10**6)
+WORKERS = numeric("--workers", whole(1, 1024), 1, 1024)
+BACKEND = opt("--backend", lambda t: t in ("loky", "serial", "ray"), choices("loky", "serial"))
+PATH_LISTS = st.one_of(
+    st.sampled_from(["pg-1", "pg-1,pg-1", " pg-1 ,", ",", "", "pg-1,nope", "pg-1, pg-1 "]), st.text(max_size=8)
+)
 
 COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
     "run": (
@@ -444,7 +496,7 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
     ),
     "battlefield": (lambda p: ["battlefield", "--out", f"{p}/out.yaml"], [SEED, fixed("--out", out_files)]),
     "assets": (lambda p: ["assets", "--out", f"{p}/out"], [SEED, fixed("--out", out_dirs)]),
-    "experiment": (
+    "experiment paper-tables": (
         lambda p: ["experiment", "paper-tables", "--scenario", PG, "--out", f"{p}/out", "--quiet"],
         [
             numeric("--trials", whole(1, 10**6), 1, 10**6),
@@ -452,31 +504,62 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
             opt("--profile", lambda t: t == "calibrated", choices("calibrated")),
             opt(
                 "--approaches",
-                lambda t: (
-                    bool([i for i in t.split(",") if i.strip()])
-                    and all(
-                        i.strip() in ("lanbloc", "ekf", "ekf-landmarks", "dead-reckoning")
-                        for i in t.split(",")
-                        if i.strip()
-                    )
-                ),
-                st.one_of(
-                    st.lists(st.sampled_from(["lanbloc", "ekf", "dead-reckoning", "oracle", "x", " "]), max_size=3).map(
-                        ",".join
-                    ),
-                    st.text(max_size=6),
-                ),
+                listed(lambda i: i in ("lanbloc", "ekf", "ekf-landmarks", "dead-reckoning")),
+                comma_lists(["lanbloc", "ekf", "dead-reckoning", "oracle", "x", " "]),
             ),
-            numeric("--workers", whole(1, 1024), 1, 1024),
+            WORKERS,
             SEED,
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
-            opt("--backend", lambda t: t in ("loky", "serial", "ray"), choices("loky", "serial")),
-            opt(
-                "--paths",
-                paths_ok,
-                st.one_of(st.sampled_from(["pg-1", "pg-1,pg-1", " pg-1 ,", ",", "", "pg-1,nope"]), st.text(max_size=8)),
-            ),
+            BACKEND,
+            opt("--paths", paths_ok, PATH_LISTS),
             fixed("--out", out_dirs),
+        ],
+    ),
+    "experiment robustness": (
+        lambda p: ["experiment", "robustness", "--scenario", PG, "--path", "pg-1", "--out", f"{p}/out", "--quiet"],
+        [
+            PATH,
+            numeric("--trials", whole(1, 10**6), 1, 10**6),
+            opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
+            opt("--faults", listed(lambda i: i in GRID_FAULTS), comma_lists([*GRID_FAULTS, "SPOOF", "x", " "], 8)),
+            opt(
+                "--approaches",
+                listed(lambda i: i in ("ekf", "lanbloc")),
+                comma_lists(["ekf", "lanbloc", "oracle", " "]),
+            ),
+            numeric("--time-limit", real(0, 1e5, open_lo=True), 0, 1e5),
+            BACKEND,
+            WORKERS,
+            SEED,
+            opt("--note", utf8_ok, TEXTS),
+            opt("--command", lambda t: bool(t) and t.isprintable(), TEXTS),
+            fixed("--out", out_dirs),
+        ],
+    ),
+    "experiment fit-paper-noise": (
+        lambda p: ["experiment", "fit-paper-noise", "--scenario", PG, "--out", f"{p}/out.json", "--quiet"],
+        [
+            numeric("--trials", whole(1, 10**5), 1, 10**5),
+            numeric("--passes", whole(1, 10), 1, 10),
+            numeric("--target", real(0, 100, open_lo=True, open_hi=True), 0, 100),
+            SEED,
+            WORKERS,
+            fixed("--out", out_files),
+        ],
+    ),
+    "experiment fit-process-noise": (
+        lambda p: ["experiment", "fit-process-noise", "--scenario", PG, "--paths", "pg-1", "--out", f"{p}/out.json"],
+        [
+            opt("--paths", paths_ok, PATH_LISTS),
+            opt(
+                "--seeds",
+                seeds_ok,
+                st.one_of(
+                    st.lists(numbers(0, 2**32 - 1), min_size=1, max_size=3).map(",".join),
+                    st.sampled_from(["100,101,102", "1,1", "1,01", "4294967295", "4294967296", ",", "0,-1", " 3 ,"]),
+                ),
+            ),
+            fixed("--out", out_files),
         ],
     ),
     "snapshot": (
@@ -556,15 +639,24 @@ def test_the_base_command_lines_are_valid(tripwires, place, command):
     assert status == "reached", err
 
 
+def _subcommands(parser) -> dict:
+    """A parser's subcommands by name ({} for a command without any)."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(subs[0].choices) if subs else {}
+
+
 def test_every_command_is_fuzzed():
+    """Every command, and every subcommand of one with subcommands (`experiment ...`), is an entry of COMMANDS and
+    has a tripwire, and every option flag of each is fuzzed but for the exemptions below."""
     from secnav.cli import build_parser
 
-    sub = next(a for a in build_parser()._actions if a.dest == "command")
-    assert set(sub.choices) - {"check"} == set(COMMANDS), "a new command needs its options in COMMANDS"
+    entries = {}
+    for name, parser in _subcommands(build_parser()).items():
+        entries.update({f"{name} {s}": p for s, p in _subcommands(parser).items()} or {name: parser})
+    assert set(entries) - {"check"} == set(COMMANDS), "a new command or subcommand needs its options in COMMANDS"
+    assert set(TRIPWIRES) == set(COMMANDS), "each entry needs the tripwire on its first expensive call"
     for command, (_, options) in COMMANDS.items():
-        parser = sub.choices[command]
-        if command == "experiment":
-            parser = next(a for a in parser._actions if a.dest == "experiment").choices["paper-tables"]
+        parser = entries[command]
         flags = {f for a in parser._actions for f in a.option_strings if f.startswith("--")}
         untested = flags - {o.flag for o in options} - {"--help", "--quiet", "--scenario", "--overwrite", "--web"}
         # --scenario: the loader's own fuzzer; --world: another change owns it; --address: free text for Ray.
@@ -586,6 +678,62 @@ def test_the_probe_of_an_output_folder_leaves_nothing(tripwires, place):
         status, _, err = _call(["run", "--scenario", PG, "--perception", "model", "--out", f"{place}/{sub}"])
         assert status == "reached", err
         assert not (place / sub.split("/")[0]).exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        # a cell twice: the sweep refused it only after the command had set it up, naming no option
+        (["paper-tables", "--paths=pg-1,pg-1"], "--paths"),
+        (["paper-tables", "--approaches=ekf, ekf"], "--approaches"),
+        (["robustness", "--path=pg-1", "--faults=none,none"], "--faults"),
+        (["robustness", "--path=pg-1", "--approaches=ekf,ekf"], "--approaches"),
+        # not UTF-8 (an undecodable byte of the command line): the sweep ran, then robustness.md's write failed
+        (["robustness", "--path=pg-1", "--note=\udcff"], "--note"),
+        # a line break in --command: it was the top-level `command` too, so an error's prefix held it (two lines)
+        (["robustness", "--path=nope", "--command=a\nb"], "--command"),
+        (["robustness", "--path=nope", "--command=x"], "--path"),
+        # a seed `secnav run --seed` refuses, and the same episode twice
+        (["fit-process-noise", "--paths=pg-1", "--seeds=4294967296"], "--seeds"),
+        (["fit-process-noise", "--paths=pg-1", "--seeds=7,07"], "--seeds"),
+        (["fit-process-noise", "--paths=pg-1,pg-1"], "--paths"),
+    ],
+)
+def test_the_experiment_regressions_are_refused(tripwires, place, argv, flag):
+    out = f"{place}/o.json" if argv[0].startswith("fit-") else f"{place}/o"
+    before = _listing(place)
+    status, stdout, err = _call(["experiment", argv[0], "--scenario", PG, *argv[1:], "--out", out])
+    assert status == 2 and stdout == "" and _listing(place) == before, (status, err)
+    assert err.count("\n") == 1 and err.startswith(f"secnav experiment {argv[0]}: error: ") and flag in err, err
+
+
+def test_a_robustness_cell_that_clashes_with_the_scenario_is_refused(tripwires, tmp_path):
+    """The scenario's own ``baseline_error`` and the grid's: the sweep used to start, write results.csv and only
+    then fail; the other faults' cells with that scenario are fine."""
+    scenario = tmp_path / "with_fault.yaml"
+    scenario.write_text(PROVING_GROUND.read_text(encoding="utf-8") + "\nfaults: [baseline_error=1.05]\n")
+    base = ["experiment", "robustness", "--scenario", str(scenario), "--path", "pg-1", "--out", str(tmp_path / "o")]
+    status, out, err = _call([*base, "--faults", "none,baseline_error"])
+    assert status == 2 and out == "" and err.count("\n") == 1 and "--faults baseline_error" in err, err
+    assert _call([*base, "--faults", "none,spoof,slip"])[0] == "reached"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["with_fault.yaml"]
+
+
+def test_the_default_report_command_is_utf8(tripwires, place, monkeypatch):
+    """robustness.md's first line is, by default, this process's command line: a byte of it that is not UTF-8 (a
+    lone surrogate in sys.argv) made the report's UTF-8 write fail after the whole sweep had run."""
+    seen: list[str] = []
+
+    def record(config, out, command, **kwargs):
+        seen.append(command)
+        raise Reached
+
+    monkeypatch.setattr(importlib.import_module("secnav.robustness"), "run_robustness", record)
+    argv = ["experiment", "robustness", "--scenario", PG, "--path", "pg-1", "--out", f"{place}/o\udcff"]
+    monkeypatch.setattr(sys, "argv", ["secnav", *argv])
+    status, _, err = _call(argv)
+    assert status == "reached", err
+    assert "/o\\udcff" in seen[0].encode("utf-8").decode("utf-8"), seen  # escaped, and it encodes
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -629,6 +777,18 @@ def test_bad_input_loads_no_simulator(tmp_path):
         ["dataset", "--scenario", PG, "--out", str(full)],
         ["eval-perception", "--scenario", PG, "--weights", str(garbage), "--out", str(tmp_path / "o")],
         ["experiment", "paper-tables", "--scenario", PG, "--paths", "nope", "--out", str(tmp_path / "o")],
+        ["experiment", "robustness", "--scenario", PG, "--path", "nope", "--out", str(tmp_path / "o")],
+        ["experiment", "fit-paper-noise", "--scenario", PG, "--target", "100", "--out", str(tmp_path / "o" / "p.json")],
+        [
+            "experiment",
+            "fit-process-noise",
+            "--scenario",
+            PG,
+            "--paths",
+            "nope",
+            "--out",
+            str(tmp_path / "o" / "p.json"),
+        ],
     ]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     done = subprocess.run(

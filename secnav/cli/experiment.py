@@ -11,6 +11,7 @@ import sys
 import time
 
 from secnav.cli.common import (
+    MAX_SEED,
     SEED,
     CliError,
     add_fault_argument,
@@ -32,11 +33,21 @@ WORLDS = ("physics", "kinematic")
 PROFILES = ("calibrated", "paper-noise", "physics-matched")  # secnav.kinematic.PROFILES
 
 
+def _once(items: tuple, text: str) -> tuple:
+    """``items`` unless one is listed twice: a sweep with a cell twice is refused by the sweep only after the
+    command set it up (`--paths pg-1,pg-1`), and with a message that names no option; here it is refused while
+    parsing (tests/test_fuzz_cli.py)."""
+    twice = [item for i, item in enumerate(items) if item in items[:i]]
+    if twice:
+        raise argparse.ArgumentTypeError(f"{shown(twice[0])} is listed twice in {shown(text)}")
+    return items
+
+
 def _ids(text: str) -> tuple[str, ...]:
     ids = tuple(p.strip() for p in text.split(",") if p.strip())
     if not ids:
         raise argparse.ArgumentTypeError(f"expected comma-separated ids such as pc1-p1,pc2-p1, got {shown(text)}")
-    return ids
+    return _once(ids, text)
 
 
 def _cmd_paper_tables(args: argparse.Namespace) -> int:
@@ -108,10 +119,12 @@ def _cmd_fit_paper_noise(args: argparse.Namespace) -> int:
 
 def _cmd_fit_process_noise(args: argparse.Namespace) -> int:
     from secnav.description.scenario import load_scenario
-    from secnav.process_noise import fit_physics_profile
 
     t0 = time.perf_counter()
     check_path_ids(load_scenario(args.scenario), args.paths, "--paths")
+    # After the checks: secnav.process_noise imports MuJoCo, which bad input must not load (docs/design.md).
+    from secnav.process_noise import fit_physics_profile
+
     profile, path = fit_physics_profile(args.scenario, list(args.paths), list(args.seeds), args.out)
     info = profile.fit_info
     print(
@@ -124,13 +137,15 @@ def _cmd_fit_process_noise(args: argparse.Namespace) -> int:
 
 
 def _seeds(text: str) -> tuple[int, ...]:
+    """Episode seeds, each one `secnav run --seed` takes (so every episode of the fit can be run on its own)."""
+    allowed = f"comma-separated integers in [0, {MAX_SEED}]"
     try:
         seeds = tuple(int(s) for s in text.split(",") if s.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 0, got {text!r}")
-    return seeds
+    except ValueError:  # also more than 4300 digits
+        raise argparse.ArgumentTypeError(f"expected {allowed}, got {shown(text)}") from None
+    if not seeds or not all(0 <= s <= MAX_SEED for s in seeds):
+        raise argparse.ArgumentTypeError(f"expected {allowed}, got {shown(text)}")
+    return _once(seeds, text)
 
 
 def _faults(text: str) -> tuple[str, ...]:
@@ -142,7 +157,7 @@ def _faults(text: str) -> tuple[str, ...]:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated faults of {', '.join(FAULT_GRID)}, got {shown(bad[0] if bad else text)}"
         )
-    return names
+    return _once(names, text)
 
 
 def _approaches(text: str) -> tuple[str, ...]:
@@ -150,7 +165,46 @@ def _approaches(text: str) -> tuple[str, ...]:
     bad = [n for n in names if n not in ("ekf", "lanbloc")]
     if not names or bad:
         raise argparse.ArgumentTypeError(f"expected ekf, lanbloc or ekf,lanbloc, got {shown(bad[0] if bad else text)}")
-    return names
+    return _once(names, text)
+
+
+def _note(text: str) -> str:
+    """Markdown for robustness.md (several lines allowed). It must encode as UTF-8: a byte of the command line that
+    is not UTF-8 arrives as a lone surrogate, and the report, written last, would fail after the whole sweep."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise argparse.ArgumentTypeError(f"{shown(text)} is not UTF-8 text") from None
+    return text
+
+
+def _report_command(text: str) -> str:
+    """The command shown in robustness.md's first line, in backticks: one printable line (no line break, no control
+    character, no undecodable byte)."""
+    if not text or not text.isprintable():
+        raise argparse.ArgumentTypeError(f"expected one printable line, got {shown(text)}")
+    return text
+
+
+def _this_command() -> str:
+    """This process's command line, for robustness.md: a byte that is not UTF-8 is shown escaped (as a lone
+    surrogate it would fail the report's UTF-8 write after the sweep)."""
+    text = "secnav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _check_grid_faults(names: tuple[str, ...], scenario) -> None:  # scenario: secnav.description.scenario.Scenario
+    """Each cell's fault with the scenario's own faults, as every episode of that cell will run them: a second
+    ``baseline_error`` (the scenario has one) failed only inside the sweep, after results.csv was written."""
+    from secnav.description.faults import FaultSpecError, check_fault_set, parse_fault
+    from secnav.robustness import FAULT_GRID
+
+    for name in names:
+        for text in FAULT_GRID[name]:
+            try:
+                check_fault_set([*scenario.faults, *([parse_fault(text)] if text else [])])
+            except FaultSpecError as err:
+                raise CliError(f"--faults {name}: cell {text}: {err} (counting {scenario.source}'s faults)") from None
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
@@ -159,6 +213,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)  # its errors, and an unknown --path, before any episode is set up
     check_path_ids(scenario, (args.path,), "--path")
+    _check_grid_faults(args.faults, scenario)
     config = RobustnessConfig(
         scenario=args.scenario,
         path=args.path,
@@ -169,7 +224,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         time_limit_s=args.time_limit,
         perception=args.perception,
     )
-    command = "secnav " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.command is None else args.command
+    command = _this_command() if args.report_command is None else args.report_command
     t0 = time.perf_counter()
     _, files = run_robustness(
         config,
@@ -221,8 +276,14 @@ def _register_robustness(experiments: argparse._SubParsersAction) -> None:
         help="simulated seconds per episode (default: 2 x the path at cruise + 60 s)",
     )
     _add_backend_arguments(t)
-    t.add_argument("--note", default="", help="markdown put under the command in robustness.md")
-    t.add_argument("--command", default=None, help="the command shown at the top of robustness.md (default: this)")
+    t.add_argument("--note", type=_note, default="", help="markdown put under the command in robustness.md")
+    t.add_argument(
+        "--command",
+        dest="report_command",  # not `command`: that is the top-level command, which error messages name
+        type=_report_command,
+        default=None,
+        help="the command shown at the top of robustness.md (default: this)",
+    )
     t.add_argument("--quiet", action="store_true", help="no progress")
     t.add_argument(
         "--out",
