@@ -2,12 +2,14 @@
 
     .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|ekf-landmarks|both|all] [--perception rendered|model]
         [--seeds 1] [--backend loky|serial|ray] [--workers 2] [--address HOST:PORT] [--resolution 640x480]
-        [--paths ID,ID,...] [--out out/paths] [--quiet]
+        [--paths ID,ID,...] [--fault NAME=VALUE[,key=value...]]... [--defences off|on|LIST] [--out out/paths] [--quiet]
 
 Runs on the sweep engine (:mod:`secnav.sweep`, docs/experiments.md): ``OUT/results.csv`` gets one row per
 episode as it finishes, an interrupted run resumes where it stopped when started again with the same options,
 and the finished file is the same whatever the backend or worker count (but ``wall_time_s``). Episode seeds are
-0 .. ``--seeds`` - 1, as ``secnav run --seed`` takes them, so any row can be rerun alone. Writes ``OUT/tables.md``
+0 .. ``--seeds`` - 1, as ``secnav run --seed`` takes them, so any row can be rerun alone (with the same
+``--fault`` and ``--defences``: each ``--fault`` is injected into every episode, docs/faults.md). Writes
+``OUT/tables.md``
 (per path class and approach: mean ADE, FDE, length error and APE RMSE, the worst inside fraction and margin,
 hazard intrusions, goals reached) and prints the table. With rendered perception at 640x480 the 17 paths take
 ~15 min on 2 cores. Progress (secnav.progress): a bar with ETA and the running mean ADE on a terminal, a line
@@ -28,7 +30,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from secnav import sweep
-from secnav.cli.common import parse_resolution, positive_int
+from secnav.cli.common import CliError, add_fault_argument, check_faults, parse_resolution, positive_int
+from secnav.cli.run import parse_defences
+from secnav.description.faults import canonical_faults
 from secnav.description.resources import DEFAULT_SCENARIO
 from secnav.description.scenario import load_scenario
 from secnav.files import atomic_write_text
@@ -41,9 +45,21 @@ def specs(args: argparse.Namespace) -> list[sweep.EpisodeSpec]:
     ids = args.paths.split(",") if args.paths else [sp.id for sp in scenario.safe_paths]
     groups = {"both": ["ekf", "lanbloc"], "all": ["ekf", "lanbloc", "ekf-landmarks"]}
     approaches = groups.get(args.approach, [args.approach])
+    faults = canonical_faults(check_faults(args.faults, scenario)) if args.faults else ""
+    defences = sweep.canonical_defences(",".join(args.defences.enabled)) if args.defences.any else ""
     return [
         sweep.EpisodeSpec(
-            args.scenario, sp.id, sp.path_class, ap, args.perception, seed, seed, "physics", args.resolution
+            args.scenario,
+            sp.id,
+            sp.path_class,
+            ap,
+            args.perception,
+            seed,
+            seed,
+            "physics",
+            args.resolution,
+            faults=faults,
+            defences=defences,
         )
         for sp in (scenario.path(pid) for pid in ids)
         for ap in approaches
@@ -114,17 +130,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--address", default=None, help="a Ray cluster to join (--backend ray), e.g. auto")
     p.add_argument("--resolution", type=parse_resolution, default=None)
     p.add_argument("--paths", default=None, help="comma-separated path ids (default: all)")
+    add_fault_argument(p)
+    p.add_argument(
+        "--defences",
+        type=parse_defences,
+        default="off",
+        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
+    )
     p.add_argument("--out", default="out/paths")
     p.add_argument("--quiet", action="store_true", help="no progress")
     args = p.parse_args(argv)
-    todo = specs(args)
+    try:
+        todo = specs(args)
+    except CliError as err:  # a fault naming a landmark the scenario lacks, two baseline errors, ...
+        p.error(str(err))
     t0 = time.perf_counter()
     if not args.quiet:
         print(f"{len(todo)} episodes, backend {args.backend}, {args.workers} workers ...", file=sys.stderr, flush=True)
     rows = run(todo, args)
     out = Path(args.out)
     md = table(rows)
-    atomic_write_text(out / "tables.md", f"perception {args.perception}, seeds {args.seeds}\n\n{md}")
+    injected = f", faults {todo[0].faults or 'none'}, defences {todo[0].defences or 'off'}"
+    atomic_write_text(out / "tables.md", f"perception {args.perception}, seeds {args.seeds}{injected}\n\n{md}")
     print(md)
     print(f"{out / 'results.csv'}, {out / 'tables.md'} ({time.perf_counter() - t0:.0f} s)")
     return 0
