@@ -428,6 +428,7 @@ def plot_error_along_paths(
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
+    return _save(fig, path, dpi)
 
 
 def plot_robustness_fault(

@@ -64,3 +64,21 @@ def test_run_writes_trajectory_png(tmp_path):
     assert proc.returncode in (0, 1), proc.stderr  # 1: the time limit ends it before the goal
     assert {"summary.json", "trajectory.csv", "trajectory.png"} <= {p.name for p in out.iterdir()}
     assert _share(_png(out / "trajectory.png"), TRUTH) > 1e-4
+
+
+def test_error_along_paths_plot_puts_the_larger_error_higher(tmp_path):
+    """Per class panel, the approach with the larger mean error is drawn above the other (y grows upwards)."""
+    from secnav.plots import APPROACH_COLOURS, plot_error_along_paths
+
+    x = np.linspace(0.01, 0.99, 50)
+    curves = {(c, "lanbloc"): (x, np.full(50, 1.0)) for c in (1, 2)}
+    curves |= {(c, "ekf"): (x, np.full(50, 0.2)) for c in (1, 2)}
+    out = plot_error_along_paths(curves, tmp_path / "e.png", title="t")
+    assert out == tmp_path / "e.png" and out.is_file()
+    img = _png(out)
+    rows = {}
+    for ap in ("lanbloc", "ekf"):
+        mask = np.abs(img.astype(float) - _rgb(APPROACH_COLOURS[ap])).max(axis=2) < 30
+        assert mask.mean() > 1e-4, f"no {ap} pixels"
+        rows[ap] = np.nonzero(mask)[0].mean()
+    assert rows["lanbloc"] < rows["ekf"]
