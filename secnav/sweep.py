@@ -207,6 +207,21 @@ def expand_grid(
 
 def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
     """Run one episode and return its ``results.csv`` row (a dict over :data:`FIELDS`)."""
+    if spec.world != "physics":
+        return run_batch([spec])[0]
+    result = physics_episode(spec)
+    summary = result.summary.to_dict()
+    row = {k: getattr(spec, k) for k in SPEC_FIELDS}
+    row.update({k: summary[k] for k in SUMMARY_FIELDS})
+    counts = summary.get("defences")
+    row.update({k: counts[k] if counts is not None else "" for k in DEFENCE_FIELDS})
+    row.update(episode_columns(result))
+    row["wall_time_s"] = summary["wall_time_s"]
+    return row
+
+
+def physics_episode(spec: EpisodeSpec) -> EpisodeResult:
+    """The physics-world episode of ``spec``, whole (trajectories included): what :func:`run_spec` summarises."""
     from secnav.defences import DefenceConfig
     from secnav.description.faults import faults_from_canonical
     from secnav.description.scenario import load_scenario
@@ -215,7 +230,7 @@ def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
     from secnav.perception.stereo import set_opencv_threads
 
     if spec.world != "physics":
-        return run_batch([spec])[0]
+        raise ValueError(f"physics_episode: spec.world is {spec.world!r}; expected 'physics'")
     set_opencv_threads(1)  # one core per worker: the pool provides the parallelism
     config = EpisodeConfig(
         path_id=spec.path,
@@ -227,15 +242,7 @@ def run_spec(spec: EpisodeSpec) -> dict[str, Any]:
         faults=faults_from_canonical(spec.faults),
         navigator=NavigatorConfig(approach=spec.approach, defences=DefenceConfig.parse(spec.defences or "off")),
     )
-    result = run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario)
-    summary = result.summary.to_dict()
-    row = {k: getattr(spec, k) for k in SPEC_FIELDS}
-    row.update({k: summary[k] for k in SUMMARY_FIELDS})
-    counts = summary.get("defences")
-    row.update({k: counts[k] if counts is not None else "" for k in DEFENCE_FIELDS})
-    row.update(episode_columns(result))
-    row["wall_time_s"] = summary["wall_time_s"]
-    return row
+    return run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario)
 
 
 def batch_key(spec: EpisodeSpec) -> tuple[Any, ...]:

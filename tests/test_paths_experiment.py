@@ -46,3 +46,32 @@ def test_the_fault_and_the_defences_are_in_every_row_and_act(tmp_path):
     assert paths.main([*base, "--out", str(clean)]) == 0
     rows = _rows(clean)
     assert all(r["faults"] == "" and r["defences"] == "" and int(r["fixes"]) > 0 for r in rows)
+
+
+def _figures_module():
+    spec = importlib.util.spec_from_file_location("path_figures", REPO / "experiments" / "path_figures.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("world", ["physics", "kinematic"])
+def test_path_figures_draws_the_tracks_of_the_sweeps_first_trials(tmp_path, world):
+    """The figures script reruns the sweep's first trials: the true tracks it draws are those of the sweep's specs
+    (same seeds), and it writes one class figure per class and the error-along-path figure."""
+    from secnav import sweep
+    from secnav.description.scenario import load_scenario
+
+    figures = _figures_module()
+    scenario = load_scenario(PROVING_GROUND)
+    out = tmp_path / "fig"
+    argv = ["--scenario", str(PROVING_GROUND), "--world", world, "--trials", "1", "--sample", "1"]
+    assert figures.main([*argv, "--approaches", "ekf", "--workers", "1", "--out", str(out)]) == 0
+    for cls in {sp.path_class for sp in scenario.safe_paths}:
+        assert (out / f"class{cls}.png").stat().st_size > 10_000
+    assert (out / "error_along_path.png").stat().st_size > 10_000
+    if world == "physics":  # the first spec of the paper-tables sweep gives the track the figure script ran
+        spec = sweep.expand_grid(PROVING_GROUND, None, ("ekf",), trials=1)[0]
+        runs = list(figures._physics_tracks(str(PROVING_GROUND), scenario, [spec.path], ["ekf"], 1, "model", 1))
+        assert runs[0][:2] == (spec.path, "ekf")
+        assert (runs[0][3][0] == sweep.physics_episode(spec).truth[:, :2]).all()
