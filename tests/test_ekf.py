@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -375,3 +376,57 @@ def test_h_and_the_residual_may_return_columns():
     column_y.update_generic(z, R, lambda x: x[:2], lambda x: H_POSITION, residual=lambda a, b: (a - b).reshape(2, 1))
     np.testing.assert_array_equal(column_h.x, flat.x)
     np.testing.assert_array_equal(column_y.x, flat.x)
+
+
+def test_the_default_q_is_the_noise_q_of_each_dt_and_of_the_noise_in_use():
+    """P <- F P F^T + noise.Q(dt) at every step, whatever dt and noise came before (Q is cached per pair)."""
+    ekf = ExtendedKalmanFilter([1.0, 2.0, 0.4, 1.5], P0, LIM, NOISE)
+    other = ProcessNoise(sigma_x=0.4, sigma_y=0.2, sigma_theta=0.1, sigma_v=0.3)
+    u = np.array([2.5, 0.05])
+    for dt, noise in ((0.1, NOISE), (0.25, NOISE), (0.1, NOISE), (0.1, other), (0.25, other), (0.1, NOISE)):
+        ekf.noise = noise
+        x, P = ekf.x.copy(), ekf.P.copy()
+        F = jacobian_state(x, u, LIM, dt)
+        ekf.predict(u, dt)
+        np.testing.assert_allclose(ekf.x, step(x, u, LIM, dt), atol=1e-12)
+        np.testing.assert_allclose(ekf.P, F @ P @ F.T + noise.Q(dt), rtol=1e-12, atol=1e-15)
+
+
+def test_every_size_of_r_must_be_finite_and_symmetric():
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P0, LIM, NOISE)
+    for bad in ([[math.nan]], [[math.inf]]):
+        with pytest.raises(ValueError, match=r"^R must be finite$"):
+            ekf.update_generic([1.0], bad, lambda x: x[3:4], lambda x: np.array([[0.0, 0.0, 0.0, 1.0]]))
+    for bad in ([[1.0, 0.0], [0.0, math.nan]], [[1.0, -math.inf], [-math.inf, 1.0]], [[math.inf, 0.0], [0.0, 1.0]]):
+        with pytest.raises(ValueError, match=r"^R must be finite$"):
+            ekf.update([0.0, 0.0], bad)
+    # Every 2 x 2 of entries 0, 1, 2 whose off-diagonal entries differ, however its other entries coincide.
+    for a, b, c, d in itertools.product((0.0, 1.0, 2.0), repeat=4):
+        if b != c:
+            with pytest.raises(ValueError, match=r"^R must be symmetric$"):
+                ekf.update([0.0, 0.0], [[a, b], [c, d]])
+    np.testing.assert_array_equal(ekf.x, [0, 0, 0, 1.0])  # nothing was fused
+    assert ekf.update_speed(1.0, 0.01).accepted  # a 1 x 1 R is symmetric
+
+
+def test_q_and_p_must_be_finite_and_symmetric_to_rounding():
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P0, LIM, NOISE)
+    Q = np.diag([0.01, 0.02, 0.003, 0.004])
+    for i, j in ((0, 3), (2, 1), (3, 2)):
+        bad = Q.copy()
+        bad[i, j] += 1e-3
+        with pytest.raises(ValueError, match=r"^Q must be symmetric$"):
+            ekf.predict([1.0, 0.0], DT, Q=bad)
+        bad[i, j] = math.inf
+        with pytest.raises(ValueError, match=r"^Q must be finite$"):
+            ekf.predict([1.0, 0.0], DT, Q=bad)
+    close = Q.copy()
+    close[0, 3] = 1e-15  # rounding-level asymmetry
+    F = jacobian_state(ekf.x, [1.0, 0.0], LIM, DT)
+    P = ekf.P.copy()
+    ekf.predict([1.0, 0.0], DT, Q=close)
+    np.testing.assert_allclose(ekf.P, F @ P @ F.T + Q, rtol=1e-12, atol=1e-13)
+    asym = P0.copy()
+    asym[1, 2] = 0.01
+    with pytest.raises(ValueError, match=r"^P must be symmetric$"):
+        ExtendedKalmanFilter([0, 0, 0, 0], asym, LIM, NOISE)

@@ -10,6 +10,8 @@ import pytest
 from scipy import stats
 
 from secnav.estimation.estimators import (
+    APPROACHES,
+    DeadReckoningEstimator,
     EkfEstimator,
     EstimatorConfig,
     FixEstimator,
@@ -274,3 +276,90 @@ def test_landmark_filter_recovers_while_driving_when_every_landmark_disagrees():
     assert accepted == [False, False, False, False, True, True]
     assert est.reinitialisations == 1
     assert np.hypot(*(est.state[:2] - truth[:2])) < 0.3
+
+
+# ---- approach 1 with its covariance propagated (the integrity fail-safe's), and dead reckoning
+
+
+def _finite_difference_jacobian(x: np.ndarray, u: list[float], dt: float) -> np.ndarray:
+    F = np.empty((4, 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = 1e-6
+        F[:, j] = (step(x + e, u, LIMITS, dt) - step(x - e, u, LIMITS, dt)) / 2e-6
+    return F
+
+
+def test_approach_1_propagates_its_covariance_through_the_motion_model_when_asked():
+    est = make_estimator("lanbloc", (1.0, -2.0, 0.3), LIMITS, CFG, propagate_covariance=True)
+    plain = make_estimator("lanbloc", (1.0, -2.0, 0.3), LIMITS, CFG)
+    np.testing.assert_allclose(est.covariance, np.diag([0.49, 0.49, 0.0081, 0.04]), rtol=1e-12)
+    # Between fixes: P <- F P F^T + Q(dt), F the motion model's Jacobian at the estimate before the step.
+    for v, dtheta, dt in ((1.2, 0.03, 0.1), (1.4, -0.05, 0.25), (0.3, 0.08, 0.1)):
+        x, P = est.state, est.covariance
+        F = _finite_difference_jacobian(x, [v, dtheta], dt)
+        est.predict(v, dtheta, dt, None)
+        plain.predict(v, dtheta, dt, None)
+        np.testing.assert_allclose(est.covariance, F @ P @ F.T + CFG.noise().Q(dt), rtol=1e-7, atol=1e-10)
+        np.testing.assert_array_equal(est.covariance, est.covariance.T)
+        np.testing.assert_array_equal(est.state, plain.state)  # the trajectory is the same either way
+    assert abs(est.covariance[2, 0]) > 1e-4 and abs(est.covariance[3, 0]) > 1e-4  # correlated by now
+    # The encoder's speed replaces v: its row and column are its own variance only.
+    x, P = est.state, est.covariance
+    F = _finite_difference_jacobian(x, [1.0, 0.02], 0.1)
+    est.predict(1.0, 0.02, 0.1, 0.8)
+    want = F @ P @ F.T + CFG.noise().Q(0.1)
+    want[3, :] = want[:, 3] = 0.0
+    want[3, 3] = CFG.odometry_speed_sigma**2
+    np.testing.assert_allclose(est.covariance, want, rtol=1e-7, atol=1e-10)
+    assert est.state[3] == 0.8
+
+
+def _propagated(config: EstimatorConfig = CFG):
+    est = FixEstimator((0.0, 0.0, 0.2), LIMITS, config, propagate_covariance=True)
+    for k in range(6):  # turning, without the encoder: position, heading and speed become correlated
+        est.predict(1.5, 0.05 * (-1) ** k + 0.02, 0.1, None)
+    return est
+
+
+@pytest.mark.parametrize(("sigma", "var"), [(0.05, 0.05**2), (None, 0.005**2), (0.001, 0.005**2)])
+def test_a_fix_with_a_heading_replaces_the_position_and_heading_rows_of_the_covariance(sigma, var):
+    est = _propagated()
+    before = est.covariance
+    cov = np.array([[0.3, 0.1], [0.1, 0.2]])
+    est.correct((4.0, 5.0), cov, 1.0, sigma)
+    want = np.zeros((4, 4))
+    want[:2, :2] = cov
+    want[2, 2] = var  # the heading's sigma, floored at heading_sigma_floor_rad (0.005)
+    want[3, 3] = before[3, 3]
+    np.testing.assert_array_equal(est.covariance, want)
+
+
+def test_a_fix_without_a_fused_heading_keeps_the_heading_rows_of_the_covariance():
+    cov = np.array([[0.3, 0.1], [0.1, 0.2]])
+    for est, heading in ((_propagated(), None), (_propagated(EstimatorConfig(fuse_heading=False)), 1.0)):
+        before = est.covariance
+        assert before[2, 2] > 2 * 0.01**2  # not what the heading's sigma would give
+        est.correct((4.0, 5.0), cov, heading, 0.01)
+        want = before.copy()
+        want[:2, :] = want[:, :2] = 0.0
+        want[:2, :2] = cov
+        np.testing.assert_array_equal(est.covariance, want)
+
+
+def test_dead_reckoning_predicts_as_approach_1_and_ignores_every_fix():
+    est = make_estimator("dead-reckoning", (1.0, -2.0, 0.3), LIMITS, CFG)
+    assert isinstance(est, DeadReckoningEstimator) and est.name == "dead-reckoning" and "dead-reckoning" in APPROACHES
+    fix = make_estimator("lanbloc", (1.0, -2.0, 0.3), LIMITS, CFG)
+    for k in range(5):
+        for e in (est, fix):
+            e.predict(1.2, 0.04, 0.1, 0.9 if k % 2 else None)
+        np.testing.assert_array_equal(est.state, fix.state)
+    state = est.state
+    res = est.correct((40.0, 50.0), np.eye(2) * 0.01, 2.0, 0.01)
+    assert res.accepted is True and math.isnan(res.nis) and res.gate == math.inf  # the safety stop must not fire
+    np.testing.assert_array_equal(est.state, state)
+    np.testing.assert_allclose(est.covariance, np.diag([0.49, 0.49, 0.0, 0.0]), rtol=1e-12)
+    msg = r"^approach must be one of \('ekf', 'lanbloc', 'ekf-landmarks', 'dead-reckoning'\), got 'kalman'$"
+    with pytest.raises(ValueError, match=msg):
+        make_estimator("kalman", (0, 0, 0), LIMITS)

@@ -19,18 +19,26 @@ from secnav import metrics
 from secnav.description.scenario import Circle, Hazard, SafePath, load_scenario
 from secnav.guidance.safe_path import build_safe_path
 from secnav.metrics import (
+    STANFORD_BINS,
+    STANFORD_TOP,
     ApeStats,
+    IntegrityStats,
     PathMetrics,
     ade_m,
     ape,
     fde_m,
     hazard_intrusions,
     inside_fraction,
+    integrity_stats,
     length_error_pct,
     min_margin_m,
     path_metrics,
+    path_metrics_many,
     reached_goal,
+    reference_clearance,
     resample_by_arc_length,
+    stanford_histogram,
+    stanford_normalised,
     trajectory_length,
 )
 
@@ -461,3 +469,204 @@ def test_to_dict_gives_plain_types_with_the_same_values():
     ref = np.asarray(geo.reference)
     pm = path_metrics(ref, ref, geo, (), goal_radius_m=1.0).to_dict()
     assert pm["reached_goal"] is True and pm["hazard_intrusions"] == 0
+
+
+# --------------------------------------------------------------------------------------------- many runs at once
+# path_metrics_many against path_metrics run by run (corridor="polygon" promises exactly its numbers) and, for
+# corridor="buffer", against shapely's distance to the reference. The runs are made to hit each of its shortcuts:
+# points in the band where the chorded polygon and the round buffer differ, points exactly on the edge, a run whose
+# least clearance to the reference is not its least margin (the inner side of a bend), hazard entries at a run's
+# first point and on a hazard's bounding box, runs longer and shorter than the reference.
+
+L_PATH = SafePath(id="L", path_class=1, points=((0.0, 0.0), (20.0, 0.0), (20.0, 20.0)), margin_m=2.0,
+                  segment_length_m=10.0)  # fmt: skip
+L_HAZARDS = (SQUARE, Hazard(id="disc2", kind="crater", circle=Circle(center=(20.0, 10.0), radius=1.0)))
+
+
+def _cap_band(centre, margin: float, facing: float, n: int = 61) -> np.ndarray:
+    """Points around a round end cap (the half circle facing ``facing`` rad) at radii just inside margin_m: within
+    the chords' sagitta margin_m (1 - cos(pi / 64)) (shapely's 16 chords a quarter circle), some inside the
+    polygon, some not."""
+    sagitta = margin * (1.0 - math.cos(math.pi / 64.0))
+    a = facing + np.linspace(-math.pi / 2, math.pi / 2, n)
+    out = [np.column_stack([centre[0] + r * np.cos(a), centre[1] + r * np.sin(a)])
+           for r in (margin - 0.3 * sagitta, margin - 0.7 * sagitta, margin - 1.2 * sagitta)]  # fmt: skip
+    return np.concatenate(out)
+
+
+def _l_runs() -> tuple[list[np.ndarray], list[np.ndarray]]:
+    rng = np.random.default_rng(11)
+    band = _cap_band((0.0, 0.0), 2.0, math.pi)
+    runs = [
+        band,  # 183 points, more than the reference's 3
+        np.array([(11.0, 0.0), (15.0, 2.0), (15.0, -2.0), (15.0, 2.5), (19.0, 0.5), (20.0, 18.5)]),  # starts in
+        np.array([(19.5, 0.5), (5.0, 0.2)]),  # lowest clearance at the inner corner, lowest margin on the straight
+        np.array([(10.0, 0.0), (9.0, 0.0), (12.0, 0.5), (13.0, 0.0), (20.0, 9.5)]),  # bounding-box edges; ends in
+        np.array([(20.5, 10.0), (21.0, 15.0), (20.0, 21.0)]),  # starts in the disc the run before ends in
+        np.array([(4.0, 0.0)]),  # one point
+        np.column_stack([np.linspace(0.0, 20.0, 30), rng.normal(0.0, 1.5, 30)]),
+        np.concatenate([_cap_band((20.0, 20.0), 2.0, math.pi / 2)[::3], [(20.0, 20.0 - 1.5)]]),  # goal at 1.5 m
+    ]
+    ests = [t + rng.normal(0.0, 0.4, t.shape) for t in runs]
+    return runs, ests
+
+
+def test_path_metrics_many_gives_each_run_what_path_metrics_gives_it():
+    geo = build_safe_path(L_PATH)
+    runs, ests = _l_runs()
+    band = runs[0]
+    inside = geo.contains(band)
+    assert 0 < inside.sum() < len(band)  # the band really straddles the chords
+    assert geo.contains((15.0, 2.0)) and geo.signed_distance((15.0, 2.0)) == 0.0  # exactly on the edge
+    got = path_metrics_many(runs, ests, geo, L_HAZARDS, goal_radius_m=1.5)
+    want = [path_metrics(t, e, geo, L_HAZARDS, goal_radius_m=1.5) for t, e in zip(runs, ests, strict=True)]
+    for i, (g, w) in enumerate(zip(got, want, strict=True)):
+        assert g == w, f"run {i}: {g} != {w}"
+    # Each run on its own: nothing depends on the other runs.
+    for i in (1, 4, 7):
+        assert path_metrics_many([runs[i]], [ests[i]], geo, L_HAZARDS, goal_radius_m=1.5) == [want[i]]
+    # What the runs were built to show, as path_metrics counts it.
+    assert [w.hazard_intrusions for w in want[1:5]] == [1, 0, 3, 1]
+    assert want[2].min_margin_m == pytest.approx(1.8) and want[7].reached_goal is True
+    assert path_metrics_many([], [], geo, L_HAZARDS, 1.5) == []
+
+
+def test_path_metrics_many_buffer_is_the_round_corridor_of_the_reference():
+    """corridor="buffer": inside when the distance d to the reference is at most margin_m; margin margin_m - d."""
+    geo = build_safe_path(L_PATH)
+    runs, ests = _l_runs()
+    line = LineString(geo.reference)
+    got = path_metrics_many(runs, ests, geo, L_HAZARDS, goal_radius_m=1.5, corridor="buffer")
+    polygon = path_metrics_many(runs, ests, geo, L_HAZARDS, goal_radius_m=1.5)
+    for t, g, p in zip(runs, got, polygon, strict=True):
+        d = shapely.distance(line, shapely.points(t))
+        assert g.inside_fraction == np.mean(d <= geo.margin_m)
+        assert g.min_margin_m == pytest.approx(geo.margin_m - d.max(), abs=1e-12)
+        others = {k: v for k, v in g.to_dict().items() if k not in ("inside_fraction", "min_margin_m")}
+        assert others == {k: v for k, v in p.to_dict().items() if k not in ("inside_fraction", "min_margin_m")}
+    assert got[0].inside_fraction == 1.0 > polygon[0].inside_fraction  # the band is inside the round buffer
+    assert got[1].inside_fraction == 5 / 6  # (15, 2) and (15, -2) are exactly margin_m away: inside
+
+
+def test_path_metrics_many_names_its_bad_arguments():
+    geo = build_safe_path(L_PATH)
+    two = [np.array([(0.0, 0.0), (1.0, 0.0)])] * 2
+    with pytest.raises(ValueError, match=r"^corridor must be 'polygon' or 'buffer', got 'round'$"):
+        path_metrics_many(two, two, geo, (), 1.0, corridor="round")
+    with pytest.raises(ValueError, match=r"^truth_xy\[1\] must be finite"):
+        path_metrics_many([two[0], [(0.0, math.nan)]], two, geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^estimate_xy\[0\] must have shape \(n, 2\)"):
+        path_metrics_many(two, [[0.0, 1.0], two[1]], geo, (), 1.0)
+    same = r"^truth_xy and estimate_xy must hold the same runs with the same numbers of points$"
+    with pytest.raises(ValueError, match=same):
+        path_metrics_many(two, two[:1], geo, (), 1.0)
+    with pytest.raises(ValueError, match=same):
+        path_metrics_many(two, [two[0], two[1][:1]], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^goal_radius_m must be a positive finite number, got 0.0$"):
+        path_metrics_many(two, two, geo, (), 0.0)
+
+
+def test_reference_clearance_is_margin_minus_the_distance_to_the_reference():
+    # Edges shorter than 1 m, and more points than one chunk of the distance computation holds.
+    path = SafePath(id="short", path_class=1, points=((0.0, 0.0), (0.3, 0.0), (0.3, 0.4), (0.1, 0.9), (6.0, 1.0)),
+                    margin_m=1.5, segment_length_m=1.0)  # fmt: skip
+    geo = build_safe_path(path)
+    pts = np.random.default_rng(5).uniform((-3.0, -3.0), (9.0, 4.0), (5000, 2))
+    want = geo.margin_m - shapely.distance(LineString(geo.reference), shapely.points(pts))
+    np.testing.assert_allclose(reference_clearance(pts, geo), want, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match=r"^points must be finite"):
+        reference_clearance([(0.0, math.inf)], geo)
+
+
+# --------------------------------------------------------------------------------------------- integrity
+
+# Per epoch (PL, e, AL) and the regions it belongs to, by the definitions (a bound is exceeded only when the error
+# is strictly above it; available only when PL is strictly below AL). The last four are left out (not finite).
+EPOCHS = [
+    (1.0, 0.5, 2.0),  # available
+    (1.0, 1.0, 2.0),  # available, e == PL: not misleading
+    (1.0, 1.5, 2.0),  # available, misleading
+    (1.0, 2.0, 2.0),  # available, misleading, e == AL: not hazardous
+    (1.0, 3.0, 2.0),  # available, misleading, hazardous
+    (2.0, 1.0, 2.0),  # PL == AL: not available
+    (3.0, 3.0, 2.0),  # not available, e == PL: no unavailable MI
+    (3.0, 4.0, 2.0),  # not available, unavailable MI
+    (math.nan, 1.0, 2.0),
+    (1.0, math.inf, 2.0),
+    (1.0, 0.2, math.nan),
+    (-math.inf, 0.2, 2.0),
+]
+
+
+def test_integrity_stats_counts_each_region_by_its_definition():
+    pl, e, al = (np.array(c) for c in zip(*EPOCHS, strict=True))
+    s = integrity_stats(pl, e, al)
+    assert isinstance(s, IntegrityStats)
+    assert (s.epochs, s.available, s.misleading, s.hazardous, s.unavailable_mi) == (8, 5, 3, 1, 1)
+    assert (s.hpl_max_m, s.error_max_m) == (3.0, 4.0)  # of the finite epochs only
+    assert (s.availability, s.mi_share, s.hmi_share) == (5 / 8, 3 / 8, 1 / 8)
+    # Columns and lists are the same epochs.
+    assert integrity_stats(pl[:, None], list(e), al.reshape(-1, 1)) == s
+    # The epochs' order does not matter.
+    order = np.random.default_rng(3).permutation(len(pl))
+    assert integrity_stats(pl[order], e[order], al[order]) == s
+
+
+def test_integrity_stats_without_finite_epochs_is_all_zero():
+    for pl, e, al in (([], [], []), ([math.nan], [1.0], [2.0]), ([1.0, 2.0], [math.inf, 1.0], [2.0, math.nan])):
+        s = integrity_stats(pl, e, al)
+        assert (s.epochs, s.available, s.misleading, s.hazardous, s.unavailable_mi) == (0, 0, 0, 0, 0)
+        assert (s.hpl_max_m, s.error_max_m, s.availability, s.mi_share, s.hmi_share) == (0.0,) * 5
+
+
+def test_integrity_stats_refuses_epochs_of_different_lengths():
+    for lengths in ((3, 3, 2), (2, 3, 3), (3, 2, 3)):
+        pl, e, al = (np.ones(n) for n in lengths)
+        msg = rf"^hpl, error and alert_limit must have the same length, got {', '.join(map(str, lengths))}$"
+        with pytest.raises(ValueError, match=msg):
+            integrity_stats(pl, e, al)
+
+
+def test_integrity_stats_to_dict_is_plain_json_to_a_micrometre():
+    s = integrity_stats([1.0, 3.0, 3.0], [1.5, 4.0, 1.0], [math.pi, 2.0, 2.0])  # available 1 of 3
+    d = s.to_dict()
+    assert json.loads(json.dumps(d)) == d
+    assert d == {
+        "epochs": 3,
+        "availability": pytest.approx(1 / 3, abs=5e-7),
+        "mi_epochs": 1,
+        "hmi_epochs": 0,
+        "unavailable_mi_epochs": 1,
+        "hpl_max_m": 3.0,
+        "error_max_m": 4.0,
+    }
+    assert d["availability"] == float(f"{1 / 3:.6f}")  # rounded to 6 decimals, not more
+    assert integrity_stats([math.sqrt(2)], [math.e], [1.0]).to_dict()["hpl_max_m"] == 1.414214
+    assert integrity_stats([math.sqrt(2)], [math.e], [1.0]).to_dict()["error_max_m"] == 2.718282
+
+
+def test_stanford_normalised_keeps_the_finite_epochs_and_puts_al_0_at_the_top():
+    pl = [1.0, 1.0, 6.0, 0.5, 1.0, 1.0, 1.0, 1.0, math.nan, 1.0]
+    e = [0.5, 5.0, 1.0, 1.0, 1.0, 1.0, 1.0, -math.inf, 1.0, 0.0]
+    al = [2.0, 2.0, 2.0, 0.0, -1.0, math.inf, math.nan, 2.0, 2.0, 0.5]
+    x, y = stanford_normalised(pl, e, al)
+    # e / AL and PL / AL clipped to [0, 2]; AL <= 0 at (2, 2); an epoch with anything non-finite left out.
+    np.testing.assert_array_equal(x, [0.25, 2.0, 0.5, 2.0, 2.0, 0.0])
+    np.testing.assert_array_equal(y, [0.5, 0.5, 2.0, 2.0, 2.0, 2.0])
+    assert STANFORD_TOP == 2.0
+
+
+def test_stanford_histogram_bins_each_finite_epoch_once():
+    pl = [1.0, 1.0, 6.0, 0.5, 1.0, 1.0, 1.0]
+    e = [0.5, 5.0, 1.0, 1.0, 1.0, 1.0, 0.0]
+    al = [2.0, 2.0, 2.0, 0.0, math.nan, 2.0, 0.5]
+    # (x, y) = (0.25, 0.5), (2, 0.5), (0.5, 2), (2, 2), left out, (0.5, 0.5), (0, 2); bins of 0.5, the top edge in
+    # the last bin.
+    want = np.zeros((4, 4), dtype=np.int64)
+    for i, j in ((0, 1), (3, 1), (1, 3), (3, 3), (1, 1), (0, 3)):
+        want[i, j] += 1
+    h = stanford_histogram(pl, e, al, bins=4)
+    assert h.dtype == np.int64
+    np.testing.assert_array_equal(h, want)
+    full = stanford_histogram(pl, e, al)
+    assert full.shape == (STANFORD_BINS, STANFORD_BINS) and full.sum() == 6 and full[-1, -1] == 1
