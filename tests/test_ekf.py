@@ -430,3 +430,31 @@ def test_q_and_p_must_be_finite_and_symmetric_to_rounding():
     asym[1, 2] = 0.01
     with pytest.raises(ValueError, match=r"^P must be symmetric$"):
         ExtendedKalmanFilter([0, 0, 0, 0], asym, LIM, NOISE)
+
+
+def test_a_three_dimensional_r_must_be_symmetric_in_every_pair():
+    ekf = ExtendedKalmanFilter([0, 0, 0, 1.0], P0, LIM, NOISE)
+    h, H = (lambda x: x[:3]), (lambda x: np.eye(4)[:3])
+    for i, j in ((0, 1), (0, 2), (1, 2), (2, 0)):
+        R = np.eye(3)
+        R[i, j] = 0.3
+        with pytest.raises(ValueError, match=r"^R must be symmetric$"):
+            ekf.update_generic([0.1, 0.0, 0.0], R, h, H)
+    R = np.eye(3)
+    R[1, 2] = math.nan
+    with pytest.raises(ValueError, match=r"^R must be finite$"):
+        ekf.update_generic([0.1, 0.0, 0.0], R, h, H)
+    assert ekf.update_generic([0.1, 0.0, 0.0], np.eye(3), h, H).accepted
+
+
+@pytest.mark.parametrize("p", [0.9, 0.997, 0.9999])
+def test_a_nis_of_exactly_the_gate_is_accepted(p):
+    """A measurement is rejected only beyond chi2.ppf(p, m) (the module docstring): at it, it is fused."""
+    gate = stats.chi2.ppf(p, 1)
+    y = math.sqrt(gate)
+    assert y * y == gate  # for these p the square root squares back exactly; S = 0.5 + 0.5 = 1: NIS = y^2
+    at = ExtendedKalmanFilter([0, 0, 0, 0.0], np.diag([1.0, 1.0, 1.0, 0.5]), LIM, NOISE, gate_probability=p)
+    res = at.update_speed(y, 0.5)
+    assert res.nis == res.gate == gate and res.accepted
+    above = ExtendedKalmanFilter([0, 0, 0, 0.0], np.diag([1.0, 1.0, 1.0, 0.5]), LIM, NOISE, gate_probability=p)
+    assert not above.update_speed(float(np.nextafter(y, math.inf)), 0.5).accepted

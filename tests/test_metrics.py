@@ -572,8 +572,11 @@ def test_reference_clearance_is_margin_minus_the_distance_to_the_reference():
                     margin_m=1.5, segment_length_m=1.0)  # fmt: skip
     geo = build_safe_path(path)
     pts = np.random.default_rng(5).uniform((-3.0, -3.0), (9.0, 4.0), (5000, 2))
-    want = geo.margin_m - shapely.distance(LineString(geo.reference), shapely.points(pts))
-    np.testing.assert_allclose(reference_clearance(pts, geo), want, rtol=0, atol=1e-12)
+    got = reference_clearance(pts, geo)
+    # Computed after, and kept: a freed array of these distances could otherwise be the very memory np.empty hands
+    # back, hiding a part of the output that is never written.
+    d = shapely.distance(LineString(geo.reference), shapely.points(pts))
+    np.testing.assert_allclose(got, geo.margin_m - d, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match=r"^points must be finite"):
         reference_clearance([(0.0, math.inf)], geo)
 
@@ -654,6 +657,10 @@ def test_stanford_normalised_keeps_the_finite_epochs_and_puts_al_0_at_the_top():
     np.testing.assert_array_equal(x, [0.25, 2.0, 0.5, 2.0, 2.0, 0.0])
     np.testing.assert_array_equal(y, [0.5, 0.5, 2.0, 2.0, 2.0, 2.0])
     assert STANFORD_TOP == 2.0
+    # Columns are epochs too; below 0 is clipped to 0 like above 2 to 2.
+    x, y = stanford_normalised(np.array([[-1.0], [1.0]]), [1.0, -3.0], [[2.0, 4.0]])
+    np.testing.assert_array_equal(x, [0.5, 0.0])
+    np.testing.assert_array_equal(y, [0.0, 0.25])
 
 
 def test_stanford_histogram_bins_each_finite_epoch_once():
@@ -670,3 +677,14 @@ def test_stanford_histogram_bins_each_finite_epoch_once():
     np.testing.assert_array_equal(h, want)
     full = stanford_histogram(pl, e, al)
     assert full.shape == (STANFORD_BINS, STANFORD_BINS) and full.sum() == 6 and full[-1, -1] == 1
+
+
+def test_path_metrics_many_finds_the_least_margin_where_the_clearance_misleads():
+    """Near the inner side of a bend margin_m - d understates the margin: the least of it is not the least margin."""
+    geo = build_safe_path(dataclasses.replace(L_PATH, margin_m=4.0))
+    # (18, 2): 2 m from the reference, but 2.83 m from the corridor's inner corner (16, 4); (5, 1.2): 1.2 m from the
+    # reference, 2.8 m from the edge y = 4 - the run's least margin, 0.03 m below the corner point's.
+    runs = [np.array([(18.0, 2.0), (5.0, 1.2)]), np.array([(5.0, 1.2), (18.0, 2.0), (19.0, 0.5)])]
+    got = path_metrics_many(runs, runs, geo, (), goal_radius_m=1.0)
+    assert [g.min_margin_m for g in got] == [pytest.approx(2.8, abs=1e-12)] * 2
+    assert got == [path_metrics(t, t, geo, (), goal_radius_m=1.0) for t in runs]
