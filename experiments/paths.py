@@ -30,11 +30,17 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from secnav import sweep
-from secnav.cli.common import CliError, add_fault_argument, check_faults, parse_resolution, positive_int
-from secnav.cli.run import parse_defences
+from secnav.cli.common import (
+    CliError,
+    add_defences_argument,
+    add_fault_argument,
+    check_faults,
+    parse_resolution,
+    positive_int,
+)
 from secnav.description.faults import canonical_faults
 from secnav.description.resources import DEFAULT_SCENARIO
-from secnav.description.scenario import load_scenario
+from secnav.description.scenario import ScenarioError, load_scenario
 from secnav.files import atomic_write_text
 from secnav.progress import Progress
 
@@ -131,18 +137,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resolution", type=parse_resolution, default=None)
     p.add_argument("--paths", default=None, help="comma-separated path ids (default: all)")
     add_fault_argument(p)
-    p.add_argument(
-        "--defences",
-        type=parse_defences,
-        default="off",
-        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
-    )
+    add_defences_argument(p)
     p.add_argument("--out", default="out/paths")
     p.add_argument("--quiet", action="store_true", help="no progress")
     args = p.parse_args(argv)
     try:
         todo = specs(args)
-    except CliError as err:  # a fault naming a landmark the scenario lacks, two baseline errors, ...
+    except (CliError, ScenarioError) as err:  # an unreadable scenario, a fault naming a landmark it lacks, ...
         p.error(str(err))
     t0 = time.perf_counter()
     if not args.quiet:

@@ -9,8 +9,9 @@ import pytest
 from conftest import PROVING_GROUND, REPO
 
 
-def _paths_module():
-    spec = importlib.util.spec_from_file_location("paths_experiment", REPO / "experiments" / "paths.py")
+def _script(name: str):
+    """An ``experiments/`` script loaded as a module (the folder is not a package)."""
+    spec = importlib.util.spec_from_file_location(f"experiments_{name}", REPO / "experiments" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -22,7 +23,7 @@ def _rows(out):
 
 
 def test_a_fault_naming_an_unknown_landmark_exits_2_before_any_episode(tmp_path, capsys):
-    paths = _paths_module()
+    paths = _script("paths")
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exit_:
         paths.main(["--scenario", str(PROVING_GROUND), "--perception", "model", "--fault", "spoof=15,landmark=NOPE",
@@ -33,8 +34,17 @@ def test_a_fault_naming_an_unknown_landmark_exits_2_before_any_episode(tmp_path,
     assert not out.exists()
 
 
+def test_an_unreadable_scenario_exits_2_with_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        _script("paths").main(["--scenario", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "out"), "--quiet"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "none.yaml" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_the_fault_and_the_defences_are_in_every_row_and_act(tmp_path):
-    paths = _paths_module()
+    paths = _script("paths")
     out = tmp_path / "out"
     base = ["--scenario", str(PROVING_GROUND), "--perception", "model", "--backend", "serial", "--quiet"]
     assert paths.main([*base, "--fault", "drop=1", "--defences", "gate,raim", "--out", str(out)]) == 0
@@ -48,13 +58,6 @@ def test_the_fault_and_the_defences_are_in_every_row_and_act(tmp_path):
     assert all(r["faults"] == "" and r["defences"] == "" and int(r["fixes"]) > 0 for r in rows)
 
 
-def _figures_module():
-    spec = importlib.util.spec_from_file_location("path_figures", REPO / "experiments" / "path_figures.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.parametrize("world", ["physics", "kinematic"])
 def test_path_figures_draws_the_tracks_of_the_sweeps_first_trials(tmp_path, world):
     """The figures script reruns the sweep's first trials: the true tracks it draws are those of the sweep's specs
@@ -62,7 +65,7 @@ def test_path_figures_draws_the_tracks_of_the_sweeps_first_trials(tmp_path, worl
     from secnav import sweep
     from secnav.description.scenario import load_scenario
 
-    figures = _figures_module()
+    figures = _script("path_figures")
     scenario = load_scenario(PROVING_GROUND)
     out = tmp_path / "fig"
     argv = ["--scenario", str(PROVING_GROUND), "--world", world, "--trials", "1", "--sample", "1"]

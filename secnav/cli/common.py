@@ -18,7 +18,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from secnav.description.messages import one_line, shown
 from secnav.description.resources import DEFAULT_SCENARIO
@@ -223,6 +223,25 @@ def add_fault_argument(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="NAME=VALUE[,key=value...]",
         help="inject a fault or attack (repeatable; docs/faults.md), e.g. spoof=15,at=30,landmark=L3",
+    )
+
+
+def parse_defences(text: str) -> Any:  # a secnav.defences.DefenceConfig
+    """``--defences``: off, on, or a comma list of defences (secnav.defences.DEFENCES)."""
+    from secnav.defences import DefenceConfig
+
+    try:
+        return DefenceConfig.parse(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
+
+
+def add_defences_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--defences",
+        type=parse_defences,
+        default="off",
+        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
     )
 
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 from secnav.cli.common import (
     BASELINE,
     SEED,
     CliError,
+    add_defences_argument,
     add_fault_argument,
     add_scenario_argument,
     check_faults,
@@ -169,16 +169,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0 if s.status == "goal" else 1
 
 
-def parse_defences(text: str) -> Any:
-    """``--defences``: off, on, or a comma list of defences (secnav.defences.DEFENCES)."""
-    from secnav.defences import DefenceConfig
-
-    try:
-        return DefenceConfig.parse(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from err
-
-
 def _cmd_view(args: argparse.Namespace) -> int:
     from secnav.recording import view
 
@@ -249,12 +239,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="simulated seconds (default: from the path)",
     )
     add_fault_argument(p)
-    p.add_argument(
-        "--defences",
-        type=parse_defences,
-        default="off",
-        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
-    )
+    add_defences_argument(p)
     p.add_argument("--record", type=output_file, default=None, help="write a Rerun recording (.rrd)")
     p.add_argument(
         "--connect", nargs="?", type=grpc_url, const=True, default=None, help="stream to a running Rerun viewer [URL]"
