@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 import shapely
+import shapely.ops
 
 from secnav.description.scenario import SafePath, load_scenario
 from secnav.estimation import motion
@@ -209,6 +210,30 @@ def test_progress_never_runs_back_beyond_the_backtrack_limit():
     g.reset()
     assert (g.segment, g.progress) == (0, 0.0)
     assert g(np.array([5.0, 2.0, math.pi, 1.0])).s == pytest.approx(5.0)
+
+
+ELL = build_safe_path(
+    SafePath(id="l", path_class=1, points=((0.0, 0.0), (10.0, 0.0), (10.0, 30.0)), margin_m=4.0, segment_length_m=10.0)
+)
+
+
+def _windowed_nearest(line: shapely.LineString, start: float, xy: tuple[float, float]) -> float:
+    """Arc length on ``line`` of the point nearest ``xy`` among those at arc length ``start`` or more (shapely)."""
+    part = shapely.ops.substring(line, start, line.length)
+    return start + part.project(shapely.Point(xy))
+
+
+@pytest.mark.parametrize("y", [0.0, 5.0, 10.0, 12.9])
+def test_a_point_behind_the_search_start_on_the_last_edge_projects_onto_the_start(y):
+    # An L whose last edge is 30 m long. At (10, 15) the rover is at s = 25, so the search starts at 23, on the
+    # last edge; a point level with s = 10 + y < 23 lies behind the start on both edges. The nearest point from
+    # 23 on is 23 itself, not the path's beginning (which an argmin over all-excluded edges would give).
+    g = Guidance(ELL, LIM, 0.1)
+    assert g(np.array([10.0, 15.0, math.pi / 2, 1.0])).s == pytest.approx(25.0)
+    cmd = g(np.array([10.5, y, math.pi / 2, 1.0]))
+    want = _windowed_nearest(shapely.LineString(ELL.reference), 25.0 - g.config.max_backtrack_m, (10.5, y))
+    assert cmd.s == pytest.approx(want, abs=1e-9) and want == pytest.approx(23.0)
+    assert g.progress == pytest.approx(25.0) and not cmd.done
 
 
 def test_wheel_controller_clips_reverse_and_turn_rate_and_names_bad_values():

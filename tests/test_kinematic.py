@@ -21,7 +21,7 @@ import pytest
 from conftest import BATTLEFIELD
 
 from secnav.description.geometry import wrap_angle
-from secnav.description.scenario import load_scenario
+from secnav.description.scenario import SafePath, load_scenario
 from secnav.estimation import motion
 from secnav.estimation.batch import step_batch
 from secnav.estimation.estimators import EkfEstimator, EstimatorConfig, FixEstimator
@@ -125,6 +125,29 @@ def test_the_batched_guidance_is_the_scalar_guidance(battlefield):
             assert (got.v_desired[i], got.dtheta[i]) == pytest.approx((want.v_desired, want.dtheta), abs=1e-12)
             assert bool(got.done[i]) == want.done and batch.segment[i] == g.segment
             assert bool(got.safe[i]) == want.safe
+
+
+def test_the_batched_guidance_projects_a_point_behind_its_search_start_as_the_scalar_one():
+    # An L whose last edge is 30 m long: rows at s = 25 then level with s = 10..22.9 (and 24), behind their search start
+    # (23) on every edge, take the start, as Guidance does (tests/test_controller.py has the shapely reference).
+    geometry = build_safe_path(
+        SafePath(
+            id="l", path_class=1, points=((0.0, 0.0), (10.0, 0.0), (10.0, 30.0)), margin_m=4.0, segment_length_m=10.0
+        )
+    )
+    lim = motion.MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.8)
+    ys = np.array([0.0, 5.0, 10.0, 12.9, 14.0])
+    batch = BatchGuidance(geometry, lim, 0.1, len(ys), GuidanceConfig())
+    scalar = [Guidance(geometry, lim, 0.1, GuidanceConfig()) for _ in ys]
+    for xy in (
+        np.column_stack([np.full(len(ys), 10.0), np.full(len(ys), 15.0)]),
+        np.column_stack([np.full(len(ys), 10.5), ys]),
+    ):
+        state = np.column_stack([xy, np.full(len(ys), np.pi / 2), np.ones(len(ys))])
+        got = batch(state)
+        want = [g(row) for g, row in zip(scalar, state, strict=True)]
+        np.testing.assert_allclose(got.s, [w.s for w in want], atol=1e-12)
+    np.testing.assert_allclose(got.s, [23.0, 23.0, 23.0, 23.0, 24.0], atol=1e-12)
 
 
 def test_path_metrics_many_equals_path_metrics(battlefield):

@@ -72,8 +72,11 @@ class BatchGuidance:
         proj = self._a[None] + t[..., None] * self._ab[None]
         s = self._s[None, :-1] + t * np.sqrt(self._len2)[None]
         d = np.linalg.norm(proj - xy[:, None, :], axis=2)
-        d[s < (self.progress - self.config.max_backtrack_m)[:, None]] = np.inf
-        return s[np.arange(len(xy)), np.argmin(d, axis=1)]
+        start = self.progress - self.config.max_backtrack_m
+        behind = s < start[:, None]
+        d[behind] = np.inf
+        # A row behind its search start on every edge takes the start itself, as Guidance._project explains.
+        return np.where(behind.all(axis=1), start, s[np.arange(len(xy)), np.argmin(d, axis=1)])
 
     def _point_at(self, s: np.ndarray) -> np.ndarray:
         s = np.clip(s, 0.0, self.length)

@@ -161,7 +161,14 @@ class Guidance:
         proj = a + t[:, None] * ab
         s = self._s[:-1] + t * seg_len
         d = np.linalg.norm(proj - xy, axis=1)
-        d[s < self.progress - self.config.max_backtrack_m] = np.inf
+        start = self.progress - self.config.max_backtrack_m
+        behind = s < start
+        if behind.all():
+            # Every edge starts before the search start, so it lies on the last edge, and the point projects onto
+            # that edge before it: the nearest point from the search start on is the start itself (argmin over
+            # all-inf distances would pick edge 0 and throw the progress back to the path's beginning).
+            return float(start)
+        d[behind] = np.inf
         return float(s[int(np.argmin(d))])
 
     def __call__(self, state: np.ndarray) -> GuidanceCommand:
