@@ -207,14 +207,20 @@ class NoiseTape:
     def draw(self, block: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Block ``block`` (drawn in order): motion (ticks, 5), perception normals (captures, 2, N), uniforms
         (captures, N)."""
+        n, c = self.n_landmarks, self.captures_in(block)
+        out = np.empty((BLOCK_TICKS, MOTION_DRAWS)), np.empty((c, 2, n)), np.empty((c, n))
+        self.draw_into(block, *out)
+        return out
+
+    def draw_into(self, block: int, motion: np.ndarray, normals: np.ndarray, uniforms: np.ndarray) -> None:
+        """:meth:`draw` into the given arrays (C-contiguous float64 of :meth:`draw`'s shapes): the same numbers, a
+        generator fills an ``out`` array as it fills a new one."""
         if block != self.block + 1:
             raise ValueError(f"noise blocks are drawn in order: expected {self.block + 1}, got {block}")
         self.block = block
-        n, c = self.n_landmarks, self.captures_in(block)
-        motion = self.rng.standard_normal((BLOCK_TICKS, MOTION_DRAWS))
-        normals = self.rng.standard_normal((c, 2, n))
-        uniforms = self.rng.random((c, n))
-        return motion, normals, uniforms
+        self.rng.standard_normal(out=motion)
+        self.rng.standard_normal(out=normals)
+        self.rng.random(out=uniforms)
 
 
 @dataclass
@@ -279,6 +285,7 @@ class _Batch:
     gyro_dtheta: np.ndarray
     odo_speed: np.ndarray
     block: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    block_rows: np.ndarray | None = None  # each active trial's row of ``block``; None: row i is trial i
     scale: np.ndarray | None = None
 
     def take(self, keep: np.ndarray) -> None:
@@ -287,13 +294,26 @@ class _Batch:
         if self.scale is not None:
             self.scale = self.scale[keep]
         self.tapes = [self.tapes[i] for i in np.nonzero(keep)[0]]
-        if self.block is not None:
-            self.block = tuple(a[keep] for a in self.block)  # type: ignore[assignment]
+        # The block's noise stays where it was drawn (copying its arrays at every finish would cost more than
+        # the block): the active trials' rows are looked up.
+        rows = np.arange(len(keep)) if self.block_rows is None else self.block_rows
+        self.block_rows = rows[keep]
+
+    def noise(self, part: int, *index: int | slice) -> np.ndarray:
+        """The active trials' entries of block array ``part`` at ``index`` (rows in the trials' order)."""
+        a = self.block[part]  # type: ignore[index]
+        return a[(slice(None), *index)] if self.block_rows is None else a[(self.block_rows, *index)]
 
 
 def _draw_block(batch: _Batch, block: int) -> None:
-    draws = [tape.draw(block) for tape in batch.tapes]
-    batch.block = tuple(np.stack([d[j] for d in draws]) for j in range(3))  # type: ignore[assignment]
+    """Every active trial's tape block, drawn straight into the batch's arrays (trial-major)."""
+    tape = batch.tapes[0]
+    n, c = tape.n_landmarks, tape.captures_in(block)
+    b = len(batch.tapes)
+    motion, normals, uniforms = np.empty((b, BLOCK_TICKS, MOTION_DRAWS)), np.empty((b, c, 2, n)), np.empty((b, c, n))
+    for i, tape in enumerate(batch.tapes):
+        tape.draw_into(block, motion[i], normals[i], uniforms[i])
+    batch.block, batch.block_rows = (motion, normals, uniforms), None
 
 
 def run_trials(
@@ -349,7 +369,6 @@ def run_trials(
         if off == 0:
             _draw_block(batch, k // BLOCK_TICKS)
             cap_first = -(-k // ce) * ce
-        motion, normals, uniforms = batch.block  # type: ignore[misc]
         if k > 0:
             est.predict(batch.last_v_des, batch.gyro_dtheta, dt, batch.odo_speed)
         if isinstance(est, BatchOracle):
@@ -357,7 +376,8 @@ def run_trials(
         fix_xy = np.full((len(batch.ids), 2), np.nan)
         if k % ce == 0 and not uses_no_fixes:
             ci = (k - cap_first) // ce
-            obs = sensor.observe(batch.truth[:, :3], uniforms[:, ci], normals[:, ci, 0], normals[:, ci, 1], batch.scale)
+            normals = batch.noise(1, ci)
+            obs = sensor.observe(batch.truth[:, :3], batch.noise(2, ci), normals[:, 0], normals[:, 1], batch.scale)
             accepted = est.correct(obs.fix.xy, obs.fix.covariance, obs.heading, obs.heading_sigma)
             batch.fixes += obs.fix.ok
             batch.last_fix_time[accepted] = t
@@ -386,13 +406,13 @@ def run_trials(
             est.take(keep)
             guide.take(keep)
             odo.take(keep)
-            v_des, dtheta, motion = v_des[keep], dtheta[keep], batch.block[0]  # type: ignore[index]
+            v_des, dtheta = v_des[keep], dtheta[keep]
             if not len(batch.ids):
                 break
-        _move(batch, odo, v_des, dtheta, motion[:, off], std, limits, dt, prof)
+        _move(batch, odo, v_des, dtheta, batch.noise(0, off), std, limits, dt, prof)
         k += 1
     wall = time.perf_counter() - wall0
-    track = np.stack(frames)  # (ticks, n, width)
+    track = np.stack(frames, axis=1)  # (n, ticks, width): each trial's run contiguous for its metrics
     del frames
     rows, tracks = _rows(track, ticks, status, fixes, scenario, path, geometry, config, wall, record, dt, ce)
     return KinematicRun(rows, tracks, time.perf_counter() - wall0, path, geometry)
@@ -435,9 +455,9 @@ def _rows(
     capture_every: int,
 ) -> tuple[list[dict[str, Any]], list[dict[str, np.ndarray]] | None]:
     """The summary row of each trial (the physics world's metrics, :func:`secnav.metrics.path_metrics`)."""
-    n = track.shape[1]
+    n = track.shape[0]
     rows, tracks = [], [] if record else None
-    runs = [track[: int(ticks[i]), i] for i in range(n)]
+    runs = [track[i, : int(ticks[i])] for i in range(n)]
     every = path_metrics_many(
         [r[:, 0:2] for r in runs],
         [r[:, 2:4] for r in runs],

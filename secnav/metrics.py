@@ -104,9 +104,10 @@ def resample_by_arc_length(xy: ArrayLike, n: int) -> np.ndarray:
     return _resample(_xy(xy, "xy"), _count(n, "n"))
 
 
-def _resample(pts: np.ndarray, n: int) -> np.ndarray:
-    """:func:`resample_by_arc_length` on validated arguments."""
-    s = _cumulative_length(pts)
+def _resample(pts: np.ndarray, n: int, s: np.ndarray | None = None) -> np.ndarray:
+    """:func:`resample_by_arc_length` on validated arguments; ``s``: the points' :func:`_cumulative_length`, if
+    the caller has it."""
+    s = _cumulative_length(pts) if s is None else s
     total = s[-1]
     if total <= 0.0:
         return np.repeat(pts[:1], n, axis=0)
@@ -400,11 +401,16 @@ def path_metrics_many(
     first = np.zeros(len(pts), dtype=bool)
     first[starts] = True
     intrusions = np.zeros(len(runs), dtype=np.int64)
+    px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+    box_lo, box_hi = pts.min(axis=0), pts.max(axis=0)
     for hz in hazards:
         outline = np.asarray(hz.outline(), dtype=float)
         lo, hi = outline.min(axis=0), outline.max(axis=0)
+        if np.any(lo > box_hi) or np.any(hi < box_lo):
+            continue  # no point in its bounding box: no run enters it
         h = np.zeros(len(pts), dtype=bool)
-        near = np.nonzero(np.all((pts >= lo) & (pts <= hi), axis=1))[0]  # only points in its bounding box
+        # Only the points in its bounding box are tested against the outline.
+        near = np.nonzero((px >= lo[0]) & (px <= hi[0]) & (py >= lo[1]) & (py <= hi[1]))[0]
         if len(near):
             h[near] = shapely.intersects_xy(shapely.Polygon(outline), pts[near, 0], pts[near, 1])
         entered = h & (first | ~np.roll(h, 1))  # a run's first point inside counts, as hazard_intrusions does
@@ -413,12 +419,19 @@ def path_metrics_many(
     r_len = trajectory_length(r)
     out = []
     r_points = {}  # the reference resampled, by point count
-    for i, (t, e) in enumerate(zip(runs, ests, strict=True)):
-        err = np.hypot(*(e - t).T)
+    # The per-point numbers of all runs at once (each elementwise, so a run's values are those of its own points):
+    # the estimate's error and the length of each step (across a run boundary meaningless, and never used).
+    est_pts = np.concatenate(ests)
+    err_all = np.hypot(est_pts[:, 0] - pts[:, 0], est_pts[:, 1] - pts[:, 1])
+    sq_all = err_all**2
+    step_all = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
+    for i, t in enumerate(runs):
+        a, b = int(starts[i]), int(starts[i] + counts[i])
+        err, s = err_all[a:b], np.concatenate([[0.0], np.cumsum(step_all[a : b - 1])])  # s: _cumulative_length(t)
         k = max(len(t), len(r))
         if k not in r_points:
             r_points[k] = _resample(r, k)
-        diff = _resample(t, k) - r_points[k]
+        diff = _resample(t, k, s) - r_points[k]
         out.append(
             PathMetrics(
                 reached_goal=bool(math.dist(t[-1], geometry.goal) <= radius),
@@ -427,8 +440,8 @@ def path_metrics_many(
                 hazard_intrusions=int(intrusions[i]),
                 ade_m=float(np.mean(np.hypot(diff[:, 0], diff[:, 1]))),
                 fde_m=float(math.dist(t[-1], r[-1])),
-                length_error_pct=abs(float(_cumulative_length(t)[-1]) - r_len) / r_len * 100.0,
-                ape_rmse_m=float(np.sqrt(np.mean(err**2))),
+                length_error_pct=abs(float(s[-1]) - r_len) / r_len * 100.0,
+                ape_rmse_m=float(np.sqrt(np.mean(sq_all[a:b]))),
                 ape_mean_m=float(np.mean(err)),
                 ape_max_m=float(np.max(err)),
             )

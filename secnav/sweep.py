@@ -37,6 +37,7 @@ import numpy as np
 from secnav.files import atomic_write_text
 
 if TYPE_CHECKING:
+    from secnav.description.scenario import Scenario
     from secnav.episode import EpisodeResult
 
 BACKENDS = ("serial", "loky", "ray")
@@ -277,7 +278,6 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     head = specs[0]
     if head.world == "physics":
         return [run_spec(s) for s in specs]
-    from secnav.description.scenario import load_scenario
     from secnav.kinematic import KinematicConfig, load_profile, run_trials
 
     if head.perception != "model":
@@ -287,7 +287,7 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     config = KinematicConfig(
         path_id=head.path, approach=head.approach, profile=load_profile(head.profile), time_limit_s=head.time_limit_s
     )
-    run = run_trials(load_scenario(head.scenario), [s.seed for s in specs], config)
+    run = run_trials(_scenario(head.scenario), [s.seed for s in specs], config)
     out = []
     for spec, summary in zip(specs, run.rows, strict=True):
         row = {k: getattr(spec, k) for k in SPEC_FIELDS}
@@ -296,6 +296,25 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
         row["wall_time_s"] = summary["wall_time_s"]
         out.append(row)
     return out
+
+
+_SCENARIOS: dict[tuple[str, str], Scenario] = {}
+
+
+def _scenario(path: str) -> Scenario:
+    """The scenario file, parsed once per content in this process: a kinematic sweep runs one batch per path and
+    approach, and parsing the YAML (~0.3 s) would otherwise be repeated for each (scenarios are frozen)."""
+    from secnav.description.scenario import load_scenario
+
+    try:
+        key = (str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest())
+    except OSError:
+        return load_scenario(path)  # its error names the file
+    if key not in _SCENARIOS:
+        if len(_SCENARIOS) >= 8:  # a sweep has one or a few scenario files; do not grow without bound
+            _SCENARIOS.clear()
+        _SCENARIOS[key] = load_scenario(path)
+    return _SCENARIOS[key]
 
 
 def episode_columns(result: EpisodeResult) -> dict[str, Any]:

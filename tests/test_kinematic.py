@@ -406,3 +406,56 @@ def test_per_trial_noise_factors_are_the_profiles_factor(battlefield):
         return {k: v for k, v in a.items() if "wall" not in k} == {k: v for k, v in b.items() if "wall" not in k}
 
     assert same(mixed[1], alone[0]) and same(mixed[0], calibrated[0]) and not same(alone[0], calibrated[0])
+
+
+# ------------------------------------------------------------------------------------------------- speed-ups
+
+
+@pytest.mark.parametrize("n", range(1, 11))
+def test_row_sum_is_numpys_row_sum_bit_for_bit(n):
+    from secnav.perception.batch_trilateration import row_sum
+
+    rng = np.random.default_rng(n)
+    for b in (1, 2, 7, 64, 1000):
+        a = rng.standard_normal((b, n)) * 10.0 ** rng.integers(-8, 8, (b, n))
+        a[rng.random((b, n)) < 0.1] = -0.0  # signed zeros: an all -0 row sums to +0 in NumPy
+        a[0] = -0.0
+        assert row_sum(a).tobytes() == a.sum(axis=1).tobytes()
+
+
+def test_a_noise_tape_drawn_into_arrays_is_the_drawn_tape():
+    seq = np.random.SeedSequence([1, 2])
+    fresh, into = NoiseTape(seq, 7, 3), NoiseTape(seq, 7, 3)
+    for block in range(3):
+        want = fresh.draw(block)
+        got = tuple(np.empty_like(a) for a in want)
+        into.draw_into(block, *got)
+        for a, b in zip(want, got, strict=True):
+            assert a.tobytes() == b.tobytes()
+    with pytest.raises(ValueError, match="in order"):
+        into.draw_into(5, *got)
+
+
+def test_the_committed_kinematic_rows_are_reproduced():
+    # The committed paper tables (experiments/results/paper-tables-kinematic) were made by this code: the first
+    # trials of two paths, both approaches, rerun through the sweep engine, give their rows to the last digit.
+    import csv
+    import gzip
+
+    from secnav import sweep
+    from secnav.description.resources import PROJECT_ROOT
+
+    committed = PROJECT_ROOT / "experiments/results/paper-tables-kinematic/results.csv.gz"
+    with gzip.open(committed, "rt", encoding="utf-8") as fh:
+        old = [r for r in csv.DictReader(fh) if r["path"] in ("pc1-p1", "pc3-p1") and int(r["trial"]) < 12]
+    old = [r for r in old if r["approach"] in ("lanbloc", "ekf")]
+    assert len(old) == 2 * 2 * 12
+    ints = {"trial", "seed", "path_class"}
+    specs = [sweep.EpisodeSpec(**{k: int(v) if k in ints else v for k, v in r.items() if k in sweep.SPEC_FIELDS})
+             for r in old]  # fmt: skip
+    new = {(r["path"], r["approach"], r["trial"]): r for b in sweep.batches(specs) for r in sweep.run_batch(b)}
+    for r in old:
+        got = new[(r["path"], r["approach"], int(r["trial"]))]
+        assert {k: v for k, v in r.items() if k != "wall_time_s"} == {
+            k: str(got[k]) for k in r if k != "wall_time_s"
+        }, (r["path"], r["approach"], r["trial"])

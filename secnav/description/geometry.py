@@ -33,6 +33,10 @@ def wrap_angle(angle: ArrayLike) -> float | np.ndarray:
         w = math.pi - (math.pi - x) % (2.0 * math.pi)
         return w + 2.0 * math.pi if w <= -math.pi else w
     a = np.asarray(angle, dtype=float)
+    if a.ndim and a.size and a.min() > -np.pi and a.max() <= np.pi:
+        # Every angle already in range (the usual case for a batch of headings): the rule below returns them as
+        # they are, so skip it (a NaN fails both tests and takes the general path).
+        return a.copy()
     w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     # mod can round up to exactly 2 pi for a tiny negative argument, which would give -pi.
     w = np.where(w <= -np.pi, w + 2.0 * np.pi, w)

@@ -53,6 +53,18 @@ def step_batch(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`~secnav.estimation.motion.step` per row: the next states (B, 4), and ``v_{t+1}``, ``dv_{t+1}/dv`` and the
     applied heading change (B,) (what the Jacobian and the wheels need)."""
+    return _step(state, v_des, dtheta, limits, dt, terrain_factor)[:4]
+
+
+def _step(
+    state: np.ndarray,
+    v_des: np.ndarray,
+    dtheta: np.ndarray,
+    limits: MotionLimits,
+    dt: float,
+    terrain_factor: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`step_batch`, and the cosine and sine of the new (unwrapped) heading, which the Jacobian reuses."""
     v = state[:, V]
     cap = terrain_factor * limits.v_max
     below = v_des < cap  # on a tie the cap, a fixed limit, is active
@@ -67,19 +79,23 @@ def step_batch(
     inside = (-bound < dtheta) & (dtheta < bound)
     turn = np.where(inside, dtheta, np.where(dtheta > 0, bound, -bound))
     theta1 = state[:, THETA] + turn
+    c, s = np.cos(theta1), np.sin(theta1)
     out = np.empty_like(state)
-    out[:, X] = state[:, X] + v1 * dt * np.cos(theta1)
-    out[:, Y] = state[:, Y] + v1 * dt * np.sin(theta1)
+    out[:, X] = state[:, X] + v1 * dt * c
+    out[:, Y] = state[:, Y] + v1 * dt * s
     out[:, THETA] = _wrap(theta1)
     out[:, V] = v1
-    return out, v1, dv_dv, turn
+    return out, v1, dv_dv, turn, c, s
 
 
-def _jacobian(state: np.ndarray, v1: np.ndarray, dv_dv: np.ndarray, turn: np.ndarray, dt: float) -> np.ndarray:
-    """:func:`~secnav.estimation.motion.jacobian_state` per row, from :func:`step_batch`'s by-products."""
-    theta1 = state[:, THETA] + turn
-    c, s = np.cos(theta1), np.sin(theta1)
-    F = np.broadcast_to(np.eye(4), (len(state), 4, 4)).copy()
+_EYE4 = np.eye(4)
+
+
+def _jacobian_cs(v1: np.ndarray, dv_dv: np.ndarray, c: np.ndarray, s: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`~secnav.estimation.motion.jacobian_state` per row, from :func:`_step`'s by-products: ``v_{t+1}``,
+    ``dv_{t+1}/dv`` and the cosine and sine of the new heading (B, 4, 4)."""
+    F = np.empty((len(v1), 4, 4))
+    F[:] = _EYE4
     F[:, X, THETA] = -v1 * dt * s
     F[:, Y, THETA] = v1 * dt * c
     F[:, X, V] = dt * c * dv_dv
@@ -92,15 +108,22 @@ def _sym(P: np.ndarray) -> np.ndarray:
     return 0.5 * (P + np.swapaxes(P, 1, 2))
 
 
-def _joseph(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` per row; K (b, 4, m), H (m, 4), R (b, m, m)."""
-    I_KH = np.eye(4)[None] - K @ H
-    return _sym(I_KH @ P @ np.swapaxes(I_KH, 1, 2) + K @ R @ np.swapaxes(K, 1, 2))
+def _joseph_axes(P: np.ndarray, K: np.ndarray, axes: slice, R: np.ndarray) -> np.ndarray:
+    """``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` per row (Joseph form) for ``H`` the rows ``axes`` of the identity (state
+    components measured directly); K (b, 4, m), R (b, m, m).
+
+    ``K H`` then holds K's columns at ``axes`` and zeros (each entry one product with 1 or 0, which the matrix
+    product gives exactly), so ``I − K H`` is written directly; with one measured component (R (b, 1, 1)),
+    ``K R Kᵀ`` is the outer product ``(K R) Kᵀ`` (again one product per entry, as the matrix products give).
+    """
+    I_KH = np.empty_like(P)
+    I_KH[:] = _EYE4
+    I_KH[:, :, axes] = _EYE4[:, axes] - K
+    KRK = (K * R) * np.swapaxes(K, 1, 2) if K.shape[2] == 1 else K @ R @ np.swapaxes(K, 1, 2)
+    return _sym(I_KH @ P @ np.swapaxes(I_KH, 1, 2) + KRK)
 
 
-_H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
-_H_THETA = np.array([[0.0, 0.0, 1.0, 0.0]])
-_H_SPEED = np.array([[0.0, 0.0, 0.0, 1.0]])
+_POS, _THETA, _SPEED = slice(X, Y + 1), slice(THETA, THETA + 1), slice(V, V + 1)  # the rows of H = I[rows]
 
 
 class BatchEkf:
@@ -123,6 +146,7 @@ class BatchEkf:
         self.rejected_in_a_row = np.zeros(n, dtype=np.int64)
         self._ring = np.zeros((n, c.max_consecutive_rejections, 2))  # the latest rejected innovations
         self.reinitialisations = np.zeros(n, dtype=np.int64)
+        self._Q: dict[float, np.ndarray] = {}  # Q(dt) per dt (the same matrix every step)
 
     @property
     def state(self) -> np.ndarray:
@@ -134,10 +158,13 @@ class BatchEkf:
             setattr(self, name, getattr(self, name)[keep])
 
     def predict(self, v_des: np.ndarray, dtheta: np.ndarray, dt: float, odometry_speed: np.ndarray) -> None:
-        x1, v1, dv_dv, turn = step_batch(self.x, v_des, dtheta, self.limits, dt)
-        F = _jacobian(self.x, v1, dv_dv, turn, dt)  # at the previous estimate, as the EKF linearises
+        x1, v1, dv_dv, _, c, s = _step(self.x, v_des, dtheta, self.limits, dt)
+        F = _jacobian_cs(v1, dv_dv, c, s, dt)  # at the previous estimate, as the EKF linearises
         self.x = x1
-        self.P = _sym(F @ self.P @ np.swapaxes(F, 1, 2) + self.noise.Q(dt)[None])
+        Q = self._Q.get(dt)
+        if Q is None:
+            Q = self._Q.setdefault(dt, self.noise.Q(dt)[None])
+        self.P = _sym(F @ self.P @ np.swapaxes(F, 1, 2) + Q)
         # The encoder speed, h(x) = v, ungated.
         R = np.full((len(self.x), 1, 1), self.config.odometry_speed_sigma**2)
         y = odometry_speed - self.x[:, V]
@@ -145,7 +172,7 @@ class BatchEkf:
         K = self.P[:, :, V:V + 1] / S[:, None, None]  # fmt: skip
         self.x = self.x + K[:, :, 0] * y[:, None]
         self.x[:, THETA] = _wrap(self.x[:, THETA])
-        self.P = _joseph(self.P, K, _H_SPEED, R)
+        self.P = _joseph_axes(self.P, K, _SPEED, R)
 
     def correct(self, z: np.ndarray, R: np.ndarray, heading: np.ndarray, heading_sigma: np.ndarray) -> np.ndarray:
         """Fuse the fixes (rows with a finite ``z``); returns which were accepted (re-initialisations count)."""
@@ -167,7 +194,7 @@ class BatchEkf:
         K = P[:, :, :2] @ Sinv
         x_new = x + (K @ y[:, :, None])[:, :, 0]
         x_new[:, THETA] = _wrap(x_new[:, THETA])
-        P_new = _joseph(P, K, _H_POS, Rr)
+        P_new = _joseph_axes(P, K, _POS, Rr)
         x = np.where(ok[:, None], x_new, x)
         P = np.where(ok[:, None, None], P_new, P)
         reinit = self._rejections(rows, ok, y)
@@ -193,8 +220,11 @@ class BatchEkf:
         rej = rows[~ok]
         self.rejected_in_a_row[rej] += 1
         self._ring[rej, (self.rejected_in_a_row[rej] - 1) % n_keep] = y[~ok]
-        spread = np.sqrt(self._ring[rows].var(axis=1).sum(axis=1))
-        reinit = ~ok & (self.rejected_in_a_row[rows] > n_keep) & (spread < c.reinit_spread_m)
+        reinit = ~ok & (self.rejected_in_a_row[rows] > n_keep)
+        if reinit.any():  # the spread of the ring only where a run is long enough
+            cand = np.nonzero(reinit)[0]
+            spread = np.sqrt(self._ring[rows[cand]].var(axis=1).sum(axis=1))
+            reinit[cand] = spread < c.reinit_spread_m
         self.rejected_in_a_row[rows[ok | reinit]] = 0
         return reinit
 
@@ -214,7 +244,7 @@ class BatchEkf:
         K = P[:, :, THETA:THETA + 1] / S[:, None, None]  # fmt: skip
         x_new = x + K[:, :, 0] * np.where(use, y, 0.0)[:, None]
         x_new[:, THETA] = _wrap(x_new[:, THETA])
-        P_new = _joseph(P, K, _H_THETA, var[:, None, None])
+        P_new = _joseph_axes(P, K, _THETA, var[:, None, None])
         return np.where(use[:, None], x_new, x), np.where(use[:, None, None], P_new, P)
 
 

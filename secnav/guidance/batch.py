@@ -60,6 +60,23 @@ class BatchGuidance:
         self.length = float(self._s[-1])
         self._ends = np.array([seg.s_end for seg in geometry.segments])
         self._hulls, self._centroids = _padded_hulls(geometry)
+        # Per-path constants of the projection and the hull test (each as the per-call expression computed it).
+        self._ax, self._ay = self._a[:, 0].copy(), self._a[:, 1].copy()
+        self._abx, self._aby = self._ab[:, 0].copy(), self._ab[:, 1].copy()
+        self._seg_len = np.sqrt(self._len2)
+        self._s0 = self._s[:-1].copy()
+        self._s_end = self._s0 + 1.0 * self._seg_len  # the largest arc length the projection gives on each edge
+        poly = self._hulls
+        e = np.roll(poly, -1, axis=1) - poly
+        length = np.hypot(e[..., 0], e[..., 1])
+        self._hx, self._hy = poly[..., 0].copy(), poly[..., 1].copy()
+        self._hex, self._hey = e[..., 0].copy(), e[..., 1].copy()
+        # A zero-length (padding) edge has e = 0, so its cross product is ±0 and its signed distance ±0 (the 0 the
+        # guarded division gave): dividing it by 1 instead keeps the test as it was.
+        self._hlen = np.where(length > 0, length, 1.0)
+        self._hpad = np.where(length > 0, 0.0, np.inf)  # padding edges do not bound the clearance
+        self._steps = max(1, round(self.config.horizon_s / self.dt))
+        self._hmax = np.abs(poly).max(axis=(1, 2))
         self.segment = np.zeros(n, dtype=np.int64)
         self.progress = np.zeros(n)
 
@@ -67,12 +84,23 @@ class BatchGuidance:
         self.segment, self.progress = self.segment[keep], self.progress[keep]
 
     def _project(self, xy: np.ndarray) -> np.ndarray:
-        rel = xy[:, None, :] - self._a[None]
-        t = np.clip((rel * self._ab[None]).sum(axis=2) / self._len2[None], 0.0, 1.0)
-        proj = self._a[None] + t[..., None] * self._ab[None]
-        s = self._s[None, :-1] + t * np.sqrt(self._len2)[None]
-        d = np.linalg.norm(proj - xy[:, None, :], axis=2)
-        d[s < (self.progress - self.config.max_backtrack_m)[:, None]] = np.inf
+        # The arc length of the nearest point of the reference (searched from progress - max_backtrack_m on), per
+        # coordinate: rel·ab is rel_x ab_x + rel_y ab_y and the distance sqrt(dx² + dy²), as the sums over the
+        # last axis of the (B, S, 2) form computed them.
+        # The reference edges that end before every row's search start (an arc length on an edge is at most its
+        # end) are left out: the rule would set their distances to inf for every row, and the last edge (ending at
+        # the path's length, beyond any search start) always stays.
+        start = self.progress - self.config.max_backtrack_m
+        first = start.min()
+        j0 = min(int(np.searchsorted(self._s_end, first)), len(self._s_end) - 1) if first == first else 0  # NaN: all
+        x, y = xy[:, 0:1], xy[:, 1:2]
+        ax, ay, abx, aby = self._ax[j0:], self._ay[j0:], self._abx[j0:], self._aby[j0:]
+        rx, ry = x - ax, y - ay
+        t = np.clip((rx * abx + ry * aby) / self._len2[j0:], 0.0, 1.0)
+        ex, ey = ax + t * abx - x, ay + t * aby - y
+        s = self._s0[j0:] + t * self._seg_len[j0:]
+        d = np.sqrt(ex * ex + ey * ey)
+        d[s < start[:, None]] = np.inf
         return s[np.arange(len(xy)), np.argmin(d, axis=1)]
 
     def _point_at(self, s: np.ndarray) -> np.ndarray:
@@ -90,11 +118,21 @@ class BatchGuidance:
         stop = remaining <= cfg.goal_tolerance_m
         target = self._point_at(s + cfg.lookahead_m)
         v_des, dtheta, err = self._steer(xy, theta, target, remaining)
-        predicted = self._predict(state, v_des, dtheta, err, remaining)
         n_seg = len(self._ends)
+        has_next = self.segment + 1 < n_seg
         nxt = np.minimum(self.segment + 1, n_seg - 1)
-        safe = self._inside(predicted, self.segment) | ((self.segment + 1 < n_seg) & self._inside(predicted, nxt))
-        aim = self._centroids[np.where(self.segment + 1 < n_seg, nxt, self.segment)]
+        # The roll-out moves the point by at most steps · dt · max(|v|, target speed) (its speed never leaves that
+        # range): where the estimate is farther than that (and 1e-6 m) from every edge of its current hull, the
+        # predicted point lies inside it and the command is safe, whatever the roll-out's exact end. Only the
+        # other rows are rolled out and tested.
+        reach = self._steps * self.dt * np.maximum(np.abs(v), np.minimum(v_des, self.limits.v_max))
+        safe = self._clearance(xy[:, 0], xy[:, 1], self.segment) > reach + 1e-6
+        todo = np.nonzero(~safe)[0]
+        if len(todo):
+            px, py = self._predict(state[todo], v_des[todo], dtheta[todo], err[todo], remaining[todo])
+            inside = self._inside(px, py, np.stack([self.segment[todo], nxt[todo]], axis=1))
+            safe[todo] = inside[:, 0] | (has_next[todo] & inside[:, 1])
+        aim = self._centroids[np.where(has_next, nxt, self.segment)]
         cv, cd, _ = self._steer(xy, theta, aim, remaining)
         v_des = np.where(safe, v_des, cv * cfg.correction_speed_fraction)
         dtheta = np.where(safe, dtheta, cd)
@@ -118,37 +156,54 @@ class BatchGuidance:
 
     def _predict(
         self, state: np.ndarray, v_des: np.ndarray, dtheta: np.ndarray, err: np.ndarray, remaining: np.ndarray
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, np.ndarray]:
         # The motion model's step (step_batch), unrolled on plain arrays: the heading needs no wrapping here (only
-        # its cosine and sine are used), and the speed's rule is that of step_batch.
+        # its cosine and sine are used), and the speed's rule is that of step_batch. Each roll-out step turns by
+        # min(|dtheta|, heading error left), clipped to the maneuverability bound m dt; the error left drops by the
+        # unclipped amount. A row stops rolling (keeps its last point) once it would pass the goal.
         lim, dt = self.limits, self.dt
-        x, y, th, v = (np.array(state[:, i], dtype=float) for i in range(4))
+        x, y, th, v = state[:, 0], state[:, 1], state[:, 2], state[:, 3]
         left = np.abs(err)
+        size = np.abs(dtheta)
         travelled = np.zeros(len(x))
-        rolling = np.ones(len(x), dtype=bool)
+        stopped = np.zeros(len(x), dtype=bool)
         target = np.minimum(v_des, lim.v_max)
         floor = np.maximum(target, 0.0)
         bound = lim.m * dt
-        for _ in range(max(1, round(self.config.horizon_s / self.dt))):
-            turn = np.copysign(np.minimum(np.abs(dtheta), left), dtheta)
-            left = left - np.abs(turn)
-            v1 = np.where(target > v, np.minimum(v + lim.a * dt, target), np.maximum(v - lim.d * dt, floor))
-            th1 = th + np.clip(turn, -bound, bound)
-            x1, y1 = x + v1 * dt * np.cos(th1), y + v1 * dt * np.sin(th1)
+        within = bool(np.all(size <= bound))  # guidance's own commands are: the clip below is then the identity
+        up, down = lim.a * dt, lim.d * dt
+        for _ in range(self._steps):
+            turn = np.minimum(size, left)
+            left = left - turn
+            turn = np.copysign(turn, dtheta)
+            if not within:
+                turn = np.clip(turn, -bound, bound)
+            v1 = np.where(target > v, np.minimum(v + up, target), np.maximum(v - down, floor))
+            th1 = th + turn
+            step = v1 * dt
+            x1, y1 = x + step * np.cos(th1), y + step * np.sin(th1)
             travelled = travelled + np.hypot(x1 - x, y1 - y)
-            rolling &= ~(travelled > remaining)
-            x, y, th, v = (np.where(rolling, new, old) for new, old in ((x1, x), (y1, y), (th1, th), (v1, v)))
-            if not rolling.any():
-                break
-        return np.stack([x, y], axis=1)
+            stopped |= travelled > remaining
+            if stopped.any():
+                x, y, th, v = (np.where(stopped, old, new) for new, old in ((x1, x), (y1, y), (th1, th), (v1, v)))
+                if stopped.all():
+                    break
+            else:
+                x, y, th, v = x1, y1, th1, v1
+        return x, y
 
-    def _inside(self, points: np.ndarray, segment: np.ndarray) -> np.ndarray:
-        """Whether each point lies in its segment's hull (boundary band as the scalar tests')."""
-        poly = self._hulls[segment]  # (b, k, 2)
-        a = poly
-        e = np.roll(poly, -1, axis=1) - a
-        length = np.hypot(e[..., 0], e[..., 1])
-        cross = e[..., 0] * (points[:, None, 1] - a[..., 1]) - e[..., 1] * (points[:, None, 0] - a[..., 0])
-        signed = np.divide(cross, length, out=np.zeros_like(cross), where=length > 0)
-        band = PIP_RTOL * np.maximum(np.abs(poly).max(axis=(1, 2)), np.abs(points).max(axis=1))
-        return np.all(signed >= -band[:, None], axis=1)
+    def _inside(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
+        """Whether each point (px, py) (b,) lies in the hulls of ``segment`` (b, j): (b, j); the boundary band as
+        the scalar tests'."""
+        ax, ay = self._hx[segment], self._hy[segment]  # (b, j, k)
+        cross = self._hex[segment] * (py[:, None, None] - ay) - self._hey[segment] * (px[:, None, None] - ax)
+        signed = cross / self._hlen[segment]
+        band = PIP_RTOL * np.maximum(self._hmax[segment], np.maximum(np.abs(px), np.abs(py))[:, None])
+        return np.all(signed >= -band[..., None], axis=2)
+
+    def _clearance(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
+        """The distance of each point (b,) inside its segment's hull to the hull's edges (the smallest signed
+        distance to their lines; negative outside)."""
+        ax, ay = self._hx[segment], self._hy[segment]  # (b, k)
+        cross = self._hex[segment] * (py[:, None] - ay) - self._hey[segment] * (px[:, None] - ax)
+        return (cross / self._hlen[segment] + self._hpad[segment]).min(axis=1)

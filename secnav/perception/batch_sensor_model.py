@@ -38,7 +38,7 @@ import shapely
 from shapely.geometry import Point, Polygon
 
 from secnav.description.geometry import Blockers, disc_cuts_sight, segments_cross, wrap_angle_mod
-from secnav.perception.batch_trilateration import BatchFix, trilaterate_batch
+from secnav.perception.batch_trilateration import BatchFix, row_sum, trilaterate_batch
 from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier
 from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import SensorModelParams
@@ -140,6 +140,18 @@ class BatchSensorModel:
         self._poly_r2 = np.array(
             [(np.hypot(*(q - q.mean(axis=0)).T).max() * 1.001 + 1e-6) ** 2 for q in polys]
         ).reshape(-1)
+        self._poly_r = np.sqrt(self._poly_r2)
+        self._disc_r2 = self.blockers.disc_r**2
+        own = self.visibility.own_disc
+        self._own_rows, self._own_cols = np.nonzero(own >= 0)[0], own[own >= 0]
+        self._view_limit = self.visibility.hfov_rad / 2 - self.visibility.margin_rad
+        self._axis_only = self.visibility.footprint_in_view == 0.0 and bool(
+            np.isfinite(self.visibility.own_radius).all()
+        )
+        # The field-of-view bound of _sight: tan of the view limit and 1e-6 rad, where that is an angle in (0, 90°).
+        bound = self._view_limit + 1e-6
+        self._fov_tan = math.tan(bound) if 0.0 < bound < math.pi / 2 else None
+        self._range_bound = self.max_range_m + 1e-6  # what a pair in range cannot exceed, rounding included
         p = params
         self._bins = np.asarray(p.bins_m)
         self._per_bin = {
@@ -155,49 +167,106 @@ class BatchSensorModel:
     def visible(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For poses (B, 3): which candidate landmarks are visible (B, N), and their range and bearing from the
         reference point (B, N), by :class:`~secnav.perception.visibility.Visibility`'s rule."""
+        sight = self._sight(poses)
+        x, y = poses[:, 0], poses[:, 1]
+        dx, dy = self.landmark_xy[:, 0][None] - x[:, None], self.landmark_xy[:, 1][None] - y[:, None]
+        ok = np.zeros(dx.shape, dtype=bool)
+        ok[sight.bi, sight.li] = True
+        bearing = wrap_angle_mod(np.arctan2(dy, dx) - poses[:, 2][:, None])
+        return ok, np.hypot(dx, dy), bearing
+
+    def _sight(self, poses: np.ndarray) -> _Sight:
+        """:meth:`visible`'s rule as index lists of the visible pairs (row-major order), with their ranges.
+
+        The exact rule's numbers (hypot, arctan2 and the wrap: the costly part) are computed on few pairs only,
+        after bounds that only drop pairs the rule rejects: the landmarks beyond the range (plus 1e-6 m) from the
+        poses' bounding box, then per pair the squared distance beyond (range + 1e-6 m)² and the field-of-view
+        bound (more than ``hfov/2 - margin`` plus 1e-6 rad off the camera's axis). The survivors then take the
+        exact tests, elementwise as on the whole (B, N) grid, so the same pairs pass.
+        """
         vis = self.visibility
         x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
+        lxy = self.landmark_xy
+        gap = np.maximum(np.maximum(poses[:, :2].min(axis=0) - lxy, lxy - poses[:, :2].max(axis=0)), 0.0)
+        cols = np.nonzero(np.hypot(gap[:, 0], gap[:, 1]) <= self._range_bound)[0]
+        empty = np.zeros(0, dtype=np.int64)
+        if not len(cols) or not len(x):
+            return _Sight(empty, empty, np.zeros(0))
         c, s = np.cos(th), np.sin(th)
         bx, by = vis.camera_xy_body
         camx, camy = x + c * bx - s * by, y + s * bx + c * by
-        lx, ly = self.landmark_xy[:, 0], self.landmark_xy[:, 1]
+        lx, ly = lxy[cols, 0], lxy[cols, 1]
         dx, dy = lx[None] - x[:, None], ly[None] - y[:, None]
-        rng = np.hypot(dx, dy)
         vx, vy = lx[None] - camx[:, None], ly[None] - camy[:, None]
-        d_cam = np.hypot(vx, vy)
-        b_cam = wrap_angle_mod(np.arctan2(vy, vx) - th[:, None])
-        r_own = vis.own_radius[None]
-        half = np.arcsin(np.minimum(1.0, r_own / np.maximum(d_cam, 1e-9)))
-        in_view = np.abs(b_cam) + vis.footprint_in_view * half <= vis.hfov_rad / 2 - vis.margin_rad
-        ok = (rng <= vis.max_range_m) & in_view & (d_cam > r_own)
-        bi, li = np.nonzero(ok)  # line of sight only for the pairs still in the running (a few per pose)
-        if len(bi):
-            blocked = ~self._clear(camx[bi], camy[bi], li, vx[bi, li], vy[bi, li])
-            ok[bi[blocked], li[blocked]] = False
-        bearing = wrap_angle_mod(np.arctan2(dy, dx) - th[:, None])
-        return ok, rng, bearing
+        near = dx * dx + dy * dy <= self._range_bound**2
+        if self._fov_tan is not None:
+            fwd = vx * c[:, None] + vy * s[:, None]
+            lat = vy * c[:, None] - vx * s[:, None]
+            near &= np.abs(lat) <= self._fov_tan * fwd + 1e-9
+        bi, ci = np.nonzero(near)
+        li = cols[ci]
+        pvx, pvy = vx[bi, ci], vy[bi, ci]
+        b_cam = wrap_angle_mod(np.arctan2(pvy, pvx) - th[bi])
+        if self._axis_only:  # footprint_in_view 0: |bearing| + 0 * half is |bearing| (as Visibility)
+            keep = np.abs(b_cam) <= self._view_limit
+            bi, ci, li, pvx, pvy = bi[keep], ci[keep], li[keep], pvx[keep], pvy[keep]
+            d_cam = np.hypot(pvx, pvy)
+            r_own = vis.own_radius[li]
+            ok = d_cam > r_own
+        else:
+            d_cam = np.hypot(pvx, pvy)
+            r_own = vis.own_radius[li]
+            half = np.arcsin(np.minimum(1.0, r_own / np.maximum(d_cam, 1e-9)))
+            ok = (np.abs(b_cam) + vis.footprint_in_view * half <= self._view_limit) & (d_cam > r_own)
+        rng = np.hypot(dx[bi, ci], dy[bi, ci])
+        ok &= rng <= vis.max_range_m
+        bi, li, pvx, pvy, rng = bi[ok], li[ok], pvx[ok], pvy[ok], rng[ok]
+        if len(bi):  # line of sight only for the pairs still in the running (a few per pose)
+            clear = self._clear(camx[bi], camy[bi], li, pvx, pvy)
+            bi, li, rng = bi[clear], li[clear], rng[clear]
+        return _Sight(bi, li, rng)
 
     def _clear(self, cx: np.ndarray, cy: np.ndarray, li: np.ndarray, vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
-        """Whether the sight lines from cameras (cx, cy) along (vx, vy) to landmarks ``li`` are clear (P,)."""
+        """Whether the sight lines from cameras (cx, cy) along (vx, vy) to landmarks ``li`` are clear (P,).
+
+        The exact tests (a disc cuts a line, an edge of a polygon whose circumscribed disc the line passes crosses
+        it) run only on the blockers that can cut some camera's line to the landmark: every camera lies within
+        ``spread`` of the cameras' box centre m, so a disc of radius r that cuts a line from a camera to landmark L
+        lies within r + spread of the segment m-L (the two segments are never farther apart than the cameras
+        from m); that test, with 1e-6 m to spare for rounding, picks the candidates per landmark.
+        """
         bl = self.blockers
         clear = np.ones(len(cx), dtype=bool)
+        x0, x1, y0, y1 = cx.min(), cx.max(), cy.min(), cy.max()
+        mx, my = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        spread = 0.5 * math.hypot(x1 - x0, y1 - y0) + 1e-6
+        lvx, lvy = self.landmark_xy[:, 0] - mx, self.landmark_xy[:, 1] - my
         if len(bl.disc_r):
-            wx, wy = bl.disc_xy[None, :, 0] - cx[:, None], bl.disc_xy[None, :, 1] - cy[:, None]
-            hit = disc_cuts_sight(wx, wy, vx[:, None], vy[:, None], bl.disc_r[None] ** 2)
-            hit &= np.arange(len(bl.disc_r))[None] != self.visibility.own_disc[li][:, None]
-            clear &= ~hit.any(axis=1)
-        if len(bl.edge_a):
-            # A polygon can cut a sight line only if the line passes within its circumscribed disc: the edge test
-            # runs on those pairs only.
-            wx = self._poly_centre[None, :, 0] - cx[:, None]
-            wy = self._poly_centre[None, :, 1] - cy[:, None]
-            near = disc_cuts_sight(wx, wy, vx[:, None], vy[:, None], self._poly_r2[None])
-            pi, gi = np.nonzero(near & clear[:, None])
+            cand = disc_cuts_sight(
+                bl.disc_xy[None, :, 0] - mx, bl.disc_xy[None, :, 1] - my, lvx[:, None], lvy[:, None],
+                (bl.disc_r[None] + spread) ** 2,
+            )  # fmt: skip
+            cand[self._own_rows, self._own_cols] = False  # a landmark's own disc does not hide it
+            pi, gi = _expand(li, cand)
             if len(pi):
-                ea, eb = self._poly_edges[gi, :, 0], self._poly_edges[gi, :, 1]  # (q, e, 2)
-                cam = np.stack([cx[pi], cy[pi]], axis=1)
-                crossed = segments_cross(cam[:, None], self.landmark_xy[li[pi]][:, None], ea, eb).any(axis=1)
-                clear[pi[crossed]] = False
+                wx, wy = bl.disc_xy[gi, 0] - cx[pi], bl.disc_xy[gi, 1] - cy[pi]
+                hit = disc_cuts_sight(wx, wy, vx[pi], vy[pi], self._disc_r2[gi])
+                clear[pi[hit]] = False
+        if len(bl.edge_a):
+            cand = disc_cuts_sight(
+                self._poly_centre[None, :, 0] - mx, self._poly_centre[None, :, 1] - my, lvx[:, None], lvy[:, None],
+                (self._poly_r[None] + spread) ** 2,
+            )  # fmt: skip
+            pi, gi = _expand(li, cand)
+            if len(pi):
+                wx, wy = self._poly_centre[gi, 0] - cx[pi], self._poly_centre[gi, 1] - cy[pi]
+                near = disc_cuts_sight(wx, wy, vx[pi], vy[pi], self._poly_r2[gi])
+                pi, gi = pi[near], gi[near]
+                if len(pi):
+                    ea, eb = self._poly_edges[gi, :, 0], self._poly_edges[gi, :, 1]  # (q, e, 2)
+                    cam = np.stack([cx[pi], cy[pi]], axis=1)
+                    crossed = segments_cross(cam[:, None], self.landmark_xy[li[pi]][:, None], ea, eb).any(axis=1)
+                    clear[pi[crossed]] = False
         return clear
 
     def observe(
@@ -214,30 +283,48 @@ class BatchSensorModel:
         evaluate several noise levels in one batch (``secnav experiment fit-paper-noise``); None: 1.
         """
         p = self._per_bin
-        vis, r_true, b_true = self.visible(poses)
-        bins = np.clip(np.searchsorted(self._bins, r_true, side="right") - 1, 0, len(self._bins) - 2)
-        spread, b_spread = p["range_sigma_rel"][bins], p["bearing_sigma_rad"][bins]
-        reported = p["reported_sigma_rel"][bins]
-        if noise_scale is not None:
-            k = np.asarray(noise_scale, dtype=float)[:, None]
-            spread, b_spread, reported = spread * k, b_spread * k, reported * k
-        rel = p["range_bias_rel"][bins] + spread * z_range
-        r_meas = np.maximum(r_true * (1.0 + rel), 0.0)
-        b_meas = b_true + b_spread * z_bearing
-        sigma = np.maximum(reported * r_meas, self.config.min_range_sigma_m)
-        ranged = vis & (u_det < p["p_detect"][bins]) & (r_meas <= self.config.max_range_m)
+        sight = self._sight(poses)
+        B, N = len(poses), self.n_landmarks
+        bi, li = sight.bi, sight.li
+        k_scale = None if noise_scale is None else np.asarray(noise_scale, dtype=float)
+        # Detection and the range cut on the visible pairs only (elementwise, so each pair's numbers are those the
+        # rule gives on the whole (B, N) grid).
+        bins = self._bin(sight.rng)
+        spread = p["range_sigma_rel"][bins]
+        if k_scale is not None:
+            spread = spread * k_scale[bi]
+        rel = p["range_bias_rel"][bins] + spread * z_range[bi, li]
+        r_meas = np.maximum(sight.rng * (1.0 + rel), 0.0)
+        hit = (u_det[bi, li] < p["p_detect"][bins]) & (r_meas <= self.config.max_range_m)
+        vis = np.zeros((B, N), dtype=bool)
+        vis[bi, li] = True
+        ranged = np.zeros((B, N), dtype=bool)
+        ranged[bi[hit], li[hit]] = True
         # Each pose's ranged landmarks first, in database order, cut to the largest count: the fix's arrays are
         # then a few columns wide instead of every candidate's.
-        k = max(int(ranged.sum(axis=1).max(initial=0)), 1)
+        k = max(int(np.bincount(bi[hit], minlength=1).max(initial=0)), 1)
         idx = np.argsort(~ranged, axis=1, kind="stable")[:, :k]
         used = np.take_along_axis(ranged, idx, axis=1)
-        r_used, b_used = np.take_along_axis(r_meas, idx, axis=1), np.take_along_axis(b_meas, idx, axis=1)
+        # The measurements of those columns (B, k), by the same elementwise rule.
         lm_xy = self.landmark_xy[idx]  # (B, k, 2)
+        dx, dy = lm_xy[..., 0] - poses[:, 0][:, None], lm_xy[..., 1] - poses[:, 1][:, None]
+        r_true = np.hypot(dx, dy)
+        bins = self._bin(r_true)
+        spread, b_spread = p["range_sigma_rel"][bins], p["bearing_sigma_rad"][bins]
+        reported = p["reported_sigma_rel"][bins]
+        if k_scale is not None:
+            ks = k_scale[:, None]
+            spread, b_spread, reported = spread * ks, b_spread * ks, reported * ks
+        rel = p["range_bias_rel"][bins] + spread * np.take_along_axis(z_range, idx, axis=1)
+        r_used = np.maximum(r_true * (1.0 + rel), 0.0)
+        b_true = wrap_angle_mod(np.arctan2(dy, dx) - poses[:, 2][:, None])
+        b_used = b_true + b_spread * np.take_along_axis(z_bearing, idx, axis=1)
+        sigma = np.maximum(reported * r_used, self.config.min_range_sigma_m)
         hint = _layout_origin(r_used, b_used, lm_xy, used)
         fix = trilaterate_batch(
             lm_xy,
             r_used,
-            np.take_along_axis(sigma, idx, axis=1),
+            sigma,
             used,
             self.bounds,
             min_landmarks=self.config.min_landmarks,
@@ -246,6 +333,31 @@ class BatchSensorModel:
         )
         heading, heading_sigma = _heading(fix, lm_xy, b_used, used)
         return BatchObservation(fix, heading, heading_sigma, vis, ranged)
+
+    def _bin(self, r: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(self._bins, r, side="right") - 1, 0, len(self._bins) - 2)
+
+
+@dataclass(frozen=True)
+class _Sight:
+    """:meth:`BatchSensorModel._sight`: the visible pairs (pose indices ``bi``, landmark indices ``li``, row-major)
+    and their ranges from the reference point."""
+
+    bi: np.ndarray
+    li: np.ndarray
+    rng: np.ndarray
+
+
+def _expand(li: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For pairs looking at landmarks ``li`` (P,) and candidate blockers per landmark ``cand`` (N, G): every
+    (pair, blocker) with the blocker a candidate of the pair's landmark, as two index arrays."""
+    per = cand.sum(axis=1)
+    _, cols = np.nonzero(cand)  # grouped by landmark, in order
+    first = np.cumsum(per) - per
+    count = per[li]
+    pi = np.repeat(np.arange(len(li)), count)
+    within = np.arange(len(pi)) - np.repeat(np.cumsum(count) - count, count)
+    return pi, cols[np.repeat(first[li], count) + within]
 
 
 def _blockers_near(blockers: Blockers, reach: BaseGeometry | None, max_range_m: float) -> Blockers:
@@ -271,14 +383,14 @@ def _layout_origin(r: np.ndarray, b: np.ndarray, lm_xy: np.ndarray, used: np.nda
     (:func:`~secnav.perception.identification.rigid_fit`) that LanBLoc's identity step starts the fix from.
     """
     m = used.astype(float)
-    n = np.maximum(m.sum(axis=1), 1.0)
+    n = np.maximum(row_sum(m), 1.0)
     bx, by = r * np.cos(b), r * np.sin(b)
-    mbx, mby = (bx * m).sum(axis=1) / n, (by * m).sum(axis=1) / n
+    mbx, mby = row_sum(bx * m) / n, row_sum(by * m) / n
     lx, ly = lm_xy[..., 0], lm_xy[..., 1]
-    mwx, mwy = (lx * m).sum(axis=1) / n, (ly * m).sum(axis=1) / n
+    mwx, mwy = row_sum(lx * m) / n, row_sum(ly * m) / n
     ax, ay = (bx - mbx[:, None]) * m, (by - mby[:, None]) * m
     wx, wy = (lx - mwx[:, None]) * m, (ly - mwy[:, None]) * m
-    angle = np.arctan2((ax * wy - ay * wx).sum(axis=1), (ax * wx + ay * wy).sum(axis=1))
+    angle = np.arctan2(row_sum(ax * wy - ay * wx), row_sum(ax * wx + ay * wy))
     c, s = np.cos(angle), np.sin(angle)
     return np.stack([mwx - (c * mbx - s * mby), mwy - (s * mbx + c * mby)], axis=1)
 
@@ -294,7 +406,7 @@ def _heading(fix: BatchFix, lm_xy: np.ndarray, bearing: np.ndarray, used: np.nda
     pos_sigma = np.sqrt(np.maximum(trace, 1e-6) / 2)[:, None]
     m = used & fix.ok[:, None]
     w = np.where(m, 1.0 / (np.arctan2(pos_sigma, np.maximum(d, 1.0)) ** 2 + _HEADING_BEARING_SIGMA**2), 0.0)
-    mean = np.arctan2((w * np.sin(samples)).sum(axis=1), (w * np.cos(samples)).sum(axis=1))
-    total = w.sum(axis=1)
+    mean = np.arctan2(row_sum(w * np.sin(samples)), row_sum(w * np.cos(samples)))
+    total = row_sum(w)
     ok = fix.ok & (total > 0)
     return np.where(ok, mean, np.nan), np.where(ok, 1.0 / np.sqrt(np.where(ok, total, 1.0)), np.nan)

@@ -31,7 +31,7 @@ import numpy as np
 
 from secnav.perception.trilateration import DEFAULT_COLLINEARITY_TOL, HINTED_COLLINEARITY_TOL, Bounds
 
-__all__ = ["CODES", "BatchFix", "trilaterate_batch"]
+__all__ = ["CODES", "BatchFix", "row_sum", "trilaterate_batch"]
 
 CODES = ("", "too_few", "collinear", "ill_conditioned", "inconsistent", "no_solution")
 """``BatchFix.code`` indexes this: 0 is a fix, the others are :class:`~secnav.perception.trilateration.NoFix` codes."""
@@ -56,6 +56,22 @@ class BatchFix:
     code: np.ndarray
 
 
+def row_sum(a: np.ndarray) -> np.ndarray:
+    """``a.sum(axis=1)`` of a (B, n) float array, bit for bit, faster for the few columns of a batch of fixes.
+
+    For n < 8 NumPy adds a row's entries one after the other from 0 (``((0 + a0) + a1) + ...``, whatever B, the
+    -0 of an all -0 row becoming 0), which n − 1 column additions give without the per-row overhead of the
+    reduction; from 8 on it sums pairwise, and the reduction itself is used.
+    """
+    n = a.shape[1]
+    if not 0 < n < 8:
+        return a.sum(axis=1)
+    out = a[:, 0] + 0.0
+    for j in range(1, n):
+        out += a[:, j]
+    return out
+
+
 def _spread_ratio(pos: np.ndarray, valid: np.ndarray, count: np.ndarray) -> np.ndarray:
     """Smallest over largest singular value of the centred positions of each fix's landmarks."""
     m = valid[..., None]
@@ -77,7 +93,7 @@ def _linear(
     sq_sd = np.where(valid, sigmas * np.sqrt(4.0 * ranges * ranges + 2.0 * sigmas * sigmas), np.inf)
     smallest = sq_sd.min(axis=1, keepdims=True)
     row_w = np.where(valid, np.where(np.isfinite(smallest), smallest, 1.0) / sq_sd, 0.0)
-    omega = row_w * row_w / np.maximum((row_w * row_w).sum(axis=1, keepdims=True), 1e-300)
+    omega = row_w * row_w / np.maximum(row_sum(row_w * row_w)[:, None], 1e-300)
     centre = np.einsum("bn,bnk->bk", omega, pos)
     rel = (pos - centre[:, None, :]) * valid[..., None]
     k = np.einsum("bnk,bnk->bn", rel, rel) - np.where(valid, ranges * ranges, 0.0)
@@ -119,29 +135,34 @@ def _gauss_newton(
     cost.
 
     A fix stops when no step fraction lowers its cost or its step is below ``_STEP_TOL_M``; the iterations work on
-    the fixes still moving only, and each evaluates the distances once (at the new point, where the next step's
-    Jacobian is taken).
+    the fixes still moving only (their landmarks, ranges and weights are compacted with them), and each evaluates
+    the distances once (at the new point, where the next step's Jacobian is taken). The shorter step fractions of
+    the fixes whose full step does not lower the cost are evaluated together, and each such fix takes the largest
+    that does: what trying them one after the other would give.
     """
     qx, qy = q[:, 0].copy(), q[:, 1].copy()
-    px, py = pos[..., 0], pos[..., 1]
+    px, py, r = pos[..., 0], pos[..., 1], ranges
     live = np.arange(len(q))
-    dx, dy, d, e, cost = _residuals(qx, qy, px, py, ranges, w)
+    dx, dy, d, e, cost = _residuals(qx, qy, px, py, r, w)
+    halves = np.asarray(_STEPS[1:])[:, None]  # (F, 1)
     for _ in range(_ITERATIONS):
         if not len(live):
             break
-        wl = w[live]
-        inv = np.divide(wl, d, out=np.zeros_like(d), where=d > 0)
+        if d.min() > 0:  # the usual case: no distance is 0, so the guarded divisions below are plain ones
+            inv = w / d
+            curv = e * w / d
+            ux, uy = dx / d, dy / d
+        else:
+            inv = np.divide(w, d, out=np.zeros_like(d), where=d > 0)
+            curv = np.divide(e * w, d, out=np.zeros_like(d), where=d > 0)
+            ux = np.divide(dx, d, out=np.zeros_like(d), where=d > 0)
+            uy = np.divide(dy, d, out=np.zeros_like(d), where=d > 0)
         jx, jy = dx * inv, dy * inv
         a, b, c = np.einsum("bn,bn->b", jx, jx), np.einsum("bn,bn->b", jx, jy), np.einsum("bn,bn->b", jy, jy)
         gx, gy = np.einsum("bn,bn->b", jx, e), np.einsum("bn,bn->b", jy, e)
         # Newton's Hessian adds the residuals' curvature, Σ e_i w_i (I − u uᵀ)/d_i: where it is positive definite
         # its step converges quadratically also when the residuals are large (Gauss-Newton's alone crawls along a
         # flat valley then); elsewhere the Gauss-Newton matrix, always positive semi-definite.
-        curv = np.divide(e * wl, d, out=np.zeros_like(d), where=d > 0)
-        ux, uy = (
-            np.divide(dx, d, out=np.zeros_like(d), where=d > 0),
-            np.divide(dy, d, out=np.zeros_like(d), where=d > 0),
-        )
         ha = a + np.einsum("bn,bn->b", curv, 1.0 - ux * ux)
         hb = b - np.einsum("bn,bn->b", curv, ux * uy)
         hc = c + np.einsum("bn,bn->b", curv, 1.0 - uy * uy)
@@ -149,37 +170,40 @@ def _gauss_newton(
         a, b, c = np.where(newton, ha, a), np.where(newton, hb, b), np.where(newton, hc, c)
         det = a * c - b * b
         good = det > 1e-300
-        det = np.where(good, det, 1.0)
-        sx = np.where(good, -(c * gx - b * gy) / det, 0.0)
-        sy = np.where(good, -(a * gy - b * gx) / det, 0.0)
+        if good.all():
+            sx, sy = -(c * gx - b * gy) / det, -(a * gy - b * gx) / det
+        else:
+            det = np.where(good, det, 1.0)
+            sx = np.where(good, -(c * gx - b * gy) / det, 0.0)
+            sy = np.where(good, -(a * gy - b * gx) / det, 0.0)
         x0, y0 = qx[live], qy[live]
         nx, ny = np.clip(x0 + sx, lo[0], hi[0]), np.clip(y0 + sy, lo[1], hi[1])
-        ndx, ndy, nd, ne, ncost = _residuals(nx, ny, px[live], py[live], ranges[live], wl)
+        ndx, ndy, nd, ne, ncost = _residuals(nx, ny, px, py, r, w)
         worse = ~(ncost < cost)
-        for frac in _STEPS[1:]:  # the full step almost always lowers the cost; the shorter ones are for the rest
-            idx = np.nonzero(worse)[0]
-            if not len(idx):
-                break
-            hx = np.clip(x0[idx] + frac * sx[idx], lo[0], hi[0])
-            hy = np.clip(y0[idx] + frac * sy[idx], lo[1], hi[1])
-            hdx, hdy, hd, he, hcost = _residuals(hx, hy, px[live[idx]], py[live[idx]], ranges[live[idx]], wl[idx])
-            lower = hcost < cost[idx]
-            k = idx[lower]
+        idx = np.nonzero(worse)[0]
+        if len(idx):  # the full step almost always lowers the cost; the shorter ones are for the rest
+            m, f = len(idx), len(halves)
+            hx = np.clip(x0[idx] + halves * sx[idx], lo[0], hi[0]).reshape(-1)  # (F·m,): fraction-major
+            hy = np.clip(y0[idx] + halves * sy[idx], lo[1], hi[1]).reshape(-1)
+            rows = np.tile(idx, f)
+            hdx, hdy, hd, he, hcost = _residuals(hx, hy, px[rows], py[rows], r[rows], w[rows])
+            lower = (hcost < np.tile(cost[idx], f)).reshape(f, m)
+            found = lower.any(axis=0)
+            pick = np.argmax(lower, axis=0)[found] * m + np.nonzero(found)[0]  # the largest fraction that lowers
+            k = idx[found]
             nx[k], ny[k], ndx[k], ndy[k], nd[k], ne[k], ncost[k] = (
-                hx[lower],
-                hy[lower],
-                hdx[lower],
-                hdy[lower],
-                hd[lower],
-                he[lower],
-                hcost[lower],
-            )
+                hx[pick], hy[pick], hdx[pick], hdy[pick], hd[pick], he[pick], hcost[pick],
+            )  # fmt: skip
             worse[k] = False
         moved = ~worse
         qx[live[moved]], qy[live[moved]] = nx[moved], ny[moved]
         keep = moved & (np.hypot(sx, sy) > _STEP_TOL_M)
-        live = live[keep]
-        dx, dy, d, e, cost = ndx[keep], ndy[keep], nd[keep], ne[keep], ncost[keep]
+        if not keep.all():
+            live = live[keep]
+            px, py, r, w = px[keep], py[keep], r[keep], w[keep]
+            dx, dy, d, e, cost = ndx[keep], ndy[keep], nd[keep], ne[keep], ncost[keep]
+        else:
+            dx, dy, d, e, cost = ndx, ndy, nd, ne, ncost
     return np.stack([qx, qy], axis=1)
 
 
@@ -228,8 +252,8 @@ def trilaterate_batch(
     diff = q[:, None, :] - pos
     d = np.hypot(diff[..., 0], diff[..., 1])
     resid = np.where(valid, d - rng, 0.0)
-    rms = np.sqrt((resid * resid).sum(axis=1) / np.maximum(count, 1))
-    chi2 = ((resid * w) ** 2).sum(axis=1)
+    rms = np.sqrt(row_sum(resid * resid) / np.maximum(count, 1))
+    chi2 = row_sum((resid * w) ** 2)
     if max_residual_m is not None:
         code[(code == OK) & (rms > max_residual_m)] = INCONSISTENT
     unit = np.divide(diff, d[..., None], out=np.zeros_like(diff), where=d[..., None] > 0) * valid[..., None]
