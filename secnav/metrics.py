@@ -387,11 +387,11 @@ def path_metrics_many(
     # The corridor is the reference buffered by margin_m with its arcs cut into chords (8 per quarter circle): it
     # lies inside the exact buffer and holds every point within margin_m - sag of the reference. So a point with
     # approx > sag is inside, one with approx < 0 outside, and only the band in between needs the polygon test.
-    sag = geometry.margin_m * (1.0 - math.cos(math.pi / 16.0)) * 1.5 + 1e-9 * float(np.abs(pts).max())
     if corridor == "buffer":
         inside = approx >= 0.0
         margin = np.minimum.reduceat(approx, starts)
     else:
+        sag = geometry.margin_m * (1.0 - math.cos(math.pi / 16.0)) * 1.5 + 1e-9 * float(np.abs(pts).max())
         inside = approx > sag
         band = np.nonzero((approx >= 0.0) & ~inside)[0]
         if len(band):
@@ -452,17 +452,19 @@ def path_metrics_many(
 def _polyline_distance(points: np.ndarray, polyline: np.ndarray, chunk: int = 2048) -> np.ndarray:
     """Distance from each point (m, 2) to the polyline (k, 2), exact; in chunks of points that keep the (chunk,
     edges) temporaries in cache."""
-    ax, ay = polyline[:-1, 0], polyline[:-1, 1]
-    ex, ey = np.diff(polyline[:, 0]), np.diff(polyline[:, 1])
+    # Edges along the first axis: the minimum over them is then an elementwise one between rows, much faster
+    # than a reduction over short rows (and exact either way).
+    ax, ay = polyline[:-1, 0][:, None], polyline[:-1, 1][:, None]
+    ex, ey = np.diff(polyline[:, 0])[:, None], np.diff(polyline[:, 1])[:, None]
     inv = 1.0 / np.maximum(ex * ex + ey * ey, 1e-300)
+    px, py = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
     out = np.empty(len(points))
     for i in range(0, len(points), chunk):
-        p = points[i : i + chunk]
-        rx, ry = p[:, 0:1] - ax, p[:, 1:2] - ay
+        rx, ry = px[None, i : i + chunk] - ax, py[None, i : i + chunk] - ay
         t = np.clip((rx * ex + ry * ey) * inv, 0.0, 1.0)
         rx -= t * ex
         ry -= t * ey
-        out[i : i + chunk] = np.sqrt((rx * rx + ry * ry).min(axis=1))
+        out[i : i + chunk] = np.sqrt((rx * rx + ry * ry).min(axis=0))
     return out
 
 

@@ -27,6 +27,7 @@ from scipy import stats
 from secnav.description.geometry import wrap_angle
 from secnav.estimation.estimators import EstimatorConfig
 from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V, X, Y
+from secnav.perception.batch_trilateration import row_sum
 
 __all__ = [
     "BATCH_APPROACHES",
@@ -104,6 +105,11 @@ def _jacobian_cs(v1: np.ndarray, dv_dv: np.ndarray, c: np.ndarray, s: np.ndarray
     return F
 
 
+def _finite_rows(z: np.ndarray) -> np.ndarray:
+    """Which fixes (B, 2) are finite: ``np.all(np.isfinite(z), axis=1)`` without the reduction's per-row cost."""
+    return np.isfinite(z[:, 0]) & np.isfinite(z[:, 1])
+
+
 def _sym(P: np.ndarray) -> np.ndarray:
     return 0.5 * (P + np.swapaxes(P, 1, 2))
 
@@ -177,7 +183,7 @@ class BatchEkf:
     def correct(self, z: np.ndarray, R: np.ndarray, heading: np.ndarray, heading_sigma: np.ndarray) -> np.ndarray:
         """Fuse the fixes (rows with a finite ``z``); returns which were accepted (re-initialisations count)."""
         c = self.config
-        has = np.all(np.isfinite(z), axis=1)
+        has = _finite_rows(z)
         rows = np.nonzero(has)[0]
         accepted = np.zeros(len(self.x), dtype=bool)
         if not len(rows):
@@ -189,7 +195,7 @@ class BatchEkf:
         Sinv = np.stack([np.stack([S[:, 1, 1], -S[:, 0, 1]], -1), np.stack([-S[:, 1, 0], S[:, 0, 0]], -1)], 1)
         Sinv = Sinv / det[:, None, None]
         Sy = (Sinv @ y[:, :, None])[:, :, 0]
-        nis = (y * Sy).sum(axis=1)
+        nis = row_sum(y * Sy)
         ok = nis <= self.gate2  # a NaN NIS is rejected
         K = P[:, :, :2] @ Sinv
         x_new = x + (K @ y[:, :, None])[:, :, 0]
@@ -272,7 +278,7 @@ class BatchFixEstimator:
         self.x[:, V] = odometry_speed
 
     def correct(self, z: np.ndarray, R: np.ndarray, heading: np.ndarray, heading_sigma: np.ndarray) -> np.ndarray:
-        has = np.all(np.isfinite(z), axis=1)
+        has = _finite_rows(z)
         self.x[has, :2] = z[has]
         if self.config.fuse_heading:
             h = has & np.isfinite(heading)
@@ -291,7 +297,7 @@ class BatchDeadReckoning(BatchFixEstimator):
     name = "dead-reckoning"
 
     def correct(self, z: np.ndarray, R: np.ndarray, heading: np.ndarray, heading_sigma: np.ndarray) -> np.ndarray:
-        return np.all(np.isfinite(z), axis=1)
+        return _finite_rows(z)
 
 
 class BatchOracle(BatchFixEstimator):
@@ -306,7 +312,7 @@ class BatchOracle(BatchFixEstimator):
         self.x = np.array(truth, dtype=float)
 
     def correct(self, z: np.ndarray, R: np.ndarray, heading: np.ndarray, heading_sigma: np.ndarray) -> np.ndarray:
-        return np.all(np.isfinite(z), axis=1)
+        return _finite_rows(z)
 
 
 BATCH_APPROACHES = ("lanbloc", "ekf", "dead-reckoning", "oracle")

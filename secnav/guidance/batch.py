@@ -161,36 +161,42 @@ class BatchGuidance:
         # its cosine and sine are used), and the speed's rule is that of step_batch. Each roll-out step turns by
         # min(|dtheta|, heading error left), clipped to the maneuverability bound m dt; the error left drops by the
         # unclipped amount. A row stops rolling (keeps its last point) once it would pass the goal.
+        #
+        # Evaluated for all steps at once where a step's value is a running sum (NumPy's cumsum adds in order, as
+        # the step-by-step loop did): the error left is |err| minus |dtheta| per step until it is used up (the step
+        # that uses it turns by what is left, later ones by 0), the headings and the positions are running sums,
+        # and so is the distance travelled; the point kept is the last one before the distance passes remaining.
         lim, dt = self.limits, self.dt
         x, y, th, v = state[:, 0], state[:, 1], state[:, 2], state[:, 3]
-        left = np.abs(err)
+        steps, m = self._steps, len(x)
         size = np.abs(dtheta)
-        travelled = np.zeros(len(x))
-        stopped = np.zeros(len(x), dtype=bool)
+        left = np.empty((steps, m))
+        left[0] = np.abs(err)
+        left[1:] = -size
+        np.cumsum(left, axis=0, out=left)  # the error left before each step (negative once used up)
+        turn = np.copysign(np.minimum(size, np.maximum(left, 0.0)), dtheta)
+        bound = lim.m * dt
+        if not np.all(size <= bound):  # guidance's own commands are within it: the clip is then the identity
+            turn = np.clip(turn, -bound, bound)
+        heading = np.cumsum(np.concatenate([th[None], turn]), axis=0)[1:]
         target = np.minimum(v_des, lim.v_max)
         floor = np.maximum(target, 0.0)
-        bound = lim.m * dt
-        within = bool(np.all(size <= bound))  # guidance's own commands are: the clip below is then the identity
         up, down = lim.a * dt, lim.d * dt
-        for _ in range(self._steps):
-            turn = np.minimum(size, left)
-            left = left - turn
-            turn = np.copysign(turn, dtheta)
-            if not within:
-                turn = np.clip(turn, -bound, bound)
-            v1 = np.where(target > v, np.minimum(v + up, target), np.maximum(v - down, floor))
-            th1 = th + turn
-            step = v1 * dt
-            x1, y1 = x + step * np.cos(th1), y + step * np.sin(th1)
-            travelled = travelled + np.hypot(x1 - x, y1 - y)
-            stopped |= travelled > remaining
-            if stopped.any():
-                x, y, th, v = (np.where(stopped, old, new) for new, old in ((x1, x), (y1, y), (th1, th), (v1, v)))
-                if stopped.all():
-                    break
-            else:
-                x, y, th, v = x1, y1, th1, v1
-        return x, y
+        travel = np.empty((steps, m))
+        for i in range(steps):
+            v = np.where(target > v, np.minimum(v + up, target), np.maximum(v - down, floor))
+            np.multiply(v, dt, out=travel[i])
+        px, py = np.empty((steps + 1, m)), np.empty((steps + 1, m))
+        px[0], py[0] = x, y
+        np.multiply(travel, np.cos(heading), out=px[1:])
+        np.multiply(travel, np.sin(heading), out=py[1:])
+        np.cumsum(px, axis=0, out=px)
+        np.cumsum(py, axis=0, out=py)
+        travelled = np.cumsum(np.hypot(px[1:] - px[:-1], py[1:] - py[:-1]), axis=0)
+        past = travelled > remaining
+        last = np.where(past.any(axis=0), np.argmax(past, axis=0), steps)
+        cols = np.arange(m)
+        return px[last, cols], py[last, cols]
 
     def _inside(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
         """Whether each point (px, py) (b,) lies in the hulls of ``segment`` (b, j): (b, j); the boundary band as
@@ -199,11 +205,19 @@ class BatchGuidance:
         cross = self._hex[segment] * (py[:, None, None] - ay) - self._hey[segment] * (px[:, None, None] - ax)
         signed = cross / self._hlen[segment]
         band = PIP_RTOL * np.maximum(self._hmax[segment], np.maximum(np.abs(px), np.abs(py))[:, None])
-        return np.all(signed >= -band[..., None], axis=2)
+        inside = signed >= -band[..., None]
+        out = inside[..., 0]
+        for j in range(1, inside.shape[2]):  # np.all over the edges, without the reduction's per-row cost
+            out = out & inside[..., j]
+        return out
 
     def _clearance(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
         """The distance of each point (b,) inside its segment's hull to the hull's edges (the smallest signed
         distance to their lines; negative outside)."""
         ax, ay = self._hx[segment], self._hy[segment]  # (b, k)
         cross = self._hex[segment] * (py[:, None] - ay) - self._hey[segment] * (px[:, None] - ax)
-        return (cross / self._hlen[segment] + self._hpad[segment]).min(axis=1)
+        signed = cross / self._hlen[segment] + self._hpad[segment]
+        out = signed[:, 0]
+        for j in range(1, signed.shape[1]):  # the row minimum (np.minimum as min's reduction, value for value)
+            out = np.minimum(out, signed[:, j])
+        return out

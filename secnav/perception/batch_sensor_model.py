@@ -38,7 +38,7 @@ import shapely
 from shapely.geometry import Point, Polygon
 
 from secnav.description.geometry import Blockers, disc_cuts_sight, segments_cross, wrap_angle_mod
-from secnav.perception.batch_trilateration import BatchFix, row_sum, trilaterate_batch
+from secnav.perception.batch_trilateration import BatchFix, hypot_exceeds, row_sum, trilaterate_batch
 from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier
 from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import SensorModelParams
@@ -187,14 +187,24 @@ class BatchSensorModel:
         vis = self.visibility
         x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
         lxy = self.landmark_xy
-        gap = np.maximum(np.maximum(poses[:, :2].min(axis=0) - lxy, lxy - poses[:, :2].max(axis=0)), 0.0)
-        cols = np.nonzero(np.hypot(gap[:, 0], gap[:, 1]) <= self._range_bound)[0]
         empty = np.zeros(0, dtype=np.int64)
-        if not len(cols) or not len(x):
+        if not len(x):
             return _Sight(empty, empty, np.zeros(0))
+        # The landmark culls bound all poses at once: a pose that is not finite (which sees nothing by the rule)
+        # would spoil the bounds for the others, so they are skipped then.
+        finite = bool(np.isfinite(poses).all())
+        if finite:
+            gap = np.maximum(np.maximum(poses[:, :2].min(axis=0) - lxy, lxy - poses[:, :2].max(axis=0)), 0.0)
+            cols = np.nonzero(np.hypot(gap[:, 0], gap[:, 1]) <= self._range_bound)[0]
+        else:
+            cols = np.arange(len(lxy))
         c, s = np.cos(th), np.sin(th)
         bx, by = vis.camera_xy_body
         camx, camy = x + c * bx - s * by, y + s * bx + c * by
+        if finite and self._fov_tan is not None and len(cols):
+            cols = cols[self._may_be_in_view(camx, camy, th, cols)]
+        if not len(cols):
+            return _Sight(empty, empty, np.zeros(0))
         lx, ly = lxy[cols, 0], lxy[cols, 1]
         dx, dy = lx[None] - x[:, None], ly[None] - y[:, None]
         vx, vy = lx[None] - camx[:, None], ly[None] - camy[:, None]
@@ -210,9 +220,7 @@ class BatchSensorModel:
         if self._axis_only:  # footprint_in_view 0: |bearing| + 0 * half is |bearing| (as Visibility)
             keep = np.abs(b_cam) <= self._view_limit
             bi, ci, li, pvx, pvy = bi[keep], ci[keep], li[keep], pvx[keep], pvy[keep]
-            d_cam = np.hypot(pvx, pvy)
-            r_own = vis.own_radius[li]
-            ok = d_cam > r_own
+            ok = hypot_exceeds(pvx, pvy, vis.own_radius[li])  # the camera outside the landmark's own disc
         else:
             d_cam = np.hypot(pvx, pvy)
             r_own = vis.own_radius[li]
@@ -225,6 +233,21 @@ class BatchSensorModel:
             clear = self._clear(camx[bi], camy[bi], li, pvx, pvy)
             bi, li, rng = bi[clear], li[clear], rng[clear]
         return _Sight(bi, li, rng)
+
+    def _may_be_in_view(self, camx: np.ndarray, camy: np.ndarray, th: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Which landmarks ``cols`` can lie in some camera's field of view: every camera is within ``spread`` of
+        the cameras' box centre m and every heading within ``dev`` of the first, so a landmark seen from m at an
+        angle α off that heading is seen off any camera's axis by at least |α| − asin(spread / distance) − dev;
+        more than ``hfov/2 - margin`` (plus 1e-6 rad) means out of view for all."""
+        x0, x1, y0, y1 = camx.min(), camx.max(), camy.min(), camy.max()
+        mx, my = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        spread = 0.5 * math.hypot(x1 - x0, y1 - y0) + 1e-6
+        dev = float(np.abs(wrap_angle_mod(th - th[0])).max())
+        ox, oy = self.landmark_xy[cols, 0] - mx, self.landmark_xy[cols, 1] - my
+        dist = np.hypot(ox, oy)
+        seen = np.arcsin(np.minimum(1.0, spread / np.maximum(dist, spread)))  # π/2 where m is within spread
+        off = np.abs(wrap_angle_mod(np.arctan2(oy, ox) - th[0]))
+        return (dist <= spread) | (off - seen - dev <= self._view_limit + 1e-6)
 
     def _clear(self, cx: np.ndarray, cy: np.ndarray, li: np.ndarray, vx: np.ndarray, vy: np.ndarray) -> np.ndarray:
         """Whether the sight lines from cameras (cx, cy) along (vx, vy) to landmarks ``li`` are clear (P,).
@@ -299,14 +322,12 @@ class BatchSensorModel:
         vis = np.zeros((B, N), dtype=bool)
         vis[bi, li] = True
         ranged = np.zeros((B, N), dtype=bool)
-        ranged[bi[hit], li[hit]] = True
-        # Each pose's ranged landmarks first, in database order, cut to the largest count: the fix's arrays are
-        # then a few columns wide instead of every candidate's.
-        k = max(int(np.bincount(bi[hit], minlength=1).max(initial=0)), 1)
-        idx = np.argsort(~ranged, axis=1, kind="stable")[:, :k]
-        used = np.take_along_axis(ranged, idx, axis=1)
+        hb, hl = bi[hit], li[hit]
+        ranged[hb, hl] = True
+        idx, used = _columns(ranged, hb, hl)
         # The measurements of those columns (B, k), by the same elementwise rule.
         lm_xy = self.landmark_xy[idx]  # (B, k, 2)
+        rows = np.arange(B)[:, None]
         dx, dy = lm_xy[..., 0] - poses[:, 0][:, None], lm_xy[..., 1] - poses[:, 1][:, None]
         r_true = np.hypot(dx, dy)
         bins = self._bin(r_true)
@@ -315,10 +336,10 @@ class BatchSensorModel:
         if k_scale is not None:
             ks = k_scale[:, None]
             spread, b_spread, reported = spread * ks, b_spread * ks, reported * ks
-        rel = p["range_bias_rel"][bins] + spread * np.take_along_axis(z_range, idx, axis=1)
+        rel = p["range_bias_rel"][bins] + spread * z_range[rows, idx]
         r_used = np.maximum(r_true * (1.0 + rel), 0.0)
         b_true = wrap_angle_mod(np.arctan2(dy, dx) - poses[:, 2][:, None])
-        b_used = b_true + b_spread * np.take_along_axis(z_bearing, idx, axis=1)
+        b_used = b_true + b_spread * z_bearing[rows, idx]
         sigma = np.maximum(reported * r_used, self.config.min_range_sigma_m)
         hint = _layout_origin(r_used, b_used, lm_xy, used)
         fix = trilaterate_batch(
@@ -346,6 +367,26 @@ class _Sight:
     bi: np.ndarray
     li: np.ndarray
     rng: np.ndarray
+
+
+def _columns(ranged: np.ndarray, hb: np.ndarray, hl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The columns of each pose's fix (B, k) and which of them are ranged: its ranged landmarks first, in database
+    order, then the first others, cut to the largest count k (``argsort(~ranged, kind="stable")[:, :k]``, so
+    the fix's arrays are a few columns wide instead of every candidate's); ``hb``, ``hl``: the ranged pairs in
+    row-major order.
+    """
+    B, N = ranged.shape
+    count = np.bincount(hb, minlength=B)
+    k = min(max(int(count.max(initial=0)), 1), N)  # no candidate at all: no column
+    idx = np.empty((B, k), dtype=np.int64)
+    idx[hb, np.arange(len(hb)) - (np.cumsum(count) - count)[hb]] = hl
+    # A pose with fewer than k ranged landmarks takes the first k - count others: they lie among its first
+    # k + count <= 2k columns.
+    free = ~ranged[:, : min(N, 2 * k)]
+    rank = np.cumsum(free, axis=1)
+    fr, fc = np.nonzero(free & (rank <= (k - count)[:, None]))
+    idx[fr, count[fr] + rank[fr, fc] - 1] = fc
+    return idx, np.arange(k)[None] < count[:, None]
 
 
 def _expand(li: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,7 @@ import numpy as np
 
 from secnav.perception.trilateration import DEFAULT_COLLINEARITY_TOL, HINTED_COLLINEARITY_TOL, Bounds
 
-__all__ = ["CODES", "BatchFix", "row_sum", "trilaterate_batch"]
+__all__ = ["CODES", "BatchFix", "col_sum", "hypot_exceeds", "row_sum", "trilaterate_batch"]
 
 CODES = ("", "too_few", "collinear", "ill_conditioned", "inconsistent", "no_solution")
 """``BatchFix.code`` indexes this: 0 is a fix, the others are :class:`~secnav.perception.trilateration.NoFix` codes."""
@@ -72,14 +72,34 @@ def row_sum(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _spread_ratio(pos: np.ndarray, valid: np.ndarray, count: np.ndarray) -> np.ndarray:
+def col_sum(a: np.ndarray) -> np.ndarray:
+    """Each row's entries of a (B, n) array added one after the other from 0, ``((0 + a0) + a1) + ...``.
+
+    The order in which NumPy reduces over an axis that is not the contiguous last one (``x.sum(axis=1)`` of a
+    (B, n, 2) array) and in which ``np.einsum`` sums products over a non-contiguous axis (``"bni,bnj->bij"``,
+    ``"bn,bn->b"`` of strided views): so ``col_sum(a * b)`` is such an einsum bit for bit, by column additions
+    that skip its per-row overhead (``tests/test_kinematic.py`` checks both).
+    """
+    out = a[:, 0] + 0.0
+    for j in range(1, a.shape[1]):
+        out += a[:, j]
+    return out
+
+
+def _count(valid: np.ndarray) -> np.ndarray:
+    """``valid.sum(axis=1)`` of a (B, n) bool array (an integer: any order is exact)."""
+    out = valid[:, 0].astype(np.int64)
+    for j in range(1, valid.shape[1]):
+        out += valid[:, j]
+    return out
+
+
+def _spread_ratio(px: np.ndarray, py: np.ndarray, valid: np.ndarray, count: np.ndarray) -> np.ndarray:
     """Smallest over largest singular value of the centred positions of each fix's landmarks."""
-    m = valid[..., None]
-    mean = (pos * m).sum(axis=1) / np.maximum(count, 1)[:, None]
-    rel = (pos - mean[:, None, :]) * m
-    sxx = np.einsum("bn,bn->b", rel[..., 0], rel[..., 0])
-    syy = np.einsum("bn,bn->b", rel[..., 1], rel[..., 1])
-    sxy = np.einsum("bn,bn->b", rel[..., 0], rel[..., 1])
+    n = np.maximum(count, 1)
+    mx, my = col_sum(px * valid) / n, col_sum(py * valid) / n
+    rx, ry = (px - mx[:, None]) * valid, (py - my[:, None]) * valid
+    sxx, syy, sxy = col_sum(rx * rx), col_sum(ry * ry), col_sum(rx * ry)
     half_tr, root = 0.5 * (sxx + syy), np.sqrt(0.25 * (sxx - syy) ** 2 + sxy * sxy)
     low, high = half_tr - root, half_tr + root
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -87,35 +107,32 @@ def _spread_ratio(pos: np.ndarray, valid: np.ndarray, count: np.ndarray) -> np.n
 
 
 def _linear(
-    pos: np.ndarray, ranges: np.ndarray, sigmas: np.ndarray, valid: np.ndarray
+    px: np.ndarray, py: np.ndarray, ranges: np.ndarray, sigmas: np.ndarray, valid: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The weighted linear least-squares positions (B, 2) and whether each system is well conditioned."""
     sq_sd = np.where(valid, sigmas * np.sqrt(4.0 * ranges * ranges + 2.0 * sigmas * sigmas), np.inf)
-    smallest = sq_sd.min(axis=1, keepdims=True)
+    smallest = sq_sd[:, 0]
+    for j in range(1, sq_sd.shape[1]):  # the row minimum (exact in any order: no NaN or zero here)
+        smallest = np.minimum(smallest, sq_sd[:, j])
+    smallest = smallest[:, None]
     row_w = np.where(valid, np.where(np.isfinite(smallest), smallest, 1.0) / sq_sd, 0.0)
     omega = row_w * row_w / np.maximum(row_sum(row_w * row_w)[:, None], 1e-300)
-    centre = np.einsum("bn,bnk->bk", omega, pos)
-    rel = (pos - centre[:, None, :]) * valid[..., None]
-    k = np.einsum("bnk,bnk->bn", rel, rel) - np.where(valid, ranges * ranges, 0.0)
-    A = 2.0 * rel * row_w[..., None]
+    cx, cy = col_sum(omega * px), col_sum(omega * py)
+    rx, ry = (px - cx[:, None]) * valid, (py - cy[:, None]) * valid
+    k = (rx * rx + ry * ry) - np.where(valid, ranges * ranges, 0.0)
+    ax, ay = 2.0 * rx * row_w, 2.0 * ry * row_w
     b = (k - np.einsum("bn,bn->b", omega, k)[:, None]) * row_w
-    ata = np.einsum("bni,bnj->bij", A, A)
-    atb = np.einsum("bni,bn->bi", A, b)
-    half_tr = 0.5 * (ata[:, 0, 0] + ata[:, 1, 1])
-    root = np.sqrt(0.25 * (ata[:, 0, 0] - ata[:, 1, 1]) ** 2 + ata[:, 0, 1] ** 2)
+    a00, a01, a10, a11 = col_sum(ax * ax), col_sum(ax * ay), col_sum(ay * ax), col_sum(ay * ay)
+    b0, b1 = col_sum(ax * b), col_sum(ay * b)
+    half_tr = 0.5 * (a00 + a11)
+    root = np.sqrt(0.25 * (a00 - a11) ** 2 + a01**2)
     low, high = half_tr - root, half_tr + root  # squared singular values of A
     well = (low > 0) & (np.sqrt(np.maximum(high, 0.0)) <= _MAX_CONDITION * np.sqrt(np.maximum(low, 0.0)))
-    det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] * ata[:, 1, 0]
+    det = a00 * a11 - a01 * a10
     well &= det != 0
     safe = np.where(well, det, 1.0)
-    q = (
-        np.stack(
-            [ata[:, 1, 1] * atb[:, 0] - ata[:, 0, 1] * atb[:, 1], ata[:, 0, 0] * atb[:, 1] - ata[:, 1, 0] * atb[:, 0]],
-            axis=1,
-        )
-        / safe[:, None]
-    )
-    return centre + q, well & np.all(np.isfinite(q), axis=1)
+    qx, qy = (a11 * b0 - a01 * b1) / safe, (a00 * b1 - a10 * b0) / safe
+    return np.stack([cx + qx, cy + qy], axis=1), well & np.isfinite(qx) & np.isfinite(qy)
 
 
 def _residuals(
@@ -182,12 +199,17 @@ def _gauss_newton(
         worse = ~(ncost < cost)
         idx = np.nonzero(worse)[0]
         if len(idx):  # the full step almost always lowers the cost; the shorter ones are for the rest
-            m, f = len(idx), len(halves)
-            hx = np.clip(x0[idx] + halves * sx[idx], lo[0], hi[0]).reshape(-1)  # (F·m,): fraction-major
-            hy = np.clip(y0[idx] + halves * sy[idx], lo[1], hi[1]).reshape(-1)
-            rows = np.tile(idx, f)
-            hdx, hdy, hd, he, hcost = _residuals(hx, hy, px[rows], py[rows], r[rows], w[rows])
-            lower = (hcost < np.tile(cost[idx], f)).reshape(f, m)
+            m, f, n = len(idx), len(halves), px.shape[1]
+            hx = np.clip(x0[idx] + halves * sx[idx], lo[0], hi[0])  # (F, m): fraction-major
+            hy = np.clip(y0[idx] + halves * sy[idx], lo[1], hi[1])
+            # _residuals of the F·m points, each row's landmarks broadcast over the fractions.
+            hdx = (hx[:, :, None] - px[idx]).reshape(-1, n)
+            hdy = (hy[:, :, None] - py[idx]).reshape(-1, n)
+            hd = np.sqrt(hdx * hdx + hdy * hdy)
+            he = ((hd.reshape(f, m, n) - r[idx]) * w[idx]).reshape(-1, n)
+            hcost = np.einsum("bn,bn->b", he, he)
+            hx, hy = hx.reshape(-1), hy.reshape(-1)
+            lower = hcost.reshape(f, m) < cost[idx]
             found = lower.any(axis=0)
             pick = np.argmax(lower, axis=0)[found] * m + np.nonzero(found)[0]  # the largest fraction that lowers
             k = idx[found]
@@ -197,7 +219,7 @@ def _gauss_newton(
             worse[k] = False
         moved = ~worse
         qx[live[moved]], qy[live[moved]] = nx[moved], ny[moved]
-        keep = moved & (np.hypot(sx, sy) > _STEP_TOL_M)
+        keep = moved & hypot_exceeds(sx, sy, _STEP_TOL_M)
         if not keep.all():
             live = live[keep]
             px, py, r, w = px[keep], py[keep], r[keep], w[keep]
@@ -205,6 +227,20 @@ def _gauss_newton(
         else:
             dx, dy, d, e, cost = ndx, ndy, nd, ne, ncost
     return np.stack([qx, qy], axis=1)
+
+
+def hypot_exceeds(x: np.ndarray, y: np.ndarray, length: float | np.ndarray) -> np.ndarray:
+    """``np.hypot(x, y) > length``, with hypot (a slow function) evaluated only where the larger of |x| and |y|
+    leaves the answer open: hypot is at least it and at most √2 times it, so a larger half-axis beyond ``length``
+    (with 2⁻⁴⁰ to spare for hypot's last bit) answers yes and one below ``length / 1.5`` answers no."""
+    if len(x) < 256:  # for a few values the bound costs more than it saves
+        return np.hypot(x, y) > length
+    big = np.maximum(np.abs(x), np.abs(y))
+    out = big > length * (1.0 + 2.0**-40)
+    open_ = np.nonzero(~out & (big * 1.5 > length))[0]
+    if len(open_):
+        out[open_] = np.hypot(x[open_], y[open_]) > np.broadcast_to(length, np.shape(x))[open_]
+    return out
 
 
 def trilaterate_batch(
@@ -227,16 +263,19 @@ def trilaterate_batch(
     ranges = np.asarray(ranges, dtype=float)
     B, n = ranges.shape
     pos = np.broadcast_to(np.asarray(positions, dtype=float), (B, n, 2))
+    if not n:  # no landmark at all: one unusable column (the column sums below need one) gives the same answer
+        pos, ranges, sigmas, valid, n = np.zeros((B, 1, 2)), np.full((B, 1), np.nan), np.ones((B, 1)), False, 1
+    px, py = pos[..., 0], pos[..., 1]
     valid = np.asarray(valid, dtype=bool) & np.isfinite(ranges) & (np.asarray(sigmas) > 0)
     sig = np.where(valid, sigmas, 1.0)
     rng = np.where(valid, ranges, 0.0)
     w = np.where(valid, 1.0 / sig, 0.0)
-    count = valid.sum(axis=1)
+    count = _count(valid)
     code = np.zeros(B, dtype=np.int64)
     code[count < min_landmarks] = TOO_FEW
     tol = collinearity_tol if hint is None else min(collinearity_tol, HINTED_COLLINEARITY_TOL)
-    code[(code == OK) & (_spread_ratio(pos, valid, count) < tol)] = COLLINEAR
-    linear, well = _linear(pos, rng, sig, valid)
+    code[(code == OK) & (_spread_ratio(px, py, valid, count) < tol)] = COLLINEAR
+    linear, well = _linear(px, py, rng, sig, valid)
     code[(code == OK) & ~well] = ILL_CONDITIONED
     if bounds is None:
         lo, hi = np.full(2, -np.inf), np.full(2, np.inf)
@@ -247,22 +286,28 @@ def trilaterate_batch(
     q = start.copy()
     go = np.nonzero(code == OK)[0]  # only the fixes still in the running are refined
     q[go] = _gauss_newton(start[go], pos[go], rng[go], w[go], lo, hi)
-    code[(code == OK) & ~np.all(np.isfinite(q), axis=1)] = NO_SOLUTION
+    code[(code == OK) & ~(np.isfinite(q[:, 0]) & np.isfinite(q[:, 1]))] = NO_SOLUTION
 
-    diff = q[:, None, :] - pos
-    d = np.hypot(diff[..., 0], diff[..., 1])
+    dx, dy = q[:, 0:1] - px, q[:, 1:2] - py
+    d = np.hypot(dx, dy)
     resid = np.where(valid, d - rng, 0.0)
     rms = np.sqrt(row_sum(resid * resid) / np.maximum(count, 1))
     chi2 = row_sum((resid * w) ** 2)
     if max_residual_m is not None:
         code[(code == OK) & (rms > max_residual_m)] = INCONSISTENT
-    unit = np.divide(diff, d[..., None], out=np.zeros_like(diff), where=d[..., None] > 0) * valid[..., None]
-    info = np.einsum("bni,bnj->bij", unit, unit * (w * w)[..., None])
-    det = info[:, 0, 0] * info[:, 1, 1] - info[:, 0, 1] * info[:, 1, 0]
-    code[(code == OK) & ~(det > 1e-12 * (info[:, 0, 0] + info[:, 1, 1]) ** 2)] = ILL_CONDITIONED
+    # The information matrix Σ w² u uᵀ of the unit vectors u (0 where a distance is 0), per entry.
+    apart = d > 0
+    ux = np.divide(dx, d, out=np.zeros_like(dx), where=apart) * valid
+    uy = np.divide(dy, d, out=np.zeros_like(dy), where=apart) * valid
+    ww = w * w
+    vx, vy = ux * ww, uy * ww
+    i00, i01, i10, i11 = col_sum(ux * vx), col_sum(ux * vy), col_sum(uy * vx), col_sum(uy * vy)
+    det = i00 * i11 - i01 * i10
+    code[(code == OK) & ~(det > 1e-12 * (i00 + i11) ** 2)] = ILL_CONDITIONED
     ok = code == OK
     det = np.where(ok, det, 1.0)
-    cov = np.stack([np.stack([info[:, 1, 1], -info[:, 0, 1]], -1), np.stack([-info[:, 1, 0], info[:, 0, 0]], -1)], 1)
+    cov = np.empty((B, 2, 2))
+    cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = i11, -i01, -i10, i00
     cov = cov / det[:, None, None]
     nan = ~ok
     xy = np.clip(q, lo, hi)
