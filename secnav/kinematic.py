@@ -251,23 +251,27 @@ class _Odometry:
         self.per_tick = 2.0 * math.pi / rv.encoder_ticks_per_rev
         self.distance = np.zeros(n)
         self.turned = np.zeros(n)
-        self.angles = self._read()
+        self.left, self.right = self._read()
 
     def take(self, keep: np.ndarray) -> None:
-        self.distance, self.turned, self.angles = self.distance[keep], self.turned[keep], self.angles[keep]
+        self.distance, self.turned = self.distance[keep], self.turned[keep]
+        self.left, self.right = self.left[keep], self.right[keep]
 
-    def _read(self) -> np.ndarray:
+    def _read(self) -> tuple[np.ndarray, np.ndarray]:
+        """The left and right wheel angles the encoders count (whole ticks)."""
         left = (self.distance - self.half_track * self.turned) / self.r
         right = (self.distance + self.half_track * self.turned) / self.r
-        return np.floor(np.stack([left, right], axis=1) / self.per_tick) * self.per_tick
+        return np.floor(left / self.per_tick) * self.per_tick, np.floor(right / self.per_tick) * self.per_tick
 
     def move(self, travelled: np.ndarray, turn: np.ndarray, dt: float) -> np.ndarray:
         """Add one step's travel and turn; returns the encoder speed ``r · mean(Δ angle) / dt``."""
         self.distance = self.distance + travelled
         self.turned = self.turned + turn
-        angles = self._read()
-        v = self.r * (angles - self.angles).mean(axis=1) / dt
-        self.angles = angles
+        left, right = self._read()
+        # The mean of the two angle changes as NumPy's mean over them computes it: (0 + Δl + Δr) / 2.
+        mean = ((left - self.left) + 0.0 + (right - self.right)) / 2.0
+        v = self.r * mean / dt
+        self.left, self.right = left, right
         return v
 
 
@@ -373,7 +377,7 @@ def run_trials(
             est.predict(batch.last_v_des, batch.gyro_dtheta, dt, batch.odo_speed)
         if isinstance(est, BatchOracle):
             est.observe_truth(batch.truth)
-        fix_xy = np.full((len(batch.ids), 2), np.nan)
+        fix_xy = np.full((len(batch.ids), 2), np.nan) if record else None
         if k % ce == 0 and not uses_no_fixes:
             ci = (k - cap_first) // ce
             normals = batch.noise(1, ci)

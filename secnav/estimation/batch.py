@@ -114,9 +114,9 @@ def _sym(P: np.ndarray) -> np.ndarray:
     return 0.5 * (P + np.swapaxes(P, 1, 2))
 
 
-def _joseph_axes(P: np.ndarray, K: np.ndarray, axes: slice, R: np.ndarray) -> np.ndarray:
+def _joseph_axes(P: np.ndarray, K: np.ndarray, axes: slice, R: np.ndarray | float) -> np.ndarray:
     """``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` per row (Joseph form) for ``H`` the rows ``axes`` of the identity (state
-    components measured directly); K (b, 4, m), R (b, m, m).
+    components measured directly); K (b, 4, m), R (b, m, m) (or a number, the same variance for every row).
 
     ``K H`` then holds K's columns at ``axes`` and zeros (each entry one product with 1 or 0, which the matrix
     product gives exactly), so ``I − K H`` is written directly; with one measured component (R (b, 1, 1)),
@@ -171,10 +171,10 @@ class BatchEkf:
         if Q is None:
             Q = self._Q.setdefault(dt, self.noise.Q(dt)[None])
         self.P = _sym(F @ self.P @ np.swapaxes(F, 1, 2) + Q)
-        # The encoder speed, h(x) = v, ungated.
-        R = np.full((len(self.x), 1, 1), self.config.odometry_speed_sigma**2)
+        # The encoder speed, h(x) = v, ungated (its variance R the same for every row).
+        R = self.config.odometry_speed_sigma**2
         y = odometry_speed - self.x[:, V]
-        S = self.P[:, V, V] + R[:, 0, 0]
+        S = self.P[:, V, V] + R
         K = self.P[:, :, V:V + 1] / S[:, None, None]  # fmt: skip
         self.x = self.x + K[:, :, 0] * y[:, None]
         self.x[:, THETA] = _wrap(self.x[:, THETA])

@@ -182,10 +182,22 @@ class BatchGuidance:
         target = np.minimum(v_des, lim.v_max)
         floor = np.maximum(target, 0.0)
         up, down = lim.a * dt, lim.d * dt
-        travel = np.empty((steps, m))
-        for i in range(steps):
-            v = np.where(target > v, np.minimum(v + up, target), np.maximum(v - down, floor))
-            np.multiply(v, dt, out=travel[i])
+        if not (target < 0.0).any():
+            # A row below its target speed ramps up by a·dt per step until it reaches it and stays there; one at or
+            # above it ramps down by d·dt until the floor (the target, >= 0 here) and stays: running sums clipped
+            # at the end, each step's value that of the rule's step from the one before.
+            ramp = np.empty((steps + 1, m))
+            ramp[0] = v
+            ramp[1:] = up
+            rise = np.minimum(np.cumsum(ramp, axis=0)[1:], target)
+            ramp[1:] = -down
+            fall = np.maximum(np.cumsum(ramp, axis=0)[1:], floor)
+            travel = np.where(target > v, rise, fall) * dt
+        else:  # a negative target (not guidance's own commands): the rule step by step
+            travel = np.empty((steps, m))
+            for i in range(steps):
+                v = np.where(target > v, np.minimum(v + up, target), np.maximum(v - down, floor))
+                np.multiply(v, dt, out=travel[i])
         px, py = np.empty((steps + 1, m)), np.empty((steps + 1, m))
         px[0], py[0] = x, y
         np.multiply(travel, np.cos(heading), out=px[1:])

@@ -433,7 +433,9 @@ def _layout_origin(r: np.ndarray, b: np.ndarray, lm_xy: np.ndarray, used: np.nda
     wx, wy = (lx - mwx[:, None]) * m, (ly - mwy[:, None]) * m
     angle = np.arctan2(row_sum(ax * wy - ay * wx), row_sum(ax * wx + ay * wy))
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([mwx - (c * mbx - s * mby), mwy - (s * mbx + c * mby)], axis=1)
+    out = np.empty((len(r), 2))
+    out[:, 0], out[:, 1] = mwx - (c * mbx - s * mby), mwy - (s * mbx + c * mby)
+    return out
 
 
 def _heading(fix: BatchFix, lm_xy: np.ndarray, bearing: np.ndarray, used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

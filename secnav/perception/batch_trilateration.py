@@ -184,7 +184,10 @@ def _gauss_newton(
         hb = b - np.einsum("bn,bn->b", curv, ux * uy)
         hc = c + np.einsum("bn,bn->b", curv, 1.0 - uy * uy)
         newton = (ha > 0) & (ha * hc - hb * hb > 1e-12 * (ha + hc) ** 2)
-        a, b, c = np.where(newton, ha, a), np.where(newton, hb, b), np.where(newton, hc, c)
+        if newton.all():  # the usual case near the solution
+            a, b, c = ha, hb, hc
+        else:
+            a, b, c = np.where(newton, ha, a), np.where(newton, hb, b), np.where(newton, hc, c)
         det = a * c - b * b
         good = det > 1e-300
         if good.all():
