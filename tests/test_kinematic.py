@@ -413,7 +413,7 @@ def test_per_trial_noise_factors_are_the_profiles_factor(battlefield):
 
 @pytest.mark.parametrize("n", range(1, 11))
 def test_row_sum_is_numpys_row_sum_bit_for_bit(n):
-    from secnav.perception.batch_trilateration import row_sum
+    from secnav.description.reductions import row_sum
 
     rng = np.random.default_rng(n)
     for b in (1, 2, 7, 64, 1000):
@@ -421,6 +421,66 @@ def test_row_sum_is_numpys_row_sum_bit_for_bit(n):
         a[rng.random((b, n)) < 0.1] = -0.0  # signed zeros: an all -0 row sums to +0 in NumPy
         a[0] = -0.0
         assert row_sum(a).tobytes() == a.sum(axis=1).tobytes()
+
+
+@pytest.mark.parametrize("n", range(1, 12))
+def test_col_sum_is_numpys_sum_over_a_strided_axis_bit_for_bit(n):
+    from secnav.description.reductions import col_sum
+
+    rng = np.random.default_rng(100 + n)
+    values = np.array([-0.0, 0.0, 1.0, -1.0, 1e-300, -2.5, 3.7, 1e300])  # products under- and overflow too
+    for b in (1, 3, 50, 1000):
+        u, v = rng.choice(values, (b, n, 2)) * rng.random((b, n, 2)), rng.choice(values, (b, n, 2))
+        w = rng.choice(values, (b, n))
+        with np.errstate(over="ignore", invalid="ignore"):
+            info = np.einsum("bni,bnj->bij", u, v)  # a sum over the middle (strided) axis
+            for i in range(2):
+                for j in range(2):
+                    assert col_sum(u[..., i] * v[..., j]).tobytes() == info[:, i, j].tobytes()
+            assert col_sum(u[..., 0]).tobytes() == u.sum(axis=1)[:, 0].tobytes()
+            assert col_sum(w * u[..., 1]).tobytes() == np.einsum("bn,bnk->bk", w, u)[:, 1].tobytes()
+
+
+def test_hypot_exceeds_is_the_hypot_test():
+    from secnav.description.reductions import hypot_exceeds
+
+    rng = np.random.default_rng(4)
+    for size in (10, 1000):
+        x, y = rng.normal(0, 1e-8, size), rng.normal(0, 1e-8, size)
+        x[:3], y[:3] = 1e-8, 0.0  # on the boundary: hypot exactly the length
+        for length in (1e-8, rng.uniform(0, 2e-8, size)):
+            assert np.array_equal(hypot_exceeds(x, y, length), np.hypot(x, y) > length)
+
+
+def test_the_fix_columns_are_the_stable_argsort_of_the_ranged_landmarks():
+    from secnav.perception.batch_sensor_model import _columns
+
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        b, n = rng.integers(1, 40), rng.integers(1, 30)
+        ranged = rng.random((b, n)) < rng.uniform(0, 0.6)
+        idx, used = _columns(ranged, *np.nonzero(ranged))
+        want = np.argsort(~ranged, axis=1, kind="stable")[:, : max(int(ranged.sum(axis=1).max()), 1)]
+        assert np.array_equal(idx, want) and np.array_equal(used, np.take_along_axis(ranged, want, axis=1))
+
+
+def test_a_pose_that_is_not_finite_changes_no_other_poses_observation(battlefield):
+    from shapely.geometry import LineString
+
+    geometry = build_safe_path(battlefield.path("pc2-p3"))
+    reach = LineString(geometry.reference).buffer(geometry.margin_m + 30.0)
+    sensor = BatchSensorModel(battlefield, load_sensor_model(), rig_for(battlefield), reach)
+    rng = np.random.default_rng(6)
+    s = rng.uniform(0, geometry.length_m, 200)
+    poses = np.column_stack([geometry.point_at(s) + rng.normal(0, 1.0, (200, 2)), rng.uniform(-np.pi, np.pi, 200)])
+    draws = rng.random((200, sensor.n_landmarks)), *rng.standard_normal((2, 200, sensor.n_landmarks))
+    clean = sensor.observe(poses, *draws)
+    poses[7, 1] = np.nan
+    spoilt = sensor.observe(poses, *draws)
+    rest = np.arange(200) != 7
+    assert clean.visible[rest].sum() > 0 and not spoilt.visible[7].any() and not spoilt.fix.ok[7]
+    assert np.array_equal(clean.visible[rest], spoilt.visible[rest])
+    np.testing.assert_array_equal(clean.fix.xy[rest], spoilt.fix.xy[rest])
 
 
 def test_a_noise_tape_drawn_into_arrays_is_the_drawn_tape():

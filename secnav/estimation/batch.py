@@ -25,9 +25,9 @@ import numpy as np
 from scipy import stats
 
 from secnav.description.geometry import wrap_angle
+from secnav.description.reductions import row_sum
 from secnav.estimation.estimators import EstimatorConfig
 from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V, X, Y
-from secnav.perception.batch_trilateration import row_sum
 
 __all__ = [
     "BATCH_APPROACHES",
@@ -110,6 +110,12 @@ def _finite_rows(z: np.ndarray) -> np.ndarray:
     return np.isfinite(z[:, 0]) & np.isfinite(z[:, 1])
 
 
+def _transposed(A: np.ndarray) -> np.ndarray:
+    """Each matrix of the stack transposed, contiguous: the matrix product takes it at twice the speed of the
+    transposed view, with the same result to the bit (the same BLAS product either way)."""
+    return np.ascontiguousarray(np.swapaxes(A, 1, 2))
+
+
 def _sym(P: np.ndarray) -> np.ndarray:
     return 0.5 * (P + np.swapaxes(P, 1, 2))
 
@@ -125,8 +131,8 @@ def _joseph_axes(P: np.ndarray, K: np.ndarray, axes: slice, R: np.ndarray | floa
     I_KH = np.empty_like(P)
     I_KH[:] = _EYE4
     I_KH[:, :, axes] = _EYE4[:, axes] - K
-    KRK = (K * R) * np.swapaxes(K, 1, 2) if K.shape[2] == 1 else K @ R @ np.swapaxes(K, 1, 2)
-    return _sym(I_KH @ P @ np.swapaxes(I_KH, 1, 2) + KRK)
+    KRK = (K * R) * np.swapaxes(K, 1, 2) if K.shape[2] == 1 else K @ R @ _transposed(K)
+    return _sym(I_KH @ P @ _transposed(I_KH) + KRK)
 
 
 _POS, _THETA, _SPEED = slice(X, Y + 1), slice(THETA, THETA + 1), slice(V, V + 1)  # the rows of H = I[rows]
@@ -170,7 +176,7 @@ class BatchEkf:
         Q = self._Q.get(dt)
         if Q is None:
             Q = self._Q.setdefault(dt, self.noise.Q(dt)[None])
-        self.P = _sym(F @ self.P @ np.swapaxes(F, 1, 2) + Q)
+        self.P = _sym(F @ self.P @ _transposed(F) + Q)
         # The encoder speed, h(x) = v, ungated (its variance R the same for every row).
         R = self.config.odometry_speed_sigma**2
         y = odometry_speed - self.x[:, V]

@@ -38,7 +38,8 @@ import shapely
 from shapely.geometry import Point, Polygon
 
 from secnav.description.geometry import Blockers, disc_cuts_sight, segments_cross, wrap_angle_mod
-from secnav.perception.batch_trilateration import BatchFix, hypot_exceeds, row_sum, trilaterate_batch
+from secnav.description.reductions import hypot_exceeds, row_sum
+from secnav.perception.batch_trilateration import BatchFix, trilaterate_batch
 from secnav.perception.identification import LanBLocConfig, LandmarkIdentifier
 from secnav.perception.rig import RigCalibration
 from secnav.perception.sensor_model import SensorModelParams
