@@ -402,7 +402,7 @@ def path_metrics_many(
     first[starts] = True
     intrusions = np.zeros(len(runs), dtype=np.int64)
     px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
-    box_lo, box_hi = pts.min(axis=0), pts.max(axis=0)
+    box_lo, box_hi = np.array([px.min(), py.min()]), np.array([px.max(), py.max()])
     for hz in hazards:
         outline = np.asarray(hz.outline(), dtype=float)
         lo, hi = outline.min(axis=0), outline.max(axis=0)
