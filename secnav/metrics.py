@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import shapely
@@ -251,7 +251,7 @@ class PathMetrics:
     def to_dict(self) -> dict[str, bool | int | float]:
         """Plain Python values (no numpy scalars), ready for ``json.dumps``."""
         out: dict[str, bool | int | float] = {}
-        for k, v in asdict(self).items():
+        for k, v in ((f.name, getattr(self, f.name)) for f in fields(self)):  # asdict's pairs, without its deep copy
             if k == "reached_goal":
                 out[k] = bool(v)
             elif k == "hazard_intrusions":
