@@ -461,11 +461,16 @@ class ResultsFile:
         """Rows already in the file, by spec key."""
         return {_row_key(r): r for r in read_rows(self.path)}
 
-    def append(self, row: dict[str, Any]) -> None:
-        line = _csv_line(row).encode("utf-8")
+    def append(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Append a batch's rows: one write and one fsync for all of them (a kinematic batch's thousand rows
+        arrive together; a kill in the middle of the write leaves a partial last line, which resuming repairs)."""
+        if not rows:
+            return
+        data = "".join(_csv_line(r) for r in rows).encode("utf-8")
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
-            os.write(fd, line)  # one write of one line: never interleaved with another row
+            while data:  # one write of whole lines, never interleaved with another batch's
+                data = data[os.write(fd, data) :]
             os.fsync(fd)
         finally:
             os.close(fd)
@@ -551,8 +556,8 @@ def run_sweep(
     todo = [s for s in specs if s.key not in done]
     count = len(specs) - len(todo)
     for rows in _run(batches(todo), backend, workers, address):
+        file.append(rows)
         for row in rows:
-            file.append(row)
             count += 1
             if progress is not None:
                 progress(count, len(specs), row)
