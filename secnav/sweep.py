@@ -37,6 +37,7 @@ import numpy as np
 from secnav.files import atomic_write_text
 
 if TYPE_CHECKING:
+    from secnav.description.scenario import Scenario
     from secnav.episode import EpisodeResult
 
 BACKENDS = ("serial", "loky", "ray")
@@ -284,7 +285,6 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     head = specs[0]
     if head.world == "physics":
         return [run_spec(s) for s in specs]
-    from secnav.description.scenario import load_scenario
     from secnav.kinematic import KinematicConfig, load_profile, run_trials
 
     if head.perception != "model":
@@ -294,7 +294,7 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
     config = KinematicConfig(
         path_id=head.path, approach=head.approach, profile=load_profile(head.profile), time_limit_s=head.time_limit_s
     )
-    run = run_trials(load_scenario(head.scenario), [s.seed for s in specs], config)
+    run = run_trials(_scenario(head.scenario), [s.seed for s in specs], config)
     out = []
     for spec, summary in zip(specs, run.rows, strict=True):
         row = {k: getattr(spec, k) for k in SPEC_FIELDS}
@@ -303,6 +303,25 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
         row["wall_time_s"] = summary["wall_time_s"]
         out.append(row)
     return out
+
+
+_SCENARIOS: dict[tuple[str, str], Scenario] = {}
+
+
+def _scenario(path: str) -> Scenario:
+    """The scenario file, parsed once per content in this process: a kinematic sweep runs one batch per path and
+    approach, and parsing the YAML (~0.3 s) would otherwise be repeated for each (scenarios are frozen)."""
+    from secnav.description.scenario import load_scenario
+
+    try:
+        key = (str(path), hashlib.sha256(Path(path).read_bytes()).hexdigest())
+    except OSError:
+        return load_scenario(path)  # its error names the file
+    if key not in _SCENARIOS:
+        if len(_SCENARIOS) >= 8:  # a sweep has one or a few scenario files; do not grow without bound
+            _SCENARIOS.clear()
+        _SCENARIOS[key] = load_scenario(path)
+    return _SCENARIOS[key]
 
 
 def episode_columns(result: EpisodeResult) -> dict[str, Any]:
@@ -449,11 +468,16 @@ class ResultsFile:
         """Rows already in the file, by spec key."""
         return {_row_key(r): r for r in read_rows(self.path)}
 
-    def append(self, row: dict[str, Any]) -> None:
-        line = _csv_line(row).encode("utf-8")
+    def append(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Append a batch's rows: one write and one fsync for all of them (a kinematic batch's thousand rows
+        arrive together; a kill in the middle of the write leaves a partial last line, which resuming repairs)."""
+        if not rows:
+            return
+        data = "".join(_csv_line(r) for r in rows).encode("utf-8")
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
-            os.write(fd, line)  # one write of one line: never interleaved with another row
+            while data:  # one write of whole lines, never interleaved with another batch's
+                data = data[os.write(fd, data) :]
             os.fsync(fd)
         finally:
             os.close(fd)
@@ -539,8 +563,8 @@ def run_sweep(
     todo = [s for s in specs if s.key not in done]
     count = len(specs) - len(todo)
     for rows in _run(batches(todo), backend, workers, address):
+        file.append(rows)
         for row in rows:
-            file.append(row)
             count += 1
             if progress is not None:
                 progress(count, len(specs), row)

@@ -60,6 +60,23 @@ class BatchGuidance:
         self.length = float(self._s[-1])
         self._ends = np.array([seg.s_end for seg in geometry.segments])
         self._hulls, self._centroids = _padded_hulls(geometry)
+        # Per-path constants of the projection and the hull test (each as the per-call expression computed it).
+        self._ax, self._ay = self._a[:, 0].copy(), self._a[:, 1].copy()
+        self._abx, self._aby = self._ab[:, 0].copy(), self._ab[:, 1].copy()
+        self._seg_len = np.sqrt(self._len2)
+        self._s0 = self._s[:-1].copy()
+        self._s_end = self._s0 + 1.0 * self._seg_len  # the largest arc length the projection gives on each edge
+        poly = self._hulls
+        e = np.roll(poly, -1, axis=1) - poly
+        length = np.hypot(e[..., 0], e[..., 1])
+        self._hx, self._hy = poly[..., 0].copy(), poly[..., 1].copy()
+        self._hex, self._hey = e[..., 0].copy(), e[..., 1].copy()
+        # A zero-length (padding) edge has e = 0, so its cross product is ±0 and its signed distance ±0 (the 0 the
+        # guarded division gave): dividing it by 1 instead keeps the test as it was.
+        self._hlen = np.where(length > 0, length, 1.0)
+        self._hpad = np.where(length > 0, 0.0, np.inf)  # padding edges do not bound the clearance
+        self._steps = max(1, round(self.config.horizon_s / self.dt))
+        self._hmax = np.abs(poly).max(axis=(1, 2))
         self.segment = np.zeros(n, dtype=np.int64)
         self.progress = np.zeros(n)
 
@@ -67,12 +84,22 @@ class BatchGuidance:
         self.segment, self.progress = self.segment[keep], self.progress[keep]
 
     def _project(self, xy: np.ndarray) -> np.ndarray:
-        rel = xy[:, None, :] - self._a[None]
-        t = np.clip((rel * self._ab[None]).sum(axis=2) / self._len2[None], 0.0, 1.0)
-        proj = self._a[None] + t[..., None] * self._ab[None]
-        s = self._s[None, :-1] + t * np.sqrt(self._len2)[None]
-        d = np.linalg.norm(proj - xy[:, None, :], axis=2)
+        # The arc length of the nearest point of the reference (searched from progress - max_backtrack_m on), per
+        # coordinate: rel·ab is rel_x ab_x + rel_y ab_y and the distance sqrt(dx² + dy²), as the sums over the
+        # last axis of the (B, S, 2) form computed them.
+        # The reference edges that end before every row's search start (an arc length on an edge is at most its
+        # end) are left out: the rule would set their distances to inf for every row, and the last edge (ending at
+        # the path's length, beyond any search start) always stays.
         start = self.progress - self.config.max_backtrack_m
+        first = start.min()
+        j0 = min(int(np.searchsorted(self._s_end, first)), len(self._s_end) - 1) if first == first else 0  # NaN: all
+        x, y = xy[:, 0:1], xy[:, 1:2]
+        ax, ay, abx, aby = self._ax[j0:], self._ay[j0:], self._abx[j0:], self._aby[j0:]
+        rx, ry = x - ax, y - ay
+        t = np.clip((rx * abx + ry * aby) / self._len2[j0:], 0.0, 1.0)
+        ex, ey = ax + t * abx - x, ay + t * aby - y
+        s = self._s0[j0:] + t * self._seg_len[j0:]
+        d = np.sqrt(ex * ex + ey * ey)
         behind = s < start[:, None]
         d[behind] = np.inf
         # A row behind its search start on every edge takes the start itself, as Guidance._project explains.
@@ -93,11 +120,21 @@ class BatchGuidance:
         stop = remaining <= cfg.goal_tolerance_m
         target = self._point_at(s + cfg.lookahead_m)
         v_des, dtheta, err = self._steer(xy, theta, target, remaining)
-        predicted = self._predict(state, v_des, dtheta, err, remaining)
         n_seg = len(self._ends)
+        has_next = self.segment + 1 < n_seg
         nxt = np.minimum(self.segment + 1, n_seg - 1)
-        safe = self._inside(predicted, self.segment) | ((self.segment + 1 < n_seg) & self._inside(predicted, nxt))
-        aim = self._centroids[np.where(self.segment + 1 < n_seg, nxt, self.segment)]
+        # The roll-out moves the point by at most steps · dt · max(|v|, target speed) (its speed never leaves that
+        # range): where the estimate is farther than that (and 1e-6 m) from every edge of its current hull, the
+        # predicted point lies inside it and the command is safe, whatever the roll-out's exact end. Only the
+        # other rows are rolled out and tested.
+        reach = self._steps * self.dt * np.maximum(np.abs(v), np.minimum(v_des, self.limits.v_max))
+        safe = self._clearance(xy[:, 0], xy[:, 1], self.segment) > reach + 1e-6
+        todo = np.nonzero(~safe)[0]
+        if len(todo):
+            px, py = self._predict(state[todo], v_des[todo], dtheta[todo], err[todo], remaining[todo])
+            inside = self._inside(px, py, np.stack([self.segment[todo], nxt[todo]], axis=1))
+            safe[todo] = inside[:, 0] | (has_next[todo] & inside[:, 1])
+        aim = self._centroids[np.where(has_next, nxt, self.segment)]
         cv, cd, _ = self._steer(xy, theta, aim, remaining)
         v_des = np.where(safe, v_des, cv * cfg.correction_speed_fraction)
         dtheta = np.where(safe, dtheta, cd)
@@ -121,37 +158,80 @@ class BatchGuidance:
 
     def _predict(
         self, state: np.ndarray, v_des: np.ndarray, dtheta: np.ndarray, err: np.ndarray, remaining: np.ndarray
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, np.ndarray]:
         # The motion model's step (step_batch), unrolled on plain arrays: the heading needs no wrapping here (only
-        # its cosine and sine are used), and the speed's rule is that of step_batch.
+        # its cosine and sine are used), and the speed's rule is that of step_batch. Each roll-out step turns by
+        # min(|dtheta|, heading error left), clipped to the maneuverability bound m dt; the error left drops by the
+        # unclipped amount. A row stops rolling (keeps its last point) once it would pass the goal.
+        #
+        # Evaluated for all steps at once where a step's value is a running sum (NumPy's cumsum adds in order, as
+        # the step-by-step loop did): the error left is |err| minus |dtheta| per step until it is used up (the step
+        # that uses it turns by what is left, later ones by 0), the headings and the positions are running sums,
+        # and so is the distance travelled; the point kept is the last one before the distance passes remaining.
         lim, dt = self.limits, self.dt
-        x, y, th, v = (np.array(state[:, i], dtype=float) for i in range(4))
-        left = np.abs(err)
-        travelled = np.zeros(len(x))
-        rolling = np.ones(len(x), dtype=bool)
+        x, y, th, v = state[:, 0], state[:, 1], state[:, 2], state[:, 3]
+        steps, m = self._steps, len(x)
+        size = np.abs(dtheta)
+        left = np.empty((steps, m))
+        left[0] = np.abs(err)
+        left[1:] = -size
+        np.cumsum(left, axis=0, out=left)  # the error left before each step (negative once used up)
+        turn = np.copysign(np.minimum(size, np.maximum(left, 0.0)), dtheta)
+        bound = lim.m * dt
+        if not np.all(size <= bound):  # guidance's own commands are within it: the clip is then the identity
+            turn = np.clip(turn, -bound, bound)
+        heading = np.cumsum(np.concatenate([th[None], turn]), axis=0)[1:]
         target = np.minimum(v_des, lim.v_max)
         floor = np.maximum(target, 0.0)
-        bound = lim.m * dt
-        for _ in range(max(1, round(self.config.horizon_s / self.dt))):
-            turn = np.copysign(np.minimum(np.abs(dtheta), left), dtheta)
-            left = left - np.abs(turn)
-            v1 = np.where(target > v, np.minimum(v + lim.a * dt, target), np.maximum(v - lim.d * dt, floor))
-            th1 = th + np.clip(turn, -bound, bound)
-            x1, y1 = x + v1 * dt * np.cos(th1), y + v1 * dt * np.sin(th1)
-            travelled = travelled + np.hypot(x1 - x, y1 - y)
-            rolling &= ~(travelled > remaining)
-            x, y, th, v = (np.where(rolling, new, old) for new, old in ((x1, x), (y1, y), (th1, th), (v1, v)))
-            if not rolling.any():
-                break
-        return np.stack([x, y], axis=1)
+        up, down = lim.a * dt, lim.d * dt
+        if not (target < 0.0).any():
+            # A row below its target speed ramps up by a·dt per step until it reaches it and stays there; one at or
+            # above it ramps down by d·dt until the floor (the target, >= 0 here) and stays: running sums clipped
+            # at the end, each step's value that of the rule's step from the one before.
+            ramp = np.empty((steps + 1, m))
+            ramp[0] = v
+            ramp[1:] = up
+            rise = np.minimum(np.cumsum(ramp, axis=0)[1:], target)
+            ramp[1:] = -down
+            fall = np.maximum(np.cumsum(ramp, axis=0)[1:], floor)
+            travel = np.where(target > v, rise, fall) * dt
+        else:  # a negative target (not guidance's own commands): the rule step by step
+            travel = np.empty((steps, m))
+            for i in range(steps):
+                v = np.where(target > v, np.minimum(v + up, target), np.maximum(v - down, floor))
+                np.multiply(v, dt, out=travel[i])
+        px, py = np.empty((steps + 1, m)), np.empty((steps + 1, m))
+        px[0], py[0] = x, y
+        np.multiply(travel, np.cos(heading), out=px[1:])
+        np.multiply(travel, np.sin(heading), out=py[1:])
+        np.cumsum(px, axis=0, out=px)
+        np.cumsum(py, axis=0, out=py)
+        travelled = np.cumsum(np.hypot(px[1:] - px[:-1], py[1:] - py[:-1]), axis=0)
+        past = travelled > remaining
+        last = np.where(past.any(axis=0), np.argmax(past, axis=0), steps)
+        cols = np.arange(m)
+        return px[last, cols], py[last, cols]
 
-    def _inside(self, points: np.ndarray, segment: np.ndarray) -> np.ndarray:
-        """Whether each point lies in its segment's hull (boundary band as the scalar tests')."""
-        poly = self._hulls[segment]  # (b, k, 2)
-        a = poly
-        e = np.roll(poly, -1, axis=1) - a
-        length = np.hypot(e[..., 0], e[..., 1])
-        cross = e[..., 0] * (points[:, None, 1] - a[..., 1]) - e[..., 1] * (points[:, None, 0] - a[..., 0])
-        signed = np.divide(cross, length, out=np.zeros_like(cross), where=length > 0)
-        band = PIP_RTOL * np.maximum(np.abs(poly).max(axis=(1, 2)), np.abs(points).max(axis=1))
-        return np.all(signed >= -band[:, None], axis=1)
+    def _inside(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
+        """Whether each point (px, py) (b,) lies in the hulls of ``segment`` (b, j): (b, j); the boundary band as
+        the scalar tests'."""
+        ax, ay = self._hx[segment], self._hy[segment]  # (b, j, k)
+        cross = self._hex[segment] * (py[:, None, None] - ay) - self._hey[segment] * (px[:, None, None] - ax)
+        signed = cross / self._hlen[segment]
+        band = PIP_RTOL * np.maximum(self._hmax[segment], np.maximum(np.abs(px), np.abs(py))[:, None])
+        inside = signed >= -band[..., None]
+        out = inside[..., 0]
+        for j in range(1, inside.shape[2]):  # np.all over the edges, without the reduction's per-row cost
+            out = out & inside[..., j]
+        return out
+
+    def _clearance(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
+        """The distance of each point (b,) inside its segment's hull to the hull's edges (the smallest signed
+        distance to their lines; negative outside)."""
+        ax, ay = self._hx[segment], self._hy[segment]  # (b, k)
+        cross = self._hex[segment] * (py[:, None] - ay) - self._hey[segment] * (px[:, None] - ax)
+        signed = cross / self._hlen[segment] + self._hpad[segment]
+        out = signed[:, 0]
+        for j in range(1, signed.shape[1]):  # the row minimum (np.minimum as min's reduction, value for value)
+            out = np.minimum(out, signed[:, j])
+        return out
