@@ -2,13 +2,15 @@
 
     .venv/bin/python experiments/paths.py [--approach ekf|lanbloc|ekf-landmarks|both|all] [--perception rendered|model]
         [--seeds 1] [--backend loky|serial|ray] [--workers 2] [--address HOST:PORT] [--resolution 640x480]
-        [--paths ID,ID,...] [--fault NAME=VALUE[,key=value...]]... [--defences off|on|LIST] [--out out/paths] [--quiet]
+        [--paths ID,ID,...] [--fault NAME=VALUE[,key=value...]]... [--defences off|on|LIST]
+        [--fix-method trilateration|resection] [--out out/paths] [--quiet]
 
 Runs on the sweep engine (:mod:`secnav.sweep`, docs/experiments.md): ``OUT/results.csv`` gets one row per
 episode as it finishes, an interrupted run resumes where it stopped when started again with the same options,
 and the finished file is the same whatever the backend or worker count (but ``wall_time_s``). Episode seeds are
 0 .. ``--seeds`` - 1, as ``secnav run --seed`` takes them, so any row can be rerun alone (with the same
-``--fault`` and ``--defences``: each ``--fault`` is injected into every episode, docs/faults.md). Writes
+``--fault``, ``--defences`` and ``--fix-method``: each ``--fault`` is injected into every episode, docs/faults.md).
+Writes
 ``OUT/tables.md``
 (per path class and approach: mean ADE, FDE, length error and APE RMSE, the worst inside fraction and margin,
 hazard intrusions, goals reached) and prints the table. With rendered perception at 640x480 the 17 paths take
@@ -34,6 +36,7 @@ from secnav.cli.common import (
     CliError,
     add_defences_argument,
     add_fault_argument,
+    add_fix_method_argument,
     check_faults,
     parse_resolution,
     positive_int,
@@ -66,6 +69,7 @@ def specs(args: argparse.Namespace) -> list[sweep.EpisodeSpec]:
             args.resolution,
             faults=faults,
             defences=defences,
+            fix_method=args.fix_method,
         )
         for sp in (scenario.path(pid) for pid in ids)
         for ap in approaches
@@ -138,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--paths", default=None, help="comma-separated path ids (default: all)")
     add_fault_argument(p)
     add_defences_argument(p)
+    add_fix_method_argument(p)
     p.add_argument("--out", default="out/paths")
     p.add_argument("--quiet", action="store_true", help="no progress")
     args = p.parse_args(argv)
@@ -151,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = run(todo, args)
     out = Path(args.out)
     md = table(rows)
-    injected = f", faults {todo[0].faults or 'none'}, defences {todo[0].defences or 'off'}"
+    injected = f", faults {todo[0].faults or 'none'}, defences {todo[0].defences or 'off'}, fix {args.fix_method}"
     atomic_write_text(out / "tables.md", f"perception {args.perception}, seeds {args.seeds}{injected}\n\n{md}")
     print(md)
     print(f"{out / 'results.csv'}, {out / 'tables.md'} ({time.perf_counter() - t0:.0f} s)")

@@ -214,7 +214,8 @@ def innovation_length(xy: Sequence[float], prior: Sequence[float]) -> float:
     return math.hypot(float(xy[0]) - float(prior[0]), float(xy[1]) - float(prior[1]))
 
 
-def lanbloc_config(scenario: Scenario, defences: DefenceConfig) -> LanBLocConfig:
-    """LanBLoc's settings for the scenario's camera (the default), with RAIM on when the defence is."""
-    base = LanBLocConfig.for_detection_range(scenario.camera.max_range_m)
+def lanbloc_config(scenario: Scenario, defences: DefenceConfig, fix_method: str = "trilateration") -> LanBLocConfig:
+    """LanBLoc's settings for the scenario's camera (the default), with RAIM on when the defence is, and the fix
+    method (:data:`secnav.perception.identification.FIX_METHODS`)."""
+    base = dataclasses.replace(LanBLocConfig.for_detection_range(scenario.camera.max_range_m), fix_method=fix_method)
     return dataclasses.replace(base, raim_alpha=defences.raim_alpha) if defences.raim else base

@@ -279,7 +279,9 @@ def _perception(
     """
     rig = rig_calibration(scenario)  # the rover's calibration, whatever the true rig (baseline_error)
     d = config.navigator.defences
-    lanbloc = lanbloc_config(scenario, d) if d.raim else None  # None: the default, as without defences
+    method = config.navigator.fix_method
+    # None: LanBLoc's and the sensor model's own default (the paper's trilateration, no RAIM).
+    lanbloc = lanbloc_config(scenario, d, method) if d.raim or method != "trilateration" else None
     if config.perception == "rendered":
         sensor: Sensor = RenderedStereo(world.model)
         if plan is None:
@@ -460,6 +462,8 @@ def _config_dict(config: EpisodeConfig, scenario: Scenario, geometry: SafePathGe
             d["navigator"]["guidance"].pop(k)
     if not config.navigator.defences.any:  # the paper's navigator: its summaries stay as they were
         d["navigator"].pop("defences")
+    if config.navigator.fix_method == "trilateration":  # likewise with the paper's fix
+        d["navigator"].pop("fix_method")
     d["resolution"] = list(scenario.camera.resolution)
     d["baseline_m"] = scenario.camera.baseline_m
     d["capture_hz"] = scenario.camera.rate_hz

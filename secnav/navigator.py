@@ -43,7 +43,7 @@ from secnav.estimation.landmark_model import LandmarkMeasurement
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
 from secnav.guidance.safe_path import SafePathGeometry
-from secnav.perception.identification import LandmarkIdentifier, LandmarkRef, landmark_refs
+from secnav.perception.identification import FIX_METHODS, LandmarkIdentifier, LandmarkRef, landmark_refs
 from secnav.perception.lanbloc import LanBLoc
 from secnav.perception.raim import RaimOutcome
 from secnav.perception.results import LanBLocResult
@@ -62,10 +62,16 @@ class NavigatorConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     defences: DefenceConfig = field(default_factory=DefenceConfig)
+    # LanBLoc's fix (secnav.perception.identification.FIX_METHODS): the paper's trilateration from the ranges, or
+    # resection from ranges and bearings together; the rendered pipeline, the sensor model and the re-fix
+    # without excluded landmarks all use it.
+    fix_method: str = "trilateration"
 
     def __post_init__(self) -> None:
         if self.approach not in APPROACHES:
             raise ValueError(f"approach must be one of {APPROACHES}, got {self.approach!r}")
+        if self.fix_method not in FIX_METHODS:
+            raise ValueError(f"fix_method must be one of {FIX_METHODS}, got {self.fix_method!r}")
         if not self.max_fix_age_s > 0:
             raise ValueError(f"max_fix_age_s must be > 0, got {self.max_fix_age_s}")
 
@@ -135,7 +141,7 @@ class Navigator:
         self._identifier = (
             localizer.identifier
             if localizer is not None
-            else LandmarkIdentifier(self._map, scenario.bounds, lanbloc_config(scenario, d))
+            else LandmarkIdentifier(self._map, scenario.bounds, lanbloc_config(scenario, d, self.config.fix_method))
         )
         self.reset()
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from secnav import sweep
 from secnav.files import atomic_write_text
+from secnav.perception.identification import FIX_METHODS
 
 APPROACHES = ("lanbloc", "ekf")
 """Approach 1 and approach 2 of the paper, in its order."""
@@ -94,6 +95,7 @@ class PaperTablesConfig:
     approaches: tuple[str, ...] | None = None  # None: the paper's two, and in the kinematic world the baselines
     profile: str = "calibrated"  # the kinematic world's noise profile
     faults: str = ""  # secnav.description.faults.canonical_faults, injected into every episode; "" for none
+    fix_method: str = "trilateration"  # LanBLoc's fix (secnav.navigator.NavigatorConfig.fix_method)
 
     def __post_init__(self) -> None:
         if self.world not in WORLDS:
@@ -110,6 +112,10 @@ class PaperTablesConfig:
             raise ValueError(
                 f"approach(es) {', '.join(bad)} not in the {self.world} world; known: {', '.join(allowed)}"
             )
+        if self.fix_method not in FIX_METHODS:
+            raise ValueError(f"fix method {self.fix_method!r} is not one of {', '.join(FIX_METHODS)}")
+        if self.world == "kinematic" and self.fix_method != "trilateration":
+            raise ValueError("the kinematic world's batched fix is trilateration only; resection needs --world physics")
         if self.world == "physics" and self.profile != "calibrated":
             raise ValueError("noise profiles are for the kinematic world; the physics world has its own noise")
 
@@ -130,6 +136,8 @@ class PaperTablesConfig:
         if self.approaches is not None:
             parts.append(f"--approaches {','.join(self.approaches)}")
         parts += [f"--fault {f}" for f in self.faults.split(";") if f]
+        if self.fix_method != "trilateration":
+            parts.append(f"--fix-method {self.fix_method}")
         return " ".join([*parts, f"--out {out}"])
 
 
@@ -202,6 +210,7 @@ def tables_dict(rows: Sequence[Mapping[str, str]], config: PaperTablesConfig, co
         "perception": config.perception,
         "trials": config.trials,
         **({"faults": config.faults} if config.faults else {}),
+        **({"fix_method": config.fix_method} if config.fix_method != "trilateration" else {}),
         "command": command,
     }
 
@@ -296,6 +305,7 @@ def tables_markdown(tables: Mapping[str, Any]) -> str:
     """``tables.md``: Table I and Table II, ours beside the paper's, and what the paper does not report."""
     classes = tables["classes"]
     profile = f", noise profile `{tables['profile']}`" if tables.get("profile") else ""
+    profile += f", fix method `{tables['fix_method']}`" if tables.get("fix_method") else ""
     caption = (
         f"World `{tables['world']}`{profile}, perception `{tables['perception']}`, {tables['trials']} trial(s) per "
         f"path and approach. Ours: mean ± half-width of the Student-t 95 % interval of the mean over the episodes. "
@@ -414,6 +424,7 @@ def run_paper_tables(
         world=config.world,
         profile=config.profile,
         faults=config.faults,
+        fix_method=config.fix_method,
     )
     out = Path(out)
     bar, report = _progress_reporter(len(specs), quiet)

@@ -56,6 +56,7 @@ SPEC_FIELDS = (
     "seed",
     "faults",
     "defences",
+    "fix_method",
 )
 SUMMARY_FIELDS = (
     "status",
@@ -106,8 +107,10 @@ its landmark and when that landmark's displacement reached 2 m (spoofs), the mon
 episode's Stanford histogram (:func:`secnav.metrics.stanford_histogram`, :func:`encode_histogram`)."""
 FIELDS = SPEC_FIELDS + SUMMARY_FIELDS + DEFENCE_FIELDS + EPISODE_FIELDS + ("wall_time_s",)
 """Columns of ``results.csv``, in order. Only ``wall_time_s`` depends on the machine."""
-LEGACY_FIELDS = tuple(f for f in FIELDS if f not in ("defences", *DEFENCE_FIELDS, *EPISODE_FIELDS))
+LEGACY_FIELDS = tuple(f for f in FIELDS if f not in ("defences", "fix_method", *DEFENCE_FIELDS, *EPISODE_FIELDS))
 """The columns before defences existed: such a file is read (its rows without defences) and rewritten in FIELDS."""
+PRE_FIX_METHOD_FIELDS = tuple(f for f in FIELDS if f != "fix_method")
+"""The columns before the fix method was a choice: such a file's rows are trilateration's."""
 DISPLACEMENT_FOR_DELAY_M = 2.0
 
 Progress = Callable[[int, int, dict[str, Any]], None]
@@ -131,6 +134,7 @@ class EpisodeSpec:
     profile: str = "calibrated"  # the kinematic world's noise profile (secnav.kinematic.PROFILES); physics: unused
     faults: str = ""  # secnav.description.faults.canonical_faults of the injected faults; "" for none
     defences: str = ""  # canonical_defences of the defences on ("raim,monitor,gate,integrity"); "" for none
+    fix_method: str = "trilateration"  # LanBLoc's fix (NavigatorConfig.fix_method); the kinematic world: only this
 
     @property
     def key(self) -> tuple[str, ...]:
@@ -138,7 +142,7 @@ class EpisodeSpec:
         return tuple(str(getattr(self, k)) for k in KEY_FIELDS)
 
 
-KEY_FIELDS = ("scenario", "path", "approach", "perception", "world", "trial", "faults", "defences")
+KEY_FIELDS = ("scenario", "path", "approach", "perception", "world", "trial", "faults", "defences", "fix_method")
 
 
 def canonical_defences(text: str) -> str:
@@ -168,12 +172,14 @@ def expand_grid(
     profile: str = "calibrated",
     faults: str = "",
     defences: str = "",
+    fix_method: str = "trilateration",
 ) -> list[EpisodeSpec]:
     """Every (path, approach, perception, trial) of the grid as specs, in that nesting order.
 
     ``paths`` None: every safe path of the scenario. Unknown path ids raise the scenario's error. ``faults``: the
     canonical string (:func:`secnav.description.faults.canonical_faults`) injected into every episode;
-    ``defences`` the defences on in every episode (any ``--defences`` text; stored by :func:`canonical_defences`).
+    ``defences`` the defences on in every episode (any ``--defences`` text; stored by :func:`canonical_defences`);
+    ``fix_method`` LanBLoc's fix in every episode.
     """
     from secnav.description.scenario import load_scenario
 
@@ -198,6 +204,7 @@ def expand_grid(
             profile=profile,
             faults=faults,
             defences=d,
+            fix_method=fix_method,
         )
         for sp in chosen
         for ap in approaches
@@ -241,7 +248,9 @@ def physics_episode(spec: EpisodeSpec) -> EpisodeResult:
         resolution=spec.resolution,
         time_limit_s=spec.time_limit_s,
         faults=faults_from_canonical(spec.faults),
-        navigator=NavigatorConfig(approach=spec.approach, defences=DefenceConfig.parse(spec.defences or "off")),
+        navigator=NavigatorConfig(
+            approach=spec.approach, defences=DefenceConfig.parse(spec.defences or "off"), fix_method=spec.fix_method
+        ),
     )
     return run_episode(load_scenario(spec.scenario), config, scenario_file=spec.scenario)
 
@@ -260,6 +269,7 @@ def batch_key(spec: EpisodeSpec) -> tuple[Any, ...]:
         spec.profile,
         spec.time_limit_s,
         spec.faults,
+        spec.fix_method,
     )
 
 
@@ -291,6 +301,8 @@ def run_batch(specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
         raise ValueError(f"the kinematic world has model perception only, got {head.perception!r}")
     if any(s.faults or s.defences for s in specs):
         raise ValueError("the kinematic world takes no faults or defences (they act in MuJoCo): use --world physics")
+    if any(s.fix_method != "trilateration" for s in specs):
+        raise ValueError("the kinematic world's batched fix is trilateration only: use --world physics for resection")
     config = KinematicConfig(
         path_id=head.path, approach=head.approach, profile=load_profile(head.profile), time_limit_s=head.time_limit_s
     )
@@ -407,8 +419,9 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         text = text[: text.rfind("\n") + 1]
     reader = csv.DictReader(io.StringIO(text))
     columns = tuple(reader.fieldnames or ())
-    if columns == LEGACY_FIELDS:  # a sweep from before defences: no defences, no per-episode figures
-        return [{k: r.get(k, "") for k in FIELDS} for r in reader]
+    if columns in (LEGACY_FIELDS, PRE_FIX_METHOD_FIELDS):  # from before defences (no defences, no per-episode
+        # figures) or before the fix method was a choice (every fix trilateration's)
+        return [{k: r.get(k, "trilateration" if k == "fix_method" else "") for k in FIELDS} for r in reader]
     if columns != FIELDS:
         raise ValueError(f"{path}: columns {reader.fieldnames} are not a sweep's results ({', '.join(FIELDS)})")
     return list(reader)
@@ -429,6 +442,8 @@ def _fingerprinted(spec: EpisodeSpec) -> dict[str, Any]:
     for k in ("faults", "defences"):
         if not d[k]:
             d.pop(k)  # a fault-free, undefended sweep keeps the fingerprint it had before faults and defences
+    if d["fix_method"] == "trilateration":
+        d.pop("fix_method")  # likewise a trilateration sweep, from before the fix method was a choice
     return d
 
 
@@ -553,7 +568,8 @@ def run_sweep(
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError(
-            "the sweep lists a spec twice (same scenario, path, approach, perception, world, trial, faults, defences)"
+            "the sweep lists a spec twice "
+            "(same scenario, path, approach, perception, world, trial, faults, defences, fix method)"
         )
     workers = workers or os.cpu_count() or 1
     if workers < 1:

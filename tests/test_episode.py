@@ -13,6 +13,7 @@ import pytest
 from secnav.description.resources import PROJECT_ROOT as ROOT
 from secnav.description.scenario import load_scenario
 from secnav.episode import EpisodeConfig, EpisodeSummary, run_episode, write_outputs
+from secnav.guidance.safe_path import build_safe_path
 
 SCENARIO = load_scenario(ROOT / "sim/scenes/battlefield.yaml")
 SHORT = "pc1-p1"  # 46 m, the shortest path
@@ -187,3 +188,30 @@ def test_cli_run_rejects_an_unknown_path(tmp_path):
     )
     assert proc.returncode == 2
     assert "nope" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_the_fix_method_reaches_every_fix_of_the_episode(model_run):
+    from secnav.defences import DefenceConfig
+    from secnav.episode import _perception
+    from secnav.navigator import Navigator, NavigatorConfig
+    from secnav.world.build import build_world
+
+    world = build_world(SCENARIO)
+    for defences in (DefenceConfig(), DefenceConfig.parse("raim")):
+        nav = NavigatorConfig(fix_method="resection", defences=defences)
+        for perception in ("model", "rendered"):
+            cfg = EpisodeConfig(path_id=SHORT, perception=perception, navigator=nav)
+            localizer, sensor = _perception(SCENARIO, cfg, world, np.random.default_rng(0), None)
+            used = localizer.config if localizer is not None else sensor.sensor_model.config
+            assert used.fix_method == "resection" and (used.raim_alpha is not None) == defences.raim
+            geometry = build_safe_path(SCENARIO.path(SHORT))
+            navigator = Navigator(SCENARIO, geometry, SCENARIO.path(SHORT).start_pose, localizer, nav)
+            assert navigator._identifier.config.fix_method == "resection"  # the re-fix without excluded landmarks
+    nav = NavigatorConfig(fix_method="resection")
+    res = run_episode(SCENARIO, EpisodeConfig(path_id=SHORT, perception="model", seed=1, navigator=nav)).summary
+    assert_safe_arrival(res)
+    assert res.config["navigator"]["fix_method"] == "resection"
+    assert "fix_method" not in model_run.summary.config["navigator"]  # the paper's fix: summaries as before
+    assert res.metrics.ape_rmse_m != model_run.summary.metrics.ape_rmse_m  # same seed, other fixes
+    with pytest.raises(ValueError, match="fix_method"):
+        NavigatorConfig(fix_method="triangulation")

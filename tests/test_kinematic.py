@@ -398,6 +398,8 @@ def test_secnav_run_in_the_kinematic_world_writes_the_run_files(tmp_path, capsys
     capsys.readouterr()
     assert main(["run", "--world", "kinematic", "--perception", "rendered", "--out", str(out)]) == 2
     assert "--perception rendered" in capsys.readouterr().err
+    assert main(["run", "--world", "kinematic", "--fix-method", "resection", "--out", str(out)]) == 2
+    assert "--fix-method resection" in capsys.readouterr().err
     assert main(["run", "--approach", "oracle", "--out", str(out)]) == 2
     assert "kinematic" in capsys.readouterr().err
 

@@ -136,6 +136,14 @@ def test_an_unknown_world_and_images_in_the_kinematic_world_are_refused_in_one_l
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "kinematic" in err and "rendered" in err
     assert not (tmp_path / "results.csv").exists()
+    assert main([*_argv(tmp_path), "--world", "kinematic", "--fix-method", "resection"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--fix-method resection" in err and "trilateration" in err
+    assert not (tmp_path / "results.csv").exists()
+    with pytest.raises(ValueError, match="kinematic"):
+        PaperTablesConfig(scenario=str(BATTLEFIELD), world="kinematic", fix_method="resection")
+    cfg = PaperTablesConfig(scenario=str(BATTLEFIELD), fix_method="resection")
+    assert cfg.command("o").endswith("--fix-method resection --out o")
     with pytest.raises(ValueError, match="moon"):
         PaperTablesConfig(scenario=str(BATTLEFIELD), world="moon")
     with pytest.raises(ValueError, match="oracle"):

@@ -148,3 +148,36 @@ def test_bad_sweeps_are_refused(tmp_path):
     with pytest.raises(ValueError, match="another sweep"):
         sweep.run_sweep(longer, other, backend="serial")
     assert len(sweep.read_rows(other)) == 1
+
+
+def test_a_results_file_from_before_the_fix_method_resumes_as_trilateration(reference, tmp_path, monkeypatch):
+    # Every committed sweep was written without the fix_method column: its rows are trilateration's, and the
+    # sweep that made it (trilateration, the default) resumes it without running an episode.
+    rows = list(csv.DictReader(io.StringIO(reference.read_text())))
+    old = tmp_path / "results.csv"
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=sweep.PRE_FIX_METHOD_FIELDS, lineterminator="\n")
+    w.writeheader()
+    w.writerows({k: r[k] for k in sweep.PRE_FIX_METHOD_FIELDS} for r in rows)
+    old.write_text(buf.getvalue())
+    old.with_suffix(".sweep.json").write_text(reference.with_suffix(".sweep.json").read_text())
+    assert [r["fix_method"] for r in sweep.read_rows(old)] == ["trilateration"] * len(rows)
+
+    def no_episode(spec):
+        raise AssertionError(f"reran {spec}")
+
+    monkeypatch.setattr(sweep, "run_spec", no_episode)
+    sweep.run_sweep(_specs(), old, backend="serial")
+    assert _without_wall(old) == _without_wall(reference)  # rewritten in the current columns, same rows
+
+
+def test_the_fix_method_is_part_of_the_row_and_its_key(tmp_path):
+    (tri,) = sweep.expand_grid(BATTLEFIELD, ["pc1-p1"], ("ekf",), ("model",), time_limit_s=TIME_LIMIT_S)
+    res = dataclasses.replace(tri, fix_method="resection")
+    assert tri.key != res.key and sweep.fingerprint([tri]) != sweep.fingerprint([res])
+    rows = sweep.run_sweep([tri, res], tmp_path / "results.csv", backend="serial")
+    assert [r["fix_method"] for r in rows] == ["trilateration", "resection"]
+    assert rows[0]["ape_rmse_m"] != rows[1]["ape_rmse_m"]  # the same seed, other fixes
+    kin = dataclasses.replace(res, world="kinematic")
+    with pytest.raises(ValueError, match="trilateration only"):
+        sweep.run_batch([kin])

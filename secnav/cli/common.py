@@ -236,6 +236,19 @@ def parse_defences(text: str) -> Any:  # a secnav.defences.DefenceConfig
         raise argparse.ArgumentTypeError(str(err)) from err
 
 
+FIX_METHODS = ("trilateration", "resection")  # secnav.perception.identification's (not imported: it loads OpenCV)
+
+
+def add_fix_method_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--fix-method",
+        choices=FIX_METHODS,
+        default="trilateration",
+        help="LanBLoc's fix: trilateration from the ranges (the paper's, default) or resection from ranges and "
+        "bearings together (physics world)",
+    )
+
+
 def add_defences_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--defences",

@@ -15,6 +15,7 @@ from secnav.cli.common import (
     SEED,
     CliError,
     add_fault_argument,
+    add_fix_method_argument,
     add_scenario_argument,
     check_faults,
     check_path_ids,
@@ -59,6 +60,8 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
         raise CliError("--perception rendered: the kinematic world has model perception only (no images)")
     if args.world == "physics" and args.profile != "calibrated":
         raise CliError(f"--profile {args.profile}: noise profiles are for --world kinematic")
+    if args.world == "kinematic" and args.fix_method != "trilateration":
+        raise CliError(f"--fix-method {args.fix_method}: the kinematic world's batched fix is trilateration only")
     if args.world == "kinematic" and args.faults:
         raise CliError(
             "--fault: the kinematic world takes no faults (they act in the MuJoCo world); use --world physics"
@@ -77,6 +80,7 @@ def _cmd_paper_tables(args: argparse.Namespace) -> int:
             approaches=args.approaches,
             profile=args.profile,
             faults=canonical_faults(faults),
+            fix_method=args.fix_method,
         )
     except ValueError as err:
         raise CliError(f"--approaches: {err}") from None
@@ -318,6 +322,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _add_backend_arguments(t)
     add_fault_argument(t)
+    add_fix_method_argument(t)
     t.add_argument("--quiet", action="store_true", help="no progress (the tables still go to stdout)")
     t.add_argument("--out", type=output_dir, default="out/paper-tables", help="output folder (default %(default)s)")
     t.set_defaults(func=_cmd_paper_tables)

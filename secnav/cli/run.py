@@ -11,6 +11,7 @@ from secnav.cli.common import (
     CliError,
     add_defences_argument,
     add_fault_argument,
+    add_fix_method_argument,
     add_scenario_argument,
     check_faults,
     check_path_ids,
@@ -42,6 +43,7 @@ def _cmd_run_kinematic(args: argparse.Namespace) -> int:
         ("--resolution", args.resolution is not None),
         ("--fault", bool(args.faults)),
         ("--defences", args.defences.any),
+        (f"--fix-method {args.fix_method}", args.fix_method != "trilateration"),
     ):
         if value:
             raise CliError(
@@ -104,7 +106,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         baseline_m=args.baseline,
         time_limit_s=args.time_limit,
         faults=faults,
-        navigator=NavigatorConfig(approach=args.approach, defences=args.defences),
+        navigator=NavigatorConfig(approach=args.approach, defences=args.defences, fix_method=args.fix_method),
     )
     from secnav.episode import configure_scenario
     from secnav.guidance.safe_path import build_safe_path
@@ -240,6 +242,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_fault_argument(p)
     add_defences_argument(p)
+    add_fix_method_argument(p)
     p.add_argument("--record", type=output_file, default=None, help="write a Rerun recording (.rrd)")
     p.add_argument(
         "--connect", nargs="?", type=grpc_url, const=True, default=None, help="stream to a running Rerun viewer [URL]"
