@@ -45,6 +45,43 @@ DEFENDED: Mapping[str, str] = MappingProxyType({"ekf": "raim,monitor,gate,integr
 the start (its protection level is a single fix's, docs/integrity.md)."""
 
 APPROACHES = ("ekf", "lanbloc")
+
+
+def grid_strengths(item: str) -> tuple[str, tuple[str, ...]]:
+    """A ``--faults`` item: ``NAME`` (every strength of :data:`FAULT_GRID` ``NAME``) or ``NAME=VALUE`` (its
+    strengths whose value is ``VALUE``, compared as numbers: ``spoof=15`` is ``spoof=15,at=10s``); returns the
+    fault's name and the strengths. So the issue's protocol cells (``spoof=15``, ``drop=0.5``, ``blind=10``) run
+    without the whole grid."""
+    name, _, value = item.strip().partition("=")
+    if name not in FAULT_GRID:
+        raise ValueError(f"unknown fault {name!r}: known {', '.join(FAULT_GRID)}")
+    texts = FAULT_GRID[name]
+    if not value:
+        return name, texts
+    try:
+        wanted = float(value)
+    except ValueError:
+        raise ValueError(f"fault {item!r}: {value!r} is not a number") from None
+
+    def _value(text: str) -> float | None:
+        head = text.split(",")[0].partition("=")[2]
+        return float(head) if head else None
+
+    values = [_value(t) for t in texts]
+    if all(v is None for v in values):
+        raise ValueError(f"fault {item!r}: {name} takes no value in the grid; give {name} alone")
+    picked = tuple(t for t, v in zip(texts, values, strict=True) if v == wanted)
+    if not picked:
+        known = ", ".join(f"{v:g}" for v in values if v is not None)
+        raise ValueError(f"fault {item!r}: no strength {value} in the grid (known {name}: {known})")
+    return name, picked
+
+
+def fault_names(items: Sequence[str]) -> tuple[str, ...]:
+    """The fault names of ``--faults`` items, each once, in order (the report's sections)."""
+    return tuple(dict.fromkeys(grid_strengths(i)[0] for i in items))
+
+
 DEFAULT_PATH = "pc1-p1"
 
 
@@ -57,14 +94,17 @@ class RobustnessConfig:
     trials: int = 3
     seed: int = 0
     perception: str = "model"
-    faults: tuple[str, ...] = tuple(FAULT_GRID)
+    faults: tuple[str, ...] = tuple(FAULT_GRID)  # items of grid_strengths: NAME or NAME=VALUE
     approaches: tuple[str, ...] = APPROACHES
     time_limit_s: float | None = None  # None: the episode's default (2 x the path at cruise + 60 s)
 
     def __post_init__(self) -> None:
-        bad = [f for f in self.faults if f not in FAULT_GRID]
-        if bad:
-            raise ValueError(f"unknown fault {bad[0]!r}: known {', '.join(FAULT_GRID)}")
+        seen: set[str] = set()
+        for item in self.faults:
+            texts = grid_strengths(item)[1]  # raises on an unknown fault or strength
+            if seen & set(texts):
+                raise ValueError(f"fault {item!r}: a strength of it is already in the list")
+            seen |= set(texts)
         bad = [a for a in self.approaches if a not in DEFENDED]
         if bad:
             raise ValueError(f"unknown approach {bad[0]!r}: known {', '.join(DEFENDED)}")
@@ -75,8 +115,8 @@ def cell_specs(config: RobustnessConfig) -> list[sweep.EpisodeSpec]:
     from secnav.description.faults import canonical_faults, parse_fault
 
     specs: list[sweep.EpisodeSpec] = []
-    for name in config.faults:
-        for text in FAULT_GRID[name]:
+    for item in config.faults:
+        for text in grid_strengths(item)[1]:
             fault = canonical_faults([parse_fault(text)]) if text else ""
             for approach in config.approaches:
                 for defences in ("", DEFENDED[approach]):
@@ -287,7 +327,7 @@ def write_report(
         f"({regions['misleading'] / n:.2e}), HMI {regions['hazardous']} ({regions['hazardous'] / n:.2e}).\n\n"
         f"{_integrity_table(rows)}\n![Stanford diagram](robustness/stanford.png)\n"
     )
-    for name in config.faults:
+    for name in fault_names(config.faults):
         mine = [c for c in cells if _fault_name(c.faults) == name]
         if not mine:
             continue

@@ -174,3 +174,28 @@ def test_bad_fault_name_is_one_line(capsys):
         main(["experiment", "robustness", "--faults", "spoof,nope"])
     assert err.value.code == 2
     assert "nope" in capsys.readouterr().err.splitlines()[-1]
+
+
+def test_grid_strengths_selects_cells_by_value():
+    assert robustness.grid_strengths("spoof") == ("spoof", robustness.FAULT_GRID["spoof"])
+    assert robustness.grid_strengths("spoof=15") == ("spoof", ("spoof=15,at=10s",))
+    assert robustness.grid_strengths("drop=.5") == ("drop", ("drop=0.5",))  # compared as numbers
+    assert robustness.grid_strengths("slip=0.02") == ("slip", ("slip=0.02,at=0m,len=8",))
+    for bad, says in [("spoof=16", "known spoof: 5, 15, 30"), ("remove=3", "give remove alone"), ("nope", "nope")]:
+        with pytest.raises(ValueError, match=says):
+            robustness.grid_strengths(bad)
+    config = robustness.RobustnessConfig(scenario=str(BATTLEFIELD), faults=("none", "spoof=15", "blind=10"), trials=2)
+    specs = robustness.cell_specs(config)
+    assert sorted({s.faults for s in specs}) == ["", "blind=10,at=10s", "spoof=15,at=10s"]
+    assert len(specs) == 3 * 2 * 2 * 2  # cells x approaches x (undefended, defended) x trials
+    assert robustness.fault_names(("spoof=5", "none", "spoof=15")) == ("spoof", "none")
+    with pytest.raises(ValueError, match="already in the list"):
+        robustness.RobustnessConfig(scenario=str(BATTLEFIELD), faults=("spoof", "spoof=15"))
+
+
+@pytest.mark.parametrize(("faults", "says"), [("spoof=16", "known spoof"), ("spoof,spoof=15", "repeats a strength")])
+def test_bad_fault_strength_is_one_line(capsys, faults, says):
+    with pytest.raises(SystemExit) as err:
+        main(["experiment", "robustness", "--faults", faults])
+    assert err.value.code == 2
+    assert says in capsys.readouterr().err.splitlines()[-1]

@@ -149,14 +149,23 @@ def _seeds(text: str) -> tuple[int, ...]:
 
 
 def _faults(text: str) -> tuple[str, ...]:
-    from secnav.robustness import FAULT_GRID
+    """``NAME`` or ``NAME=VALUE`` items (:func:`secnav.robustness.grid_strengths`), comma-separated."""
+    from secnav.robustness import FAULT_GRID, grid_strengths
 
     names = tuple(p.strip() for p in text.split(",") if p.strip())
-    bad = [n for n in names if n not in FAULT_GRID]
-    if not names or bad:
+    if not names:
         raise argparse.ArgumentTypeError(
-            f"expected comma-separated faults of {', '.join(FAULT_GRID)}, got {shown(bad[0] if bad else text)}"
+            f"expected comma-separated faults of {', '.join(FAULT_GRID)}, got {shown(text)}"
         )
+    seen: set[str] = set()
+    for n in names:
+        try:
+            texts = set(grid_strengths(n)[1])
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+        if seen & texts:  # `spoof,spoof=15`: the same cell twice, which the sweep would refuse only after set-up
+            raise argparse.ArgumentTypeError(f"{shown(n)} repeats a strength already listed in {shown(text)}")
+        seen |= texts
     return _once(names, text)
 
 
@@ -197,10 +206,10 @@ def _check_grid_faults(names: tuple[str, ...], scenario) -> None:  # scenario: s
     """Each cell's fault with the scenario's own faults, as every episode of that cell will run them: a second
     ``baseline_error`` (the scenario has one) failed only inside the sweep, after results.csv was written."""
     from secnav.description.faults import FaultSpecError, check_fault_set, parse_fault
-    from secnav.robustness import FAULT_GRID
+    from secnav.robustness import grid_strengths
 
     for name in names:
-        for text in FAULT_GRID[name]:
+        for text in grid_strengths(name)[1]:
             try:
                 check_fault_set([*scenario.faults, *([parse_fault(text)] if text else [])])
             except FaultSpecError as err:
@@ -261,7 +270,11 @@ def _register_robustness(experiments: argparse._SubParsersAction) -> None:
     t.add_argument("--trials", type=integer(1, MAX_TRIALS), default=3, help="episodes per cell (default 3)")
     t.add_argument("--perception", choices=["model", "rendered"], default="model")
     t.add_argument(
-        "--faults", type=_faults, default=tuple(FAULT_GRID), help="comma-separated faults (default: all, and none)"
+        "--faults",
+        type=_faults,
+        default=tuple(FAULT_GRID),
+        help="comma-separated faults, NAME (its 3 strengths) or NAME=VALUE (that strength of the grid, e.g. spoof=15) "
+        "(default: all, and none)",
     )
     t.add_argument(
         "--approaches",
