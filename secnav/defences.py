@@ -81,7 +81,8 @@ class DefenceConfig:
 @dataclass(frozen=True)
 class DefenceEvent:
     """Something a defence did: ``kind`` is ``raim_exclusion``, ``raim_flag``, ``monitor_exclusion``,
-    ``gate_fault``, ``slow_down``, ``stop``, ``resume`` or ``safe_stop``; ``landmark`` the landmark concerned."""
+    ``gate_fault``, ``reinit``, ``slow_down``, ``stop``, ``resume`` or ``safe_stop``; ``landmark`` the landmark
+    concerned."""
 
     t: float
     kind: str
@@ -99,7 +100,7 @@ class DefenceState:
         self.monitor = LandmarkMonitor(config.monitor_config) if config.monitor else None
         self.guard = IntegrityGuard(config.integrity_config) if config.integrity else None
         ic = config.integrity_config
-        self.fault_bias = FaultBias(ic.gate_streak)
+        self.fault_bias = FaultBias(ic.gate_streak, ic.reinit_separation)
         self.k = ic.k
         self.counts = {
             "raim_tests": 0,
@@ -154,29 +155,39 @@ class DefenceState:
     def excluded(self) -> frozenset[str]:
         return self.monitor.excluded if self.monitor is not None else frozenset()
 
-    def gate(self, t: float, accepted: bool, innovation_m: float) -> None:
-        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres)."""
+    def gate(
+        self, t: float, accepted: bool, innovation_m: float, reinitialised: bool = False, prior: Any = None
+    ) -> None:
+        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres);
+        ``reinitialised``: the estimator adopted it after a run of refusals (it reports that as accepted), leaving
+        the estimate ``prior``."""
         if not self.config.gate:
             return
-        self.counts["gate_rejections"] += int(not accepted)
-        self.fault_bias.update(accepted, innovation_m)
-        fault = self.fault_bias.bias_m > 0
+        self.counts["gate_rejections"] += int(not accepted and not reinitialised)
+        self.fault_bias.update(accepted, innovation_m, reinitialised, prior)
+        fault = self.fault_bias.fault
         if fault and not self._gate_fault:
             self.counts["gate_faults"] += 1
             self._event(
                 t,
                 "gate_fault",
-                f"EKF gate: {self.fault_bias.gate_streak} fixes refused in a row, "
-                f"innovation {self.fault_bias.bias_m:.2f} m counts in the protection level",
+                f"EKF gate: {self.fault_bias.gate_streak} fixes refused in a row, innovation {innovation_m:.2f} m",
             )
+        if reinitialised:
+            kept = " (kept in the protection level)" if self.fault_bias.reinit_separation else ""
+            self._event(t, "reinit", f"EKF re-initialised to the fix: {innovation_m:.2f} m jump{kept}")
         self._gate_fault = fault
 
     # -- per tick ----------------------------------------------------------------------------------------------
-    def protection_level(self, covariance: np.ndarray) -> float:
+    def moved(self, delta_xy: np.ndarray) -> None:
+        """The estimate's odometry motion this tick (the abandoned estimate of a re-initialisation follows it)."""
+        self.fault_bias.move(delta_xy)
+
+    def protection_level(self, covariance: np.ndarray, estimate_xy: np.ndarray) -> float:
         ic = self.config.integrity_config
         # A landmark the monitor suspects but has not declared is left out of the bound: its full offset (what
         # suspect_offset_m gives) overstates its pull on the fix several times and stopped clean-looking runs.
-        bias = self.fault_bias.bias_m if self.config.gate else 0.0
+        bias = self.fault_bias.bias_m(estimate_xy) if self.config.gate else 0.0
         P = np.asarray(covariance, dtype=float)[:2, :2] * ic.covariance_inflation
         return protection_level(P, self.k, bias)
 

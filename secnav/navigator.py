@@ -168,7 +168,9 @@ class Navigator:
             dphi = angles - self._prev_angles
             v_odo = self.scenario.rover.wheel_radius_m * float(dphi.mean()) / self.dt
             dtheta = float(observation["gyro_z"]) * self.dt
+            before = self.estimator.state[:2].copy()
             self.estimator.predict(self._last_v_des, dtheta, self.dt, v_odo)
+            self.defences.moved(self.estimator.state[:2] - before)
         self._prev_angles = angles
         log.timings["estimate"] = time.perf_counter() - t0
 
@@ -185,11 +187,13 @@ class Navigator:
             if fix is not None:
                 xy, cov, heading, heading_sigma = fix
                 t1 = time.perf_counter()
+                reinits = getattr(self.estimator, "reinitialisations", 0)
                 res = self.estimator.correct(xy, cov, heading, heading_sigma, landmarks)
                 log.timings["estimate"] += time.perf_counter() - t1
                 log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
                 self.fixes += 1
-                self.defences.gate(t, res.accepted, innovation_length(xy, prior))
+                reinit = getattr(self.estimator, "reinitialisations", 0) > reinits
+                self.defences.gate(t, res.accepted, innovation_length(xy, prior), reinit, prior)
                 if res.accepted:
                     self._last_fix_time = t
 
@@ -223,7 +227,7 @@ class Navigator:
     def _integrity(self, t: float, log: TickLog) -> Any:
         """This tick's protection level and alert limit (always), and the fail-safe's decision (when it is on)."""
         state = self.estimator.state
-        log.hpl = self.defences.protection_level(self.estimator.covariance)
+        log.hpl = self.defences.protection_level(self.estimator.covariance, state[:2])
         half = self.config.defences.integrity_config.half_width_m
         log.alert_limit = float(self.geometry.signed_distance(state[:2])) - half
         decision = self.defences.decide(t, log.hpl, log.alert_limit, float(state[3]), self.limits.d)

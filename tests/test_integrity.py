@@ -96,7 +96,8 @@ class KinematicRover:
     """A unicycle driven by the navigator's wheel speeds, with a heading and position random walk the gyro and the
     encoders do not see (the odometry drift), and LanBLoc-like fixes from its true position while ``fixes(t)``."""
 
-    def __init__(self, scenario, sigma_xy, sigma_theta, fixes, seed=0):
+    def __init__(self, scenario, sigma_xy, sigma_theta, fixes, seed=0, fix_offset=None):
+        self.fix_offset = fix_offset or (lambda t: np.zeros(2))  # a fault of every fix (a common-mode bias), m
         self.rng = np.random.default_rng(seed)
         self.x = np.array(scenario.safe_paths[0].start_pose, dtype=float)
         self.r, self.track = scenario.rover.wheel_radius_m, scenario.rover.track_m
@@ -109,7 +110,9 @@ class KinematicRover:
     def observation(self, capture: bool) -> dict:
         ok = capture and self.fixes(self.t)
         R = np.diag([0.2**2, 0.2**2])
-        xy = self.x[:2] + self.rng.multivariate_normal([0, 0], R) if ok else np.full(2, np.nan)
+        xy = (
+            self.x[:2] + self.fix_offset(self.t) + self.rng.multivariate_normal([0, 0], R) if ok else np.full(2, np.nan)
+        )
         pad = np.full(self.n, np.nan)
         return {
             "time": self.t,
@@ -186,3 +189,61 @@ def test_stanford_diagram_is_drawn(tmp_path):
     err = np.abs(rng.normal(0, 0.3, 5000))
     out = stanford_diagram(hpl, err, np.full(5000, 3.0), tmp_path / "s.png", title="test")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _drive_faulted(fix_offset=None, kidnap=None, integrity=None, seconds=60.0, seed=0):
+    """The battlefield's noise levels, fixes throughout; ``fix_offset(t)``: every fix's fault; ``kidnap``:
+    ``(t, metres)``, the rover carried that far along its heading just before the capture at ``t``. Returns the
+    navigator, whether every tick was inside the corridor, and the Stanford regions of every epoch."""
+    scenario = load_scenario(BATTLEFIELD)
+    path = scenario.safe_paths[0]
+    geometry = build_safe_path(path)
+    est = dataclasses.replace(EstimatorConfig(), process_sigma_xy=0.01, process_sigma_theta=0.001)
+    defences = DefenceConfig(integrity=True, gate=True, integrity_config=integrity or IntegrityConfig())
+    nav = Navigator(scenario, geometry, path.start_pose, None, NavigatorConfig(estimator=est, defences=defences))
+    rover = KinematicRover(scenario, 0.01, 0.001, lambda t: True, seed, fix_offset)
+    every = scenario.capture_every
+    hpl, err, al, truth = [], [], [], []
+    for tick in range(int(seconds / rover.dt)):
+        if kidnap is not None and tick == round(kidnap[0] / rover.dt):
+            assert tick % every == 0  # a capture tick: the first chance any sensor has to see it
+            rover.x[:2] += kidnap[1] * np.array([math.cos(rover.x[2]), math.sin(rover.x[2])])
+        wheels = nav.act(rover.observation(tick % every == 0))
+        hpl.append(nav.last.hpl)
+        al.append(nav.last.alert_limit)
+        err.append(math.hypot(*(nav.estimate[:2] - rover.x[:2])))
+        truth.append(rover.x[:2].copy())
+        if nav.done:
+            break
+        rover.step(wheels)
+    inside = bool(np.all(geometry.contains(np.array(truth))))
+    return nav, inside, integrity_stats(np.array(hpl), np.array(err), np.array(al))
+
+
+def test_a_kidnap_is_bounded_from_the_first_refused_fix():
+    # Carried 5 m along the path at a capture: the first fix is refused with a ~5 m innovation, and that innovation
+    # is in the HPL at once. Counting it only after a streak of 3 refusals (the first version) left the 0.3 m HPL
+    # of the undisturbed filter against a 5 m error for 0.4 s: 4 hazardously misleading epochs.
+    for seed in range(3):
+        nav, inside, s = _drive_faulted(kidnap=(10.0, 5.0), seed=seed)
+        assert s.hazardous == 0 and s.misleading == 0
+        assert inside and nav.defences.counts["gate_faults"] >= 1
+        assert nav.defences.guard.stops >= 1  # the fail-safe reacted, it did not drive on
+
+
+def test_a_reinitialisation_onto_faulty_fixes_keeps_its_separation_in_the_bound():
+    # Every fix 4 m off (across the path) from t = 10 s: a common-mode fault no snapshot test sees. The filter
+    # refuses the fixes, stops, and after 10 agreeing refusals re-initialises onto them: its estimate is now 4 m off
+    # with the fix's covariance. The separation (about 4 m) stays in the HPL: the rover stays stopped, no
+    # epoch is hazardously misleading. Trusting the re-initialised estimate (the first version) resumes driving
+    # on it: hazardously misleading epochs.
+    def offset(t: float) -> np.ndarray:
+        return np.array([0.0, 4.0]) if t >= 10.0 else np.zeros(2)
+
+    for seed in range(2):
+        nav, inside, s = _drive_faulted(fix_offset=offset, seed=seed)
+        assert nav.estimator.reinitialisations >= 1
+        assert s.hazardous == 0 and inside
+        assert nav.status == "safe_stop"
+        _, _, trusted = _drive_faulted(fix_offset=offset, integrity=IntegrityConfig(reinit_separation=False), seed=seed)
+        assert trusted.hazardous > 0

@@ -10,9 +10,9 @@ As in SBAS/ARAIM, the fault-free protection level is a multiple of the error ell
 allotted to one epoch: for a 2-D Gaussian error the probability that it exceeds ``k σ_major`` is at most
 ``exp(−k²/2)`` (exact for a circular error, a bound for an elongated one), so ``k = sqrt(−2 ln IR)``;
 ``IR = 1e-7`` gives ``k = 5.68`` (:func:`k_factor`). ``b_fault`` is the bound on a detected but not yet
-excluded fault (:class:`FaultBias`): the offset of a landmark the monitor suspects but has not declared, and the
-innovation of a streak of fixes the EKF's χ² gate refuses (the filter or the fixes are off by about that
-much, and the covariance does not know which).
+excluded fault (:class:`FaultBias`): the innovation of a fix the EKF's χ² gate refuses (the filter or the fix is
+off by about that much, and the covariance does not know which), and after a re-initialisation the separation
+between the abandoned estimate and the adopted fix.
 
 What the numbers mean: the bound holds if the filter's covariance is honest (the error Gaussian with that
 covariance). A Monte Carlo of ``N`` epochs can only show a misleading-information rate down to about ``3/N``
@@ -75,7 +75,8 @@ class IntegrityConfig:
     min_speed_fraction: float = 0.3
     stop_wait_s: float = 20.0  # stopped this long without the HPL recovering: the episode ends "safe_stop"
     rate_time_constant_s: float = 2.0  # smoothing of the HPL's growth rate
-    gate_streak: int = 3  # refused fixes in a row before their innovation counts as a detected fault
+    gate_streak: int = 3  # refused fixes in a row before they are declared a fault (gate_faults, an alarm)
+    reinit_separation: bool = True  # a re-initialisation's jump stays in the HPL (FaultBias); False: trusted at once
 
     def __post_init__(self) -> None:
         k_factor(self.integrity_risk)  # validates
@@ -163,22 +164,61 @@ class IntegrityGuard:
 
 
 class FaultBias:
-    """``b_fault`` of the HPL from the χ² gate: a streak of refused fixes whose innovations the covariance does not
-    explain. The streak's median innovation length counts once it is ``gate_streak`` long, until a fix is accepted.
+    """``b_fault`` of the HPL from the χ² gate: the discrepancy between the filter and the fixes that its covariance
+    does not explain.
+
+    - **A refused fix** (from the first one, until a fix is accepted): its innovation length. The gate says the
+      filter or the fix is off by about that much and the covariance cannot say which, so the bound must cover
+      the fix being right. Waiting for a streak of ``gate_streak`` refusals before counting it (the first version)
+      let a kidnapped rover report a 0.3 m HPL with a 5 m error for the streak's 0.4 s: hazardously misleading
+      epochs. ``gate_streak`` now only decides when the discrepancy is declared a fault (``gate_faults``, an
+      alarm): a single refusal costs at most one capture interval of a larger HPL.
+    - **A re-initialisation** (the estimator adopted a fix after a run of agreeing refusals): the separation
+      between the estimate and the abandoned one, which odometry carries along (:meth:`move`), for the rest of
+      the episode when ``reinit_separation``. Solution separation as in ARAIM: the navigator chose one of two
+      hypotheses (the filter drifted, or the fixes are faulty: a range bias on every landmark, a landmark moved)
+      without excluding the other, and a common-mode fix fault cannot be excluded later by fixes that share it,
+      so the bound covers both. The separation is the current one, not the jump: the filter goes on fusing the
+      faulty fixes after the jump and moves further from the abandoned estimate (a 2.6 m jump that became 3.0 m
+      in tests/test_integrity.py). Without it the re-initialised estimate was trusted at once, and under a stereo
+      baseline error the adopted fix was itself 3 m off with a 1.4-2.4 m HPL (hazardously misleading epochs,
+      docs/integrity.md). The cost: after a re-initialisation the rover stops unless the separation fits the
+      corridor.
     """
 
-    def __init__(self, gate_streak: int) -> None:
+    def __init__(self, gate_streak: int, reinit_separation: bool = True) -> None:
         self.gate_streak = gate_streak
+        self.reinit_separation = reinit_separation
         self._streak: list[float] = []
+        self.abandoned_xy: np.ndarray | None = None  # the estimate a re-initialisation left, moved by odometry
 
-    def update(self, accepted: bool, innovation_m: float) -> None:
-        if accepted:
+    def update(
+        self, accepted: bool, innovation_m: float, reinitialised: bool = False, prior_xy: np.ndarray | None = None
+    ) -> None:
+        """One fix the gate took (``accepted``) or refused; ``reinitialised``: it was adopted after a run of
+        refusals, leaving the estimate ``prior_xy``."""
+        if reinitialised and self.reinit_separation and prior_xy is not None and self.abandoned_xy is None:
+            self.abandoned_xy = np.array(prior_xy[:2], dtype=float)  # the first: the one before any fault was adopted
+        if accepted or reinitialised:
             self._streak.clear()
         else:
             self._streak.append(float(innovation_m))
 
+    def move(self, delta_xy: np.ndarray) -> None:
+        """The estimate's motion by odometry this tick: the abandoned estimate goes the same way."""
+        if self.abandoned_xy is not None:
+            self.abandoned_xy = self.abandoned_xy + np.asarray(delta_xy, dtype=float)[:2]
+
     @property
-    def bias_m(self) -> float:
-        if len(self._streak) < self.gate_streak:
-            return 0.0
-        return float(np.median(self._streak))
+    def fault(self) -> bool:
+        """A detected fault (an alarm): ``gate_streak`` refusals in a row."""
+        return len(self._streak) >= self.gate_streak
+
+    def bias_m(self, estimate_xy: np.ndarray) -> float:
+        """``b_fault`` for the estimate at ``estimate_xy``: the latest refused innovation, or the separation from
+        the abandoned estimate, whichever is larger."""
+        refused = self._streak[-1] if self._streak else 0.0
+        if self.abandoned_xy is None:
+            return refused
+        e = np.asarray(estimate_xy, dtype=float)[:2]
+        return max(refused, float(np.hypot(*(e - self.abandoned_xy))))
