@@ -114,6 +114,7 @@ class DefenceState:
         self.exclusions: list[dict[str, Any]] = []  # monitor declarations: landmark, t_s
         self.events: list[DefenceEvent] = []  # this tick's, cleared by the navigator each tick
         self._gate_fault = False
+        self.covariance_pl: float | None = None  # the last protection level's covariance part (k sigma_major)
 
     # -- per capture -------------------------------------------------------------------------------------------
     def raim(self, t: float, outcome: RaimOutcome | None) -> None:
@@ -189,6 +190,7 @@ class DefenceState:
         # suspect_offset_m gives) overstates its pull on the fix several times and stopped clean-looking runs.
         bias = self.fault_bias.bias_m(estimate_xy) if self.config.gate else 0.0
         P = np.asarray(covariance, dtype=float)[:2, :2] * ic.covariance_inflation
+        self.covariance_pl = protection_level(P, self.k)  # the part the guard extrapolates (IntegrityGuard)
         return protection_level(P, self.k, bias)
 
     def decide(self, t: float, hpl: float, alert_limit: float, speed: float, decel: float) -> GuardDecision | None:
@@ -196,7 +198,7 @@ class DefenceState:
             return None
         g = self.guard
         before = (g.slowdowns, g.stops, g.resumes)
-        d = g(t, hpl, alert_limit, speed, decel)
+        d = g(t, hpl, alert_limit, speed, decel, self.covariance_pl)
         what = f"HPL {hpl:.2f} m, at stop {d.hpl_at_stop_m:.2f} m, alert limit {alert_limit:.2f} m"
         if g.slowdowns > before[0]:
             self._event(t, "slow_down", f"integrity: slowing down ({what})")

@@ -135,3 +135,25 @@ def test_recording_has_the_protection_level_and_the_defence_log(tmp_path):
     kinds = ("slowdowns", "stops", "resumes", "raim_detections", "monitor_exclusions", "gate_faults")
     assert rows["log/defences", "TextLog:text"] == sum(d[k] for k in kinds)
     assert rows["world/defences/slow_down", "Points3D:positions"] == d["slowdowns"]
+
+
+def test_a_ramped_spoof_seen_late_is_blamed_on_the_right_landmark():
+    # pc3-p1, c04-chimney creeping at 0.5 m/s from 5 s: only 3 landmarks are in view until ~9.6 s, so nothing tests
+    # it until it is 2.3 m off; then a good landmark's leave-one-out NIS (its references include the chimney) is as
+    # large as the chimney's. Blaming the frame's largest NIS declared c04-hangar in 2 of these 5 trials (the
+    # robustness sweep's first 5 seeds); blaming the landmark whose removal leaves the most consistent fit does not.
+    from secnav.sweep import trial_seeds
+
+    scenario = load_scenario(BATTLEFIELD)
+    nav = NavigatorConfig(defences=DefenceConfig.parse("on"))
+    for seed in trial_seeds(0, 5):
+        cfg = EpisodeConfig(
+            path_id=PATH,
+            perception="model",
+            seed=seed,
+            time_limit_s=12.0,
+            navigator=nav,
+            faults=("spoof_ramp=0.5,at=5",),
+        )
+        res = run_episode(scenario, cfg)
+        assert [e["landmark"] for e in res.summary.defences["excluded_landmarks"]] == ["c04-chimney"], seed

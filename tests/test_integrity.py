@@ -88,6 +88,20 @@ def test_guard_slows_then_stops_before_the_limit_and_resumes():
     assert guard(80.0, 1.0, al, 0.0, 1.0).mode == "nominal" and guard.resumes == 1
 
 
+def test_guard_extrapolates_the_trend_not_a_step_of_the_fault_bias():
+    # A refused fix adds its innovation to the HPL in one tick. Extrapolating that 0.1 s jump over the braking time
+    # (as if the HPL kept growing at 21 m/s) stopped clean runs on a single refused fix; the covariance's part has
+    # no trend, so the rover only slows down.
+    def last_mode(trend: bool) -> str:
+        guard = IntegrityGuard(IntegrityConfig())
+        for i in range(50):
+            guard(i * 0.1, 0.4, 3.6, 1.2, 1.0, 0.4 if trend else None)
+        return guard(5.0, 2.5, 3.6, 1.2, 1.0, 0.4 if trend else None).mode
+
+    assert last_mode(trend=True) == "slow"
+    assert last_mode(trend=False) == "stop"
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # The navigator's fail-safe in a closed loop on a kinematic rover (pure: no physics, a known nominal model)
 

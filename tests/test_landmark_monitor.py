@@ -108,3 +108,43 @@ def test_config_is_validated():
         MonitorConfig(window=3, min_observations=4)
     with pytest.raises(ValueError, match="probability"):
         MonitorConfig(probability=0.0)
+
+
+def _exact_capture(layout, pose, moved, offset, sigma_r=0.4):
+    """Ranges and bearings without noise from ``pose`` (the map says ``layout``; ``moved`` is ``offset`` away)."""
+    out = []
+    for i, (lx, ly) in layout.items():
+        dx, dy = offset if i == moved else (0.0, 0.0)
+        tx, ty = lx + dx - pose[0], ly + dy - pose[1]
+        out.append(MonitoredLandmark(i, (lx, ly), math.hypot(tx, ty), math.atan2(ty, tx) - pose[2], sigma_r))
+    return out
+
+
+def test_the_landmark_declared_is_the_one_whose_removal_leaves_a_consistent_fit():
+    # Four landmarks in view, one already 2.5 m off when it comes into view (it crept while only three were, as on
+    # pc3-p1 under spoof_ramp=0.5): the other landmarks' tests are inflated too, since it is among their references.
+    # Without noise the fit without the moved one is exact, so whatever is declared must be the moved one. (Blaming
+    # the frame's largest NIS has this property too; what separates the two rules needs noise and a real view:
+    # tests/test_defences.py, test_a_ramped_spoof_seen_late_is_blamed_on_the_right_landmark.)
+    rng = np.random.default_rng(7)
+    pose = np.array([0.0, 0.0, 0.3, 1.0])
+    declared = wrong = 0
+    for _ in range(150):
+        angles = rng.uniform(-0.9, 0.9, 4) + pose[2]  # inside a camera's field of view
+        ranges = rng.uniform(15.0, 60.0, 4)
+        layout = {
+            f"L{k}": (r * math.cos(a), r * math.sin(a)) for k, (a, r) in enumerate(zip(angles, ranges, strict=True))
+        }
+        moved = f"L{int(rng.integers(4))}"
+        d = rng.uniform(0, 2 * math.pi)
+        mon = LandmarkMonitor(config())
+        for k in range(12):
+            out = mon.update(
+                k / RATE_HZ, pose, _exact_capture(layout, pose, moved, (2.5 * math.cos(d), 2.5 * math.sin(d)))
+            )
+            if out:
+                declared += 1
+                wrong += int(out[0].id != moved)
+                break
+    assert declared >= 50  # not vacuous: most layouts see the move
+    assert wrong == 0

@@ -123,14 +123,20 @@ class IntegrityGuard:
         self._last: tuple[float, float] | None = None
         self._rate = 0.0
 
-    def __call__(self, t: float, hpl: float, alert_limit: float, speed: float, decel: float) -> GuardDecision:
-        """``speed`` the estimated speed (m/s), ``decel`` the deceleration limit (m/s²)."""
+    def __call__(
+        self, t: float, hpl: float, alert_limit: float, speed: float, decel: float, trend_hpl: float | None = None
+    ) -> GuardDecision:
+        """``speed`` the estimated speed (m/s), ``decel`` the deceleration limit (m/s²); ``trend_hpl`` the part of
+        ``hpl`` whose growth is extrapolated over the braking time (default all of it). The navigator gives the
+        covariance's part: the fault bias is a step (a refused fix's innovation, a separation), not a trend, and
+        extrapolating its 0.1 s jump stopped clean runs on a single refused fix."""
         c = self.config
+        trend = hpl if trend_hpl is None else trend_hpl
         if self._last is not None and t > self._last[0]:
             dt = t - self._last[0]
             a = dt / (dt + c.rate_time_constant_s) if c.rate_time_constant_s > 0 else 1.0
-            self._rate += a * ((hpl - self._last[1]) / dt - self._rate)
-        self._last = (t, hpl)
+            self._rate += a * ((trend - self._last[1]) / dt - self._rate)
+        self._last = (t, trend)
         at_stop = hpl + max(self._rate, 0.0) * max(speed, 0.0) / max(decel, 1e-6)
         ratio = at_stop / alert_limit if alert_limit > 0 else math.inf
         if self.mode == "stop":

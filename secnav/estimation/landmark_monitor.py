@@ -43,7 +43,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import chdtri
+from scipy.special import chdtrc, chdtri
 
 from secnav.estimation.landmark_model import landmark_h, landmark_jacobian, range_bearing_residual
 from secnav.estimation.motion import THETA, X, Y
@@ -187,6 +187,7 @@ class LandmarkMonitor:
     def __post_init__(self) -> None:
         self._evidence: dict[str, deque[float]] = {}
         self._offsets: dict[str, deque[float]] = {}
+        self._others_fit: dict[str, deque[tuple[float, float]]] = {}  # per evidence frame: the others' (χ², dof)
         self.declared: dict[str, Declaration] = {}
         self.last_nis: dict[str, float] = {}
 
@@ -211,6 +212,7 @@ class LandmarkMonitor:
         lms = [lm for lm in landmarks if lm.id not in self.declared]
         inno: dict[str, tuple[float, float]] = {}
         agreeing: dict[str, int] = {}
+        consistency: dict[str, tuple[float, float]] = {}  # the others' own fit (χ², dof), per tested landmark
         for k, lm in enumerate(lms):
             others = lms[:k] + lms[k + 1 :]
             fit = pose_from(others, state, c)
@@ -222,6 +224,7 @@ class LandmarkMonitor:
                 continue
             inno[lm.id] = landmark_innovation(pose, cov, lm, c)
             agreeing[lm.id] = len(others)
+            consistency[lm.id] = (float(chi2), float(dof))
         nis = {i: v[0] for i, v in inno.items()}
         self.last_nis = nis
         evidence = {i: v for i, v in nis.items() if agreeing[i] >= c.min_agreeing}
@@ -235,23 +238,34 @@ class LandmarkMonitor:
         for i, value in evidence.items():
             if math.isfinite(value):
                 self._evidence.setdefault(i, deque(maxlen=c.window)).append(value)
+                self._others_fit.setdefault(i, deque(maxlen=c.window)).append(consistency.get(i, (0.0, 0.0)))
                 if i in inno:
                     self._offsets.setdefault(i, deque(maxlen=c.window)).append(inno[i][1])
-        # One declaration per capture at most, the frame's worst landmark: a moved landmark also inflates the
-        # others' tests a little (it is among their "others"), the worst is the one to blame.
-        candidates = [(v, i) for i, v in evidence.items() if math.isfinite(v)]
-        if not candidates:
+        # One declaration per capture at most. Of the landmarks whose window fails the test, the one whose removal
+        # leaves the most consistent fit (the largest p-value of the others' χ²: RAIM's exclusion rule): a moved
+        # landmark also inflates the others' tests (it is among their "others"), and where it came into a view of
+        # 4 already metres off (it crept while 3 were in view, nothing tested it) a good landmark's NIS was as
+        # large as its own; blaming the frame's largest NIS declared the good one (pc3-p1, spoof_ramp=0.5).
+        failing = []
+        for i, v in evidence.items():
+            window = self._evidence.get(i, ())
+            if not math.isfinite(v) or len(window) < c.min_observations:
+                continue
+            total = float(sum(window))
+            if total >= self.threshold(len(window)):
+                fits = self._others_fit.get(i, ())
+                chi2, dof = sum(f[0] for f in fits), sum(f[1] for f in fits)
+                # A RAIM-excluded frame adds (0, 0): RAIM found the fit without it consistent.
+                failing.append((float(chdtrc(dof, chi2)) if dof >= 1 else 1.0, total, i))
+        if not failing:
             return ()
-        _, worst = max(candidates)
+        _, total, worst = max(failing)
         window = self._evidence[worst]
-        if len(window) < c.min_observations:
-            return ()
-        total, threshold = float(sum(window)), self.threshold(len(window))
-        if total < threshold:
-            return ()
+        threshold = self.threshold(len(window))
         self.declared[worst] = Declaration(worst, float(t), total, threshold, len(window))
         # The evidence gathered on the others while the moved landmark was among their references is void.
         self._evidence = {worst: window}
+        self._others_fit = {}
         self._offsets = {k: v for k, v in self._offsets.items() if k == worst}
         return (self.declared[worst],)
 
