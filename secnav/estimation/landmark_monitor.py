@@ -28,8 +28,9 @@ pipeline reports, docs/integrity.md) and Σ floored (:attr:`MonitorConfig.positi
   :attr:`MonitorConfig.min_observations`), ``Σ NIS`` is χ²(2m) for ``m`` frames under the no-fault hypothesis;
   the landmark is declared moved when the sum reaches ``chi2.ppf(1 − probability, 2m)``. A window (not a
   CUSUM from the start) forgets old frames, so a fault that begins late is found as fast as an early one.
-- **One at a time**: at most one landmark is declared per capture, the frame's worst; the other landmarks'
-  windows are then cleared (they were tested against poses the moved landmark helped make).
+- **One at a time**: at most one landmark is declared per capture: of those whose window fails, the one whose
+  removal leaves the most consistent fit over the window (the others' summed χ², RAIM's exclusion rule); the
+  other landmarks' windows are then cleared (they were tested against poses the moved landmark helped make).
 - **Exclusion is final**: a declared landmark is left out of every later fix of the episode.
 
 Pure: numbers in, ids out; the navigator feeds it and acts on what it declares.
