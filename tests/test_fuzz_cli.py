@@ -293,6 +293,33 @@ NAMES = st.text(st.characters(blacklist_characters="/\x00", blacklist_categories
 # docs/design.md's `experiment robustness --faults` names (the robustness grid's faults, and the clean cell)
 GRID_FAULTS = ("none", "spoof", "spoof_ramp", "decoy", "remove", "blind", "drop", "miss", "false", "confuse")
 GRID_FAULTS += ("baseline_error", "slip", "kidnap")
+# and NAME=VALUE items: the grid's values (docs/experiments.md, Robustness), compared as numbers; none and remove none
+GRID_VALUES = {"spoof": (5, 15, 30), "spoof_ramp": (0.2, 0.5, 1), "decoy": (5, 10, 20), "blind": (2, 5, 10)}
+GRID_VALUES |= {"drop": (0.2, 0.5, 0.8), "miss": (0.1, 0.3, 0.5), "false": (0.1, 0.3, 0.5)}
+GRID_VALUES |= {"confuse": (0.05, 0.1, 0.2), "baseline_error": (1.02, 1.05, 1.1), "slip": (0.3, 0.1, 0.02)}
+GRID_VALUES |= {"kidnap": (1, 3, 5)}
+
+
+def grid_faults_ok(text: str) -> bool:
+    """``--faults``: a comma list of grid faults, each alone or ``NAME=VALUE`` with a value of its grid, no cell
+    twice (``spoof,spoof=15`` names spoof=15 twice)."""
+    items = [i.strip() for i in text.split(",") if i.strip()]
+    cells: list[tuple[str, float | None]] = []
+    for item in items:
+        name, eq, value = item.partition("=")
+        if name not in GRID_FAULTS:
+            return False
+        if not eq:
+            cells += [(name, v) for v in GRID_VALUES.get(name, (None,))]
+            continue
+        try:
+            number = float(value)
+        except ValueError:
+            return False
+        if number not in GRID_VALUES.get(name, ()):
+            return False
+        cells.append((name, number))
+    return bool(items) and len(set(cells)) == len(cells)
 
 
 def comma_lists(items: list[str], text_size: int = 6) -> st.SearchStrategy[str]:
@@ -521,7 +548,13 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
             PATH,
             numeric("--trials", whole(1, 10**6), 1, 10**6),
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
-            opt("--faults", listed(lambda i: i in GRID_FAULTS), comma_lists([*GRID_FAULTS, "SPOOF", "x", " "], 8)),
+            opt(
+                "--faults",
+                grid_faults_ok,
+                comma_lists(
+                    [*GRID_FAULTS, "spoof=15", "drop=.5", "slip=0.02", "spoof=16", "remove=5", "SPOOF", "x", " "], 8
+                ),
+            ),
             opt(
                 "--approaches",
                 listed(lambda i: i in ("ekf", "lanbloc")),
