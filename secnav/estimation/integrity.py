@@ -185,9 +185,10 @@ class FaultBias:
       hypotheses (the filter drifted, or the fixes are faulty: a range bias on every landmark, a landmark moved)
       without excluding the other, and a common-mode fix fault cannot be excluded later by fixes that share it,
       so the bound covers both. The separation is the current one, not the jump: the filter goes on fusing the
-      faulty fixes after the jump and moves further from the abandoned estimate (a 2.6 m jump that became 3.0 m
-      in tests/test_integrity.py). Without it the re-initialised estimate was trusted at once, and under a stereo
-      baseline error the adopted fix was itself 3 m off with a 1.4-2.4 m HPL (hazardously misleading epochs,
+      faulty fixes after the jump and moves further from the abandoned estimate (with every fix 3 m off, a 2.6 m
+      jump became 3.0 m, and the jump alone left hazardously misleading epochs). Without it the re-initialised
+      estimate was trusted at once, and under a stereo baseline error the adopted fix was itself 3 m off with a
+      1.4-2.4 m HPL (hazardously misleading epochs,
       docs/integrity.md). The cost: after a re-initialisation the rover stops unless the separation fits the
       corridor.
     """
