@@ -82,7 +82,7 @@ def fault_names(items: Sequence[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(grid_strengths(i)[0] for i in items))
 
 
-DEFAULT_PATH = "pc1-p1"
+DEFAULT_PATH = "pc3-p1"  # the short path with the most landmarks per fix: RAIM can exclude, the monitor blame
 
 
 @dataclass(frozen=True)
@@ -399,10 +399,11 @@ def _scope(config: RobustnessConfig, rows: Sequence[Mapping[str, Any]]) -> str:
     )
     if config.path == DEFAULT_PATH:
         text += (
-            f"Why `{DEFAULT_PATH}`: the shortest class-1 path of the battlefield (46 m, ~40 s driven, so ~1-2 core "
-            "seconds an episode) and the path of docs/faults.md's table of effects, so the two can be read together. "
-            "It is not a path chosen for ≥ 4 landmarks in view: where only 3 are, RAIM can flag a fix but not "
-            "exclude a landmark (docs/integrity.md).\n\n"
+            f"Why `{DEFAULT_PATH}` (the default; figures for the battlefield): a short path (47 m, ~40 s driven, ~1 "
+            "core second an episode) with the most "
+            "landmarks per fix of the short paths (3.77, and ≥ 4 in 77 % of the fixes of a clean run; pc1-p1 has 3.00 "
+            "and never 4), so RAIM can exclude a landmark and the monitor can test one against the others "
+            "(docs/integrity.md).\n\n"
         )
     if config.trials >= FULL_TRIALS:
         return text
