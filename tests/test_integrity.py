@@ -13,7 +13,14 @@ from secnav.defences import DefenceConfig
 from secnav.description.scenario import load_scenario
 from secnav.estimation.ekf import ExtendedKalmanFilter
 from secnav.estimation.estimators import EstimatorConfig
-from secnav.estimation.integrity import IntegrityConfig, IntegrityGuard, k_factor, protection_level, sigma_major
+from secnav.estimation.integrity import (
+    FaultBias,
+    IntegrityConfig,
+    IntegrityGuard,
+    k_factor,
+    protection_level,
+    sigma_major,
+)
 from secnav.estimation.motion import MotionLimits, ProcessNoise, sample
 from secnav.guidance.safe_path import build_safe_path
 from secnav.metrics import integrity_stats
@@ -186,3 +193,154 @@ def test_stanford_diagram_is_drawn(tmp_path):
     err = np.abs(rng.normal(0, 0.3, 5000))
     out = stanford_diagram(hpl, err, np.full(5000, 3.0), tmp_path / "s.png", title="test")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# mutation-found gaps (docs/mutation.md): the validation's boundaries and messages, the guard's arithmetic by hand
+
+
+def test_k_factor_accepts_exactly_the_open_unit_interval():
+    assert k_factor(0.5) == pytest.approx(math.sqrt(2.0 * math.log(2.0)))
+    for bad in (0.0, 1.0, 1.5, -0.1):
+        with pytest.raises(ValueError, match=rf"^integrity_risk must be in \(0, 1\), got {bad}$"):
+            k_factor(bad)
+
+
+def test_sigma_major_reads_only_the_position_block_of_a_full_covariance():
+    # The navigator's 4 x 4 state covariance: heading and speed variances larger than the position's must not count.
+    P = np.diag([4.0, 1.0, 100.0, 50.0])
+    P[0, 1] = P[1, 0] = 1.0
+    # eigenvalues of [[4, 1], [1, 1]]: (5 ± sqrt(13)) / 2
+    assert sigma_major(P) == pytest.approx(math.sqrt((5.0 + math.sqrt(13.0)) / 2.0))
+    assert sigma_major(np.array([[1, 0], [0, 9]])) == pytest.approx(3.0)  # integers are numbers too
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("integrity_risk", 1.0, r"^integrity_risk must be in \(0, 1\), got 1.0$"),
+        ("covariance_inflation", 0.99, r"^IntegrityConfig.covariance_inflation must be >= 1, got 0.99$"),
+        ("slow_fraction", 0.0, r"^IntegrityConfig: need 0 < slow_fraction < stop_fraction <= 1$"),
+        ("slow_fraction", 0.9, r"^IntegrityConfig: need 0 < slow_fraction < stop_fraction <= 1$"),  # = stop
+        ("stop_fraction", 1.5, r"^IntegrityConfig: need 0 < slow_fraction < stop_fraction <= 1$"),
+        ("resume_fraction", 0.0, r"^IntegrityConfig: need 0 < resume_fraction <= stop_fraction$"),
+        ("resume_fraction", 0.95, r"^IntegrityConfig: need 0 < resume_fraction <= stop_fraction$"),
+        ("min_speed_fraction", 0.0, r"^IntegrityConfig.min_speed_fraction must be in \(0, 1\], got 0.0$"),
+        ("min_speed_fraction", 1.5, r"^IntegrityConfig.min_speed_fraction must be in \(0, 1\], got 1.5$"),
+        ("half_width_m", -0.1, r"^IntegrityConfig.half_width_m must be >= 0, got -0.1$"),
+        ("stop_wait_s", -1.0, r"^IntegrityConfig.stop_wait_s must be >= 0, got -1.0$"),
+        ("rate_time_constant_s", float("nan"), r"^IntegrityConfig.rate_time_constant_s must be >= 0, got nan$"),
+        ("gate_streak", 0, r"^IntegrityConfig.gate_streak must be >= 1, got 0$"),
+    ],
+)
+def test_integrity_config_rejects_each_bad_field_naming_it(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        IntegrityConfig(**{field: value})
+
+
+def test_integrity_config_accepts_its_closed_bounds():
+    # Each bound the docstring states as inclusive is accepted at equality.
+    cfg = IntegrityConfig(
+        covariance_inflation=1.0,
+        stop_fraction=1.0,
+        resume_fraction=1.0,
+        min_speed_fraction=1.0,
+        half_width_m=0.0,
+        stop_wait_s=0.0,
+        rate_time_constant_s=0.0,
+        gate_streak=1,
+    )
+    assert (cfg.stop_fraction, cfg.resume_fraction, cfg.gate_streak) == (1.0, 1.0, 1)
+    assert IntegrityConfig(resume_fraction=0.9).resume_fraction == 0.9  # = stop_fraction
+
+
+def test_guard_hpl_growth_rate_is_a_first_order_filter_of_the_hpl_slope():
+    # tau = 1 s. Times start at 10 s (not 0) and the HPLs differ from the times, so neither stands in for the other.
+    guard = IntegrityGuard(IntegrityConfig(rate_time_constant_s=1.0, stop_wait_s=1e9))
+    assert guard.mode == "nominal" and guard.config.rate_time_constant_s == 1.0
+    speed, decel = 0.5, 0.5  # braking takes speed / decel = 1 s; decel below 1 m/s^2 on purpose
+    d = guard(10.0, 2.0, 100.0, speed, decel)
+    assert d.hpl_at_stop_m == 2.0  # no rate yet
+    d = guard(11.0, 3.0, 100.0, speed, decel)  # slope 1 m/s, a = dt / (dt + tau) = 1/2
+    rate = 0.5 * 1.0
+    assert d.hpl_at_stop_m == pytest.approx(3.0 + rate * speed / decel)
+    d = guard(13.0, 3.4, 100.0, speed, decel)  # slope 0.2 m/s over dt = 2 s, a = 2/3
+    rate += 2.0 / 3.0 * (0.2 - rate)
+    assert d.hpl_at_stop_m == pytest.approx(3.4 + rate * speed / decel)
+    d = guard(13.0, 50.0, 100.0, speed, decel)  # the same time again: no slope to take, the rate is kept
+    assert d.hpl_at_stop_m == pytest.approx(50.0 + rate * speed / decel)
+    # A shrinking HPL, a negative speed: no credit for either (the bound never goes below the HPL itself).
+    g2 = IntegrityGuard(IntegrityConfig(rate_time_constant_s=1.0))
+    g2(0.0, 5.0, 100.0, 1.0, 0.5)
+    assert g2(1.0, 4.0, 100.0, 1.0, 0.5).hpl_at_stop_m == 4.0
+    g3 = IntegrityGuard(IntegrityConfig(rate_time_constant_s=1.0))
+    g3(0.0, 1.0, 100.0, -1.0, 0.5)
+    assert g3(1.0, 2.0, 100.0, -1.0, 0.5).hpl_at_stop_m == 2.0
+    # rate 0.5 m/s, a slower rover (0.2 m/s) and a decel of 0 (clamped to 1e-6 m/s^2): 2.0 + 0.5 * 0.2 / 1e-6
+    g4 = IntegrityGuard(IntegrityConfig(rate_time_constant_s=1.0))
+    g4(0.0, 1.0, 1e9, 0.2, 0.0)
+    assert g4(1.0, 2.0, 1e9, 0.2, 0.0).hpl_at_stop_m == pytest.approx(2.0 + 0.5 * 0.2 / 1e-6)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.5])
+def test_guard_rate_with_short_or_no_smoothing(tau):
+    # tau = 0: the rate is the last slope (a = 1); tau = 0.5 s: a = dt / (dt + 0.5) = 2/3 for dt = 1 s.
+    guard = IntegrityGuard(IntegrityConfig(rate_time_constant_s=tau))
+    guard(0.0, 1.0, 100.0, 1.0, 1.0)
+    a = 1.0 if tau == 0.0 else 2.0 / 3.0
+    assert guard(1.0, 1.3, 100.0, 1.0, 1.0).hpl_at_stop_m == pytest.approx(1.3 + a * 0.3)
+
+
+def test_guard_modes_and_speed_at_their_exact_thresholds():
+    # Speed 0: the bound at the stop is the HPL itself, so each ratio HPL / AL is exact in binary.
+    cfg = IntegrityConfig(slow_fraction=0.5, stop_fraction=1.0, resume_fraction=0.25, min_speed_fraction=0.25)
+    guard, al = IntegrityGuard(cfg), 4.0
+    d = guard(0.0, 1.0, al, 0.0, 1.0)  # ratio 0.25
+    assert (d.mode, d.speed_scale, d.alert_limit_m, d.hpl_m) == ("nominal", 1.0, 4.0, 1.0)
+    d = guard(1.0, 2.0, al, 0.0, 1.0)  # ratio 0.5 = slow_fraction: not above it, still nominal
+    assert (d.mode, d.speed_scale) == ("nominal", 1.0)
+    # Between slow and stop the speed falls linearly from 1 to min_speed_fraction: at the middle (1 + 0.25) / 2.
+    d = guard(2.0, 3.0, al, 0.0, 1.0)  # ratio 0.75
+    assert d.mode == "slow" and d.speed_scale == pytest.approx(0.625)
+    d = guard(3.0, 3.96, al, 0.0, 1.0)  # ratio 0.99: nearly min_speed_fraction
+    assert d.mode == "slow" and d.speed_scale == pytest.approx(1.0 - 0.98 * 0.75)
+    assert guard.slowdowns == 1  # one slow-down, however many ticks it lasts
+    d = guard(4.0, 4.0, al, 0.0, 1.0)  # ratio 1.0 = stop_fraction: stop
+    assert (d.mode, d.speed_scale) == ("stop", 0.0) and guard.stops == 1 and guard.stopped_since == 4.0
+    d = guard(5.0, 1.5, al, 0.0, 1.0)  # ratio 0.375: above resume_fraction, still stopped
+    assert (d.mode, d.speed_scale) == ("stop", 0.0)
+    d = guard(6.0, 1.0, al, 0.0, 1.0)  # ratio 0.25 = resume_fraction: resumes
+    assert (d.mode, d.speed_scale) == ("nominal", 1.0) and guard.resumes == 1 and guard.stopped_since is None
+    assert not guard.gave_up(1e6)
+    guard(7.0, 4.0, al, 0.0, 1.0)
+    guard(8.0, 0.5, al, 0.0, 1.0)
+    assert (guard.stops, guard.resumes) == (2, 2)
+
+
+def test_guard_without_an_alert_limit_stops():
+    # AL <= 0: no room at all (the estimate is at or beyond the corridor's edge), whatever the HPL.
+    for al in (0.0, -1.0):
+        assert IntegrityGuard()(0.0, 0.01, al, 0.0, 1.0).mode == "stop"
+    assert IntegrityGuard()(0.0, 0.01, 0.8, 0.0, 1.0).mode == "nominal"  # a small but positive AL is a ratio
+
+
+def test_guard_gives_up_after_exactly_stop_wait_s():
+    guard = IntegrityGuard(IntegrityConfig(stop_wait_s=20.0))
+    assert not guard.gave_up(1e6)  # never stopped
+    guard(10.0, 10.0, 1.0, 0.0, 1.0)
+    assert guard.stopped_since == 10.0
+    assert not guard.gave_up(25.0) and not guard.gave_up(29.999)
+    assert guard.gave_up(30.0) and guard.gave_up(31.0)
+
+
+def test_fault_bias_is_the_median_innovation_of_a_long_enough_streak():
+    fb = FaultBias(gate_streak=3)
+    for x in (1, 7):
+        fb.update(False, x)
+        assert fb.bias_m == 0.0  # streak too short
+    fb.update(False, np.float32(2.0))
+    assert fb.bias_m == 2.0 and isinstance(fb.bias_m, float)  # median of {1, 7, 2}
+    fb.update(False, 4.0)
+    assert fb.bias_m == 3.0  # median of {1, 7, 2, 4}
+    fb.update(True, 100.0)
+    assert fb.bias_m == 0.0  # an accepted fix ends the streak
