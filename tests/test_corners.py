@@ -20,7 +20,7 @@ from secnav.episode import EpisodeConfig, run_episode
 from secnav.estimation import motion
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceConfig, path_corners
-from secnav.guidance.corners import find_corners
+from secnav.guidance.corners import Corner, CornerAdvice, CornerTracker, find_corners
 from secnav.guidance.safe_path import build_safe_path
 
 CORNERS = load_scenario(ROOT / "sim/scenes/corners.yaml")
@@ -185,3 +185,118 @@ def test_tracker_pivots_once_and_skips_a_corner_the_estimate_jumped_past():
     beyond = geo.point_at(second + CFG.lookahead_m + 1.0)
     cmd = g(np.array([beyond[0], beyond[1], 0.0, 1.0]))
     assert cmd.mode != "pivot" and g.corners.next == 2 and first < second
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# mutation-found gaps (docs/mutation.md): find_corners' radius rule by hand at each of its bounds, and the
+# tracker's advice on hand-made corners at the exact arc lengths where it changes
+
+
+def test_corner_directions_are_unit_and_a_pivot_reports_no_speed():
+    # Edges of 20, 20 and 2 m: the first vertex's directions stay unit vectors whatever the edge lengths.
+    ref = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [18.0, 20.0]])
+    corners = corners_of(ref, tolerance_m=0.5)
+    assert [c.vertex for c in corners] == [1, 2]
+    for c in corners:
+        assert np.hypot(*c.incoming) == pytest.approx(1.0) and np.hypot(*c.outgoing) == pytest.approx(1.0)
+    # Vertex 1 (90 degrees): R = min(0.5 / (sqrt 2 - 1), 0.5 * 20 / tan 45) = 1.207 m, the tolerance's bound.
+    assert corners[0].radius_m == pytest.approx(0.5 / (math.sqrt(2.0) - 1.0))
+    # A pivot corner stops: its speed is 0, whatever rate_fraction * m * R would be.
+    (p,) = corners_of(turn_path(90.0), pivot_below=CRUISE)
+    assert p.pivot and p.speed == 0.0 and p.radius_m > 0.0
+
+
+def test_a_straight_vertex_before_a_corner_does_not_hide_it():
+    ref = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [20.0, 20.0]])  # vertex 1 is straight
+    assert [c.vertex for c in corners_of(ref)] == [2]
+
+
+def test_sharp_turns_radius_by_hand():
+    # 150 degrees: half = 75 degrees, R = min(tol / (1 / cos 75 - 1), 0.5 * 20 / tan 75) = min(0.1746, 2.68).
+    (c,) = corners_of(turn_path(150.0), tolerance_m=0.5)
+    half = math.radians(75.0)
+    assert c.radius_m == pytest.approx(min(0.5 / (1.0 / math.cos(half) - 1.0), 10.0 / math.tan(half)))
+    # Same turn, a long tolerance: the edges bind, R = 0.5 * 2 / tan 75 with a 2 m edge.
+    ref = np.array(
+        [[0.0, 0.0], [2.0, 0.0], [2.0 + 2.0 * math.cos(math.radians(150)), 2.0 * math.sin(math.radians(150))]]
+    )
+    (c,) = corners_of(ref, tolerance_m=50.0)
+    assert c.radius_m == pytest.approx(1.0 / math.tan(half))
+    # A reversal (180 degrees) cannot be rounded at all.
+    (u,) = corners_of(np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 0.0]]))
+    assert u.radius_m == 0.0 and u.pivot and abs(u.turn_rad) == pytest.approx(math.pi)
+
+
+def test_cruise_and_pivot_thresholds_are_strict():
+    # A corner whose speed equals the cruise speed is no corner; one whose speed equals pivot_below is rounded.
+    (c,) = corners_of(turn_path(90.0), cruise=100.0, pivot_below=0.0)
+    assert corners_of(turn_path(90.0), cruise=c.speed, pivot_below=0.0) == ()
+    (same,) = corners_of(turn_path(90.0), cruise=100.0, pivot_below=c.speed)
+    assert not same.pivot and same.speed == c.speed
+
+
+def hand_corner(pivot: bool, s: float = 10.0, radius: float = 2.0) -> Corner:
+    """A left turn by 90 degrees at (10, 0), reached along +x at arc length ``s``, leaving along +y."""
+    return Corner(
+        vertex=1,
+        s=s,
+        point=np.array([10.0, 0.0]),
+        turn_rad=math.pi / 2,
+        radius_m=0.0 if pivot else radius,
+        speed=0.0 if pivot else 1.0,
+        pivot=pivot,
+        incoming=np.array([1.0, 0.0]),
+        outgoing=np.array([0.0, 1.0]),
+    )
+
+
+def tracker(*corners: Corner) -> CornerTracker:
+    return CornerTracker(corners, lookahead_m=2.0, stop_decel=0.5, arrive_m=0.5, align_rad=0.25)
+
+
+def test_tracker_advice_before_a_pivot_corner_by_hand():
+    t = tracker(hand_corner(True))
+    assert t.pivoting is False
+    far = t(np.array([2.0, 0.0]), 0.0, 2.0)  # 8 m before the vertex: braking curve sqrt(0 + 2 * 0.5 * 8)
+    assert far.target is None and far.speed_cap == pytest.approx(math.sqrt(8.0)) and far.stop_in_m == 8.0
+    edge = t(np.array([8.0, 0.0]), 0.0, 8.0)  # the lookahead just reaches the vertex: still no target
+    assert edge.target is None and edge.stop_in_m == 2.0
+    near = t(np.array([9.0, 0.0]), 0.0, 9.0)  # on the way in: the incoming line, a lookahead ahead (past the vertex)
+    np.testing.assert_allclose(near.target, [11.0, 0.0])
+    assert near.speed_cap == pytest.approx(1.0) and near.stop_in_m == 1.0 and not t.pivoting
+    arrived = t(np.array([9.5, 0.0]), 0.0, 9.5)  # arrive_m before the vertex: pivot
+    assert arrived == CornerAdvice(None, 0.0, 0.0, pytest.approx(math.pi / 2)) and t.pivoting
+    # Turned to within align_rad of the outgoing edge (exactly that, here): carry on, the corner is passed.
+    heading = math.atan2(1.0, 0.0)
+    assert t(np.array([10.0, 0.0]), heading - 0.375, 10.0).pivot_error == pytest.approx(0.375)
+    assert t(np.array([10.0, 0.0]), heading - 0.25, 10.0) is None and t.pivoting is False and t.next == 1
+    t.reset()
+    assert (t.next, t.pivoting) == (0, False)
+
+
+def test_tracker_skips_a_pivot_the_estimate_is_a_lookahead_past():
+    t = tracker(hand_corner(True))
+    assert t(np.array([10.0, 2.0]), 0.0, 12.0) is None and t.next == 1  # exactly a lookahead beyond the vertex
+    t2 = tracker(hand_corner(True))
+    assert t2(np.array([10.0, 1.9]), 0.0, 11.9).pivot_error is not None  # less than that: turn to it
+
+
+def test_tracker_advice_on_a_rounded_corner_by_hand():
+    c = hand_corner(False)  # R = 2 m: the arc runs from s = 10 - T to 10 + T, T = 2 tan 45 (= 2, to rounding)
+    start, end = c.s - c.tangent_m, c.s + c.tangent_m
+    t = tracker(c)
+    before = t(np.array([5.0, 0.0]), 0.0, 5.0)  # the lookahead (7 m) short of the arc
+    assert before.target is None and before.stop_in_m == math.inf
+    assert before.speed_cap == pytest.approx(math.sqrt(1.0 + 2.0 * 0.5 * (start - 5.0)))
+    way_in = t(np.array([7.0, 0.0]), 0.0, 7.0)  # lookahead inside the arc, rover before it: the incoming line
+    np.testing.assert_allclose(way_in.target, [9.0, 0.0])
+    assert way_in.stop_in_m == math.inf and way_in.speed_cap == pytest.approx(math.sqrt(1.0 + (start - 7.0)))
+    at_start = t(np.array([start, 0.0]), 0.0, start)  # the arc's start: aim at the outgoing line
+    np.testing.assert_allclose(at_start.target, [10.0, 2.0])  # foot point behind the vertex: from the vertex on
+    assert at_start.speed_cap == pytest.approx(1.0)
+    on_arc = t(np.array([9.6, 0.5]), 0.3, 10.0)  # foot point 0.5 m up the outgoing line
+    np.testing.assert_allclose(on_arc.target, [10.0, 2.5])
+    at_end = t(np.array([10.0, 2.0]), math.pi / 2, end)  # the arc's end: still this corner's advice
+    assert at_end is not None and t.next == 0
+    np.testing.assert_allclose(at_end.target, [10.0, 2.0 + 2.0])
+    assert t(np.array([10.0, 2.1]), math.pi / 2, end + 0.1) is None and t.next == 1
