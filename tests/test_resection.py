@@ -326,3 +326,66 @@ def test_residuals_at_a_landmark_are_finite():
     positions, ranges, sigmas, bearings, bearing_sigmas = arrays(measure(POSE, LAYOUTS["spread"]))
     r, j = residuals(np.array([*positions[0], 0.3]), positions, ranges, sigmas, bearings, bearing_sigmas)
     assert np.all(np.isfinite(r)) and np.all(np.isfinite(j))
+
+
+# --- mutation-found gaps (docs/mutation.md, second pass) ----------------------------------------------------
+
+
+def test_bad_arguments_are_refused_naming_them_exactly():
+    meas = measure(POSE, LAYOUTS["spread"])
+    with pytest.raises(ValueError, match=r"^min_landmarks must be >= 2, got 1$"):
+        resect(meas, POSE, MAP, min_landmarks=1)
+    for alpha in (0.0, 1.0):
+        with pytest.raises(ValueError, match=rf"^alpha must be in \(0, 1\), got {alpha}$"):
+            resect(meas, POSE, MAP, alpha=alpha)
+    with pytest.raises(ValueError, match=r"^landmark L1: bearing_rad must be finite, got inf$"):
+        RangeBearingMeasurement(meas[0].range, math.inf)
+    with pytest.raises(ValueError, match=r"^landmark L1: bearing_sigma_rad must be finite and > 0, got 0.0$"):
+        RangeBearingMeasurement(meas[0].range, 0.1, 0.0)
+
+
+def test_refusals_name_the_landmarks_and_the_degrees_of_freedom():
+    meas = measure(POSE, LAYOUTS["spread"])
+    few = resect(meas[:2], POSE, MAP)
+    assert few == NoFix("need at least 3 landmarks, got 2 (L1, L2)", ("L1", "L2"), "too_few")
+    three = resect(_corrupt(measure(POSE, LAYOUTS["three ahead"]), 0, d_range=6.0), POSE, MAP)
+    assert "with 3 dof" in three.reason and "too few landmarks to tell which is wrong" in three.reason
+    two_bad = _corrupt(_corrupt(measure(POSE, LAYOUTS["spread"]), 0, d_range=8.0), 2, d_range=-7.0)
+    refused = resect(two_bad, POSE, MAP)
+    assert "with 5 dof" in refused.reason and "no single landmark explains it" in refused.reason
+
+
+def test_a_range_only_landmark_counts_one_measurement():
+    meas = measure(POSE, LAYOUTS["spread"])
+    meas[1] = RangeBearingMeasurement(meas[1].range, meas[1].bearing_rad, None)
+    fix = resect(meas, (POSE[0] + 1.0, POSE[1] - 1.0, POSE[2]), MAP)
+    assert isinstance(fix, ResectionFix) and fix.dof == 4 + 3 - 3
+    assert math.hypot(fix.x - POSE[0], fix.y - POSE[1]) < 1e-6
+
+
+def test_the_exclusion_search_counts_its_evaluations_and_keeps_the_bounds():
+    lms = LAYOUTS["spread"]
+    meas = _corrupt(measure(POSE, lms), 1, d_range=8.0)
+    plain = resect(meas, POSE, MAP, alpha=None)  # the full set's solve alone
+    excl = resect(meas, POSE, MAP)
+    assert excl.excluded == "L2"
+    # the full solve, then one solve per landmark left out (each at least one evaluation)
+    assert excl.iterations >= plain.iterations + len(lms)
+    # A map edge 0.1 m short of the true x: the fix after the exclusion stays inside it too.
+    bounds = (0.0, 0.0, POSE[0] - 0.1, 200.0)
+    inside = resect(meas, POSE, bounds)
+    assert inside.excluded == "L2" and inside.x <= bounds[2]
+
+
+def test_jacobian_near_a_landmark_matches_central_differences():
+    # A landmark 0.5 m from the pose: the range and bearing rows there are steep but still differentiable.
+    lms = np.array([[100.4, 80.3], [130.0, 60.0], [90.0, 120.0]])
+    a = arrays(measure(POSE, lms))
+    q = np.array(POSE)
+    _, jac = residuals(q, *a)
+    num = np.empty_like(jac)
+    for k in range(3):
+        h = np.zeros(3)
+        h[k] = 1e-7
+        num[:, k] = (residuals(q + h, *a)[0] - residuals(q - h, *a)[0]) / 2e-7
+    np.testing.assert_allclose(jac, num, rtol=1e-5, atol=1e-4)
