@@ -46,6 +46,8 @@ __all__ = [
     "reached_goal",
     "reference_clearance",
     "resample_by_arc_length",
+    "stanford_histogram",
+    "stanford_normalised",
     "trajectory_length",
 ]
 
@@ -369,7 +371,8 @@ def path_metrics_many(
     the corridor as the exact round buffer of the reference, so a point is inside when its distance d to the
     reference is at most ``margin_m``, and its margin is ``margin_m − d``: exactly the signed distance to that
     buffer's edge outside it and beside straight parts, and a lower bound at the inner side of a bend; it differs
-    from the polygon's by at most the chords' sagitta, ``margin_m (1 − cos(π/16))`` (8 cm at 4 m).
+    from the polygon's by at most the chords' sagitta, ``margin_m (1 − cos(π/64))`` (5 mm at 4 m; shapely cuts a
+    quarter circle into 16 chords).
     """
     if corridor not in ("polygon", "buffer"):
         raise ValueError(f"corridor must be 'polygon' or 'buffer', got {corridor!r}")
@@ -384,9 +387,10 @@ def path_metrics_many(
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     pts = np.concatenate(runs)
     approx = geometry.margin_m - _polyline_distance(pts, geometry.reference)
-    # The corridor is the reference buffered by margin_m with its arcs cut into chords (8 per quarter circle): it
-    # lies inside the exact buffer and holds every point within margin_m - sag of the reference. So a point with
-    # approx > sag is inside, one with approx < 0 outside, and only the band in between needs the polygon test.
+    # The corridor is the reference buffered by margin_m with its arcs cut into chords (shapely's 16 per quarter
+    # circle): it lies inside the exact buffer and holds every point within margin_m (1 - cos(pi/64)) less than
+    # margin_m of the reference. sag is a generous bound on that (24 times it), so a point with approx > sag is
+    # inside, one with approx < 0 outside, and only the band in between needs the polygon test.
     if corridor == "buffer":
         inside = approx >= 0.0
         margin = np.minimum.reduceat(approx, starts)

@@ -688,3 +688,28 @@ def test_path_metrics_many_finds_the_least_margin_where_the_clearance_misleads()
     got = path_metrics_many(runs, runs, geo, (), goal_radius_m=1.0)
     assert [g.min_margin_m for g in got] == [pytest.approx(2.8, abs=1e-12)] * 2
     assert got == [path_metrics(t, t, geo, (), goal_radius_m=1.0) for t in runs]
+
+
+# mutation-found gaps after the speed-up merge (docs/mutation.md): a hazard's edge counts as inside, also where
+# the bounding-box shortcuts meet it.
+
+TALL = Hazard(id="tall", kind="minefield", polygon=((0.0, 5.0), (2.0, 5.0), (2.0, 7.0), (0.0, 7.0)))  # y-min > x-min
+
+
+@pytest.mark.parametrize(
+    "run",
+    [
+        [(5.0, 0.0), (10.0, 0.5)],  # the run's largest x is the square's left edge
+        [(12.0, 0.5), (15.0, 0.0)],  # the run's smallest x is its right edge
+        [(5.0, 0.0), (11.0, -1.0), (15.0, 0.0)],  # a point on its bottom edge
+        [(5.0, 0.0), (11.0, 1.0), (15.0, 0.0)],  # on its top edge
+        [(1.0, 8.0), (1.0, 6.0), (4.0, 6.0)],  # inside the tall box, at an x below its y-min
+        [(3.0, 6.0), (2.0, 6.5), (1.0, 7.0)],  # its right edge, then its top edge: one entry
+    ],
+)
+def test_path_metrics_many_counts_a_point_on_a_hazards_edge(run):
+    geo = build_safe_path(L_PATH)
+    t = np.array(run)
+    want = path_metrics(t, t, geo, (SQUARE, TALL), goal_radius_m=1.0)
+    assert want.hazard_intrusions == 1  # shapely: the boundary belongs to the polygon
+    assert path_metrics_many([t], [t], geo, (SQUARE, TALL), goal_radius_m=1.0) == [want]
