@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from secnav.estimation.landmark_monitor import LandmarkMonitor, MonitorConfig, MonitoredLandmark, landmark_nis
+from secnav.estimation.landmark_monitor import (
+    LandmarkMonitor,
+    MonitorConfig,
+    MonitoredLandmark,
+    landmark_innovation,
+    landmark_nis,
+    pose_from,
+)
 
 LANDMARKS = {f"L{i}": (40 * math.cos(a), 40 * math.sin(a)) for i, a in enumerate((0.2, 0.9, 1.7, -0.6, -1.3))}
 P = np.diag([0.2**2, 0.2**2, 0.01**2, 0.05**2])
@@ -108,3 +115,177 @@ def test_config_is_validated():
         MonitorConfig(window=3, min_observations=4)
     with pytest.raises(ValueError, match="probability"):
         MonitorConfig(probability=0.0)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# mutation-found gaps (docs/mutation.md): the NIS and the pose fit by hand, the windowed test at its bounds
+
+
+def test_config_rejects_each_bad_field_naming_it():
+    MonitorConfig(window=1, min_observations=1, min_agreeing=1)  # the bounds themselves are accepted
+    for kw in ({"window": 0, "min_observations": 0}, {"min_observations": 0}, {"window": 3, "min_observations": 4}):
+        with pytest.raises(ValueError, match=r"^MonitorConfig: need 1 <= min_observations <= window, got "):
+            MonitorConfig(**kw)
+    for name in ("probability", "agree_probability"):
+        for bad in (0.0, 1.0):
+            with pytest.raises(ValueError, match=rf"^MonitorConfig.{name} must be in \(0, 1\), got {bad}$"):
+                MonitorConfig(**{name: bad})
+    for name in ("sigma_scale", "bearing_sigma_rad", "far_bearing_sigma_rad", "range_sigma_floor_m", "raim_nis"):
+        with pytest.raises(ValueError, match=rf"^MonitorConfig.{name} must be > 0, got 0.0$"):
+            MonitorConfig(**{name: 0.0})
+    with pytest.raises(ValueError, match=r"^MonitorConfig.min_agreeing must be >= 1, got 0$"):
+        MonitorConfig(min_agreeing=0)
+
+
+def _nis_by_hand(y_r, y_b, r_meas, p_diag, sigma_r, sigma_b, scale, floors=(0.05, 0.05, 0.005)):
+    """NIS of a landmark 10 m ahead along +x from the pose (0, 0, 0): H = [[-1, 0, 0], [0, -1/10, -1]] in (x, y,
+    theta), so with a diagonal prior S is diagonal: S_rr = P_xx + (s sigma_r)^2, S_bb = P_yy / 100 + P_tt +
+    (s sigma_b)^2 (each prior variance floored)."""
+    pxx, pyy, ptt = (max(p, f * f) for p, f in zip(p_diag, floors, strict=True))
+    s_rr = pxx + (scale * sigma_r) ** 2
+    s_bb = pyy / 100.0 + ptt + (scale * sigma_b) ** 2
+    return y_r * y_r / s_rr + y_b * y_b / s_bb, math.hypot(y_r, y_b * r_meas)
+
+
+@pytest.mark.parametrize("p_diag", [(0.0, 0.0, 0.0), (0.3**2, 0.2**2, 0.02**2)])
+def test_nis_and_innovation_length_by_hand(p_diag):
+    cfg = MonitorConfig(sigma_scale=1.5, bearing_sigma_rad=0.02, far_bearing_sigma_rad=0.004, far_range_m=10.6)
+    state = (0.0, 0.0, 0.0, 1.0)
+    P4 = np.diag([*p_diag, 0.7])
+    near = MonitoredLandmark("a", (10.0, 0.0), 10.5, 0.03, 0.2)  # 10.5 m < far_range_m: the near bearing sigma
+    want = _nis_by_hand(0.5, 0.03, 10.5, p_diag, 0.2, 0.02, 1.5)
+    assert landmark_innovation(state, P4, near, cfg) == pytest.approx(want, rel=1e-12)
+    assert landmark_nis(state, P4, near, cfg) == pytest.approx(want[0], rel=1e-12)
+    far = MonitoredLandmark("a", (10.0, 0.0), 10.6, -0.03, 0.01)  # exactly far_range_m: far; sigma below the floor
+    want = _nis_by_hand(0.6, -0.03, 10.6, p_diag, 0.05, 0.004, 1.5)
+    assert landmark_innovation(state, P4, far, cfg) == pytest.approx(want, rel=1e-12)
+    np.testing.assert_array_equal(P4, np.diag([*p_diag, 0.7]))  # the caller's covariance is not floored in place
+
+
+def _truth_measurements(pose, positions, sigma=0.2, noise=None):
+    out = []
+    for k, (lx, ly) in enumerate(positions):
+        dx, dy = lx - pose[0], ly - pose[1]
+        r, b = math.hypot(dx, dy), math.atan2(dy, dx) - pose[2]
+        if noise is not None:
+            r, b = r + noise[k][0], b + noise[k][1]
+        out.append(MonitoredLandmark(f"L{k}", (lx, ly), r, b, sigma))
+    return out
+
+
+def test_pose_from_recovers_the_pose_with_its_covariance_and_dof():
+    cfg = config()
+    pose = (3.0, -2.0, 0.4)
+    positions = [(30.0, 5.0), (-10.0, 25.0), (5.0, -30.0), (20.0, 20.0)]
+    fit = pose_from(_truth_measurements(pose, positions), (0.0, 0.0, 0.3, 1.7), cfg)
+    assert fit is not None
+    x, P4, chi2, dof = fit
+    np.testing.assert_allclose(x, [*pose, 1.7], atol=1e-6)  # v is the start's
+    assert chi2 == pytest.approx(0.0, abs=1e-8) and dof == 2 * 4 - 3
+
+    # The covariance is (J^T J)^-1 of the normalised measurements, J here by central differences of their
+    # definitions (sigma_r 0.2 m; the bearing sigma 0.01 rad of config()).
+    def predicted(q):
+        return np.concatenate(
+            [
+                [math.hypot(lx - q[0], ly - q[1]) / 0.2 for lx, ly in positions],
+                [(math.atan2(ly - q[1], lx - q[0]) - q[2]) / 0.01 for lx, ly in positions],
+            ]
+        )
+
+    J = np.empty((8, 3))
+    for k in range(3):
+        h = np.zeros(3)
+        h[k] = 1e-6
+        J[:, k] = (predicted(np.array(pose) + h) - predicted(np.array(pose) - h)) / 2e-6
+    np.testing.assert_allclose(P4[:3, :3], np.linalg.inv(J.T @ J), rtol=1e-5)
+    assert not np.any(P4[3]) and not np.any(P4[:, 3])
+    # Noisy ranges: chi2 is the sum of the squared normalised residuals at the fitted pose.
+    noise = [(0.3, 0.01), (-0.2, -0.005), (0.1, 0.0), (-0.25, 0.008)]
+    x, _, chi2, _ = pose_from(_truth_measurements(pose, positions, noise=noise), (0.0, 0.0, 0.3, 0.0), cfg)
+    meas = _truth_measurements(pose, positions, noise=noise)
+    rr = [(m.range_m - math.hypot(m.position[0] - x[0], m.position[1] - x[1])) / 0.2 for m in meas]
+    rb = [
+        math.remainder(m.bearing_rad - (math.atan2(m.position[1] - x[1], m.position[0] - x[0]) - x[2]), 2 * math.pi)
+        / 0.01
+        for m in meas
+    ]
+    assert chi2 == pytest.approx(float(np.sum(np.square(rr)) + np.sum(np.square(rb))), rel=1e-6)
+
+
+def test_pose_from_refuses_too_few_or_degenerate_landmarks():
+    cfg = config()
+    one = _truth_measurements((0.0, 0.0, 0.0), [(10.0, 0.0)])
+    assert pose_from(one, (0.0, 0.0, 0.0, 0.0), cfg) is None
+    same = _truth_measurements((0.0, 0.0, 0.0), [(10.0, 0.0), (10.0, 0.0)])  # one point twice: turns about it
+    assert pose_from(same, (0.0, 0.0, 0.0, 0.0), cfg) is None
+    two = _truth_measurements((0.0, 0.0, 0.0), [(10.0, 0.0), (0.0, 12.0)])  # two points: 4 measurements, 1 dof
+    fit = pose_from(two, (0.5, -0.5, 0.05, 0.0), cfg)
+    assert fit is not None and fit[3] == 1
+    np.testing.assert_allclose(fit[0][:3], [0.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_windowed_threshold_is_chi2_of_twice_the_frames():
+    mon = LandmarkMonitor(config(probability=1e-4))
+    for frames in (1, 4, 10):
+        assert mon.threshold(frames) == pytest.approx(stats.chi2.isf(1e-4, 2 * frames), rel=1e-10)
+
+
+def test_raim_evidence_declares_when_the_sum_reaches_the_threshold():
+    # Evidence from RAIM exclusions only: raim_nis each frame, so the sum after m frames is m raim_nis, declared
+    # at the first m >= min_observations whose sum reaches chi2.ppf(1 - probability, 2 m).
+    cfg = config(raim_nis=12.0, min_observations=2, window=6)
+    mon = LandmarkMonitor(cfg)
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = [m for m in _truth_measurements(pose, list(LANDMARKS.values())) if m.id != "L4"]
+    m_first = next(m for m in range(2, 7) if 12.0 * m >= stats.chi2.isf(cfg.probability, 2 * m))
+    for k in range(1, 7):
+        got = mon.update(0.5 * k, pose, ms, raim_excluded=("L4",))
+        if k < m_first:
+            assert got == () and mon.excluded == frozenset()
+        else:
+            break
+    assert m_first > cfg.min_observations  # some frames had enough observations but too small a sum
+    (d,) = got
+    assert (d.id, d.t, d.frames) == ("L4", 0.5 * m_first, m_first)
+    assert d.statistic == pytest.approx(12.0 * m_first) and d.threshold == pytest.approx(
+        stats.chi2.isf(cfg.probability, 2 * m_first)
+    )
+    assert mon.declared == {"L4": d} and set(mon.last_nis) == {"L0", "L1", "L2", "L3"}
+    # Declared landmarks are out for good: no more evidence, never declared twice.
+    assert mon.update(10.0, pose, ms, raim_excluded=("L4",)) == ()
+
+
+def test_raim_evidence_needs_enough_consistent_others():
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = [m for m in _truth_measurements(pose, list(LANDMARKS.values())) if m.id != "L4"]
+    # Only two others in the frame, fewer than min_agreeing (3): no evidence at all.
+    mon = LandmarkMonitor(config(min_observations=1, raim_nis=1e3))
+    assert mon.update(0.0, pose, ms[:2], raim_excluded=("L4",)) == ()
+    # The others inconsistent among themselves (L0's range 5 m off): no evidence on the excluded one, whose 1e3
+    # would make it the frame's worst; L0 itself, tested against the three good ones, is declared instead.
+    bad = [
+        MonitoredLandmark(m.id, m.position, m.range_m + (5.0 if m.id == "L0" else 0.0), m.bearing_rad, m.sigma_m)
+        for m in ms
+    ]
+    assert [d.id for d in mon.update(0.1, pose, bad, raim_excluded=("L4",))] == ["L0"]
+    # Consistent others: declared at once (one frame of 1e3 is beyond chi2.ppf(1 - 1e-7, 2)).
+    fresh = LandmarkMonitor(config(min_observations=1, raim_nis=1e3))
+    assert [d.id for d in fresh.update(0.2, pose, ms, raim_excluded=("L4",))] == ["L4"]
+
+
+def test_suspect_offset_is_the_mean_innovation_of_a_window_failing_the_looser_test():
+    # Noise-free ranges, L2 1.2 m farther than the map says: the others fix the pose exactly, so L2's innovation
+    # is its 1.2 m range error, frame after frame; its NIS sum fails chi2 at 1e-3 but not yet at 1e-7.
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = _truth_measurements(pose, list(LANDMARKS.values()), sigma=0.4)
+    ms[2] = MonitoredLandmark("L2", ms[2].position, ms[2].range_m + 1.2, ms[2].bearing_rad, 0.4)
+    mon = LandmarkMonitor(config())
+    for k in range(3):
+        assert mon.update(0.2 * k, pose, ms) == ()
+        assert mon.suspect_offset_m() == 0.0  # fewer frames than min_observations
+    assert mon.update(0.6, pose, ms) == ()
+    total = 4 * mon.last_nis["L2"]
+    assert stats.chi2.isf(1e-3, 8) <= total < stats.chi2.isf(1e-7, 8)  # the case this test is about
+    assert mon.suspect_offset_m() == pytest.approx(1.2, abs=1e-6)
+    assert mon.suspect_offset_m(probability=stats.chi2.sf(total, 8) / 2) == 0.0  # a test it still passes
