@@ -56,8 +56,7 @@ _STEREO_PURE = [
     "xǁRangeBearingǁfrom_body_origin",
 ]
 
-# Report row -> mutmut name patterns. The integrity/protection-level code and the kinematic world's batched
-# maths go here (one row each) when they land, with their files in pyproject.toml's [tool.mutmut].
+# Report row -> mutmut name patterns, each module's file in pyproject.toml's [tool.mutmut] only_mutate.
 MODULES: dict[str, list[str]] = {
     "metrics.py": ["secnav.metrics.*"],
     "estimation/motion.py": ["secnav.estimation.motion.*"],
@@ -76,6 +75,12 @@ MODULES: dict[str, list[str]] = {
     "perception/stereo.py": [  # the range/bearing maths only
         f"secnav.perception.stereo.{f}__mutmut_*" for f in _STEREO_PURE
     ],
+    # The kinematic world's batched maths: generated, but only tests/test_kinematic.py calls it, which is not in
+    # pytest_add_cli_args_test_selection (adding it changes mutmut's test-selection fingerprint, which clears every
+    # cached verdict: it waits for a full `make mutation`), so their mutants read "no test" (docs/mutation.md).
+    "estimation/batch.py": ["secnav.estimation.batch.*"],
+    "guidance/batch.py": ["secnav.guidance.batch.*"],
+    "perception/batch_trilateration.py": ["secnav.perception.batch_trilateration.*"],
 }
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
