@@ -289,3 +289,128 @@ def test_suspect_offset_is_the_mean_innovation_of_a_window_failing_the_looser_te
     assert stats.chi2.isf(1e-3, 8) <= total < stats.chi2.isf(1e-7, 8)  # the case this test is about
     assert mon.suspect_offset_m() == pytest.approx(1.2, abs=1e-6)
     assert mon.suspect_offset_m(probability=stats.chi2.sf(total, 8) / 2) == 0.0  # a test it still passes
+
+
+def test_the_nis_does_not_depend_on_the_arrays_dtypes():
+    # An integer state and covariance (all zeros: every variance at its floor) are numbers like any other.
+    cfg = config()
+    lm = MonitoredLandmark("a", (10.0, 0.0), 10.5, 0.03, 0.2)
+    want = landmark_innovation((0.0, 0.0, 0.0, 1.0), np.zeros((4, 4)), lm, cfg)
+    assert landmark_innovation((0, 0, 0, 1), np.zeros((4, 4), dtype=int), lm, cfg) == pytest.approx(want, rel=1e-12)
+    assert LandmarkMonitor(cfg).last_nis == {}
+
+
+def test_pose_from_weights_near_and_far_bearings_by_their_sigma():
+    # Bearings beyond far_range_m (25 m here) have the far sigma (0.004 rad), nearer ones the near (0.01 rad).
+    cfg = MonitorConfig(sigma_scale=1.0, bearing_sigma_rad=0.01, far_bearing_sigma_rad=0.004, far_range_m=25.0)
+    pose = (1.0, 2.0, -0.3)
+    positions = [(31.0, 2.0), (1.0, 14.0), (-9.0, -8.0), (21.0, 32.0)]  # 30, 12, 14.1 and 36.1 m away
+    meas = _truth_measurements(pose, positions)
+    sb = [0.004 if m.range_m >= 25.0 else 0.01 for m in meas]
+    fit = pose_from(meas, (0, 0, 0, 1), cfg)  # an integer start is a start like any other
+    np.testing.assert_allclose(fit[0], [*pose, 1.0], atol=1e-6)
+
+    def predicted(q):
+        return np.concatenate(
+            [
+                [math.hypot(lx - q[0], ly - q[1]) / 0.2 for lx, ly in positions],
+                [(math.atan2(ly - q[1], lx - q[0]) - q[2]) / s for (lx, ly), s in zip(positions, sb, strict=True)],
+            ]
+        )
+
+    J = np.empty((8, 3))
+    for k in range(3):
+        h = np.zeros(3)
+        h[k] = 1e-6
+        J[:, k] = (predicted(np.array(pose) + h) - predicted(np.array(pose) - h)) / 2e-6
+    np.testing.assert_allclose(fit[1][:3, :3], np.linalg.inv(J.T @ J), rtol=1e-5)
+
+
+def test_pose_from_with_a_landmark_closer_than_a_metre_and_bearings_a_turn_off():
+    pose = (3.0, -2.0, 0.4)
+    positions = [(3.6, -2.3), (-10.0, 25.0), (5.0, -30.0)]  # the first 0.67 m away
+    fit = pose_from(_truth_measurements(pose, positions), (3.2, -2.1, 0.35, 0.0), config())
+    np.testing.assert_allclose(fit[0][:3], pose, atol=1e-6)
+    # A bearing given a full turn more or less is the same direction.
+    turned = [
+        MonitoredLandmark(m.id, m.position, m.range_m, m.bearing_rad + s * 2 * math.pi, m.sigma_m)
+        for m, s in zip(_truth_measurements(pose, positions), (1, -1, 2), strict=True)
+    ]
+    np.testing.assert_allclose(pose_from(turned, (3.2, -2.1, 0.35, 0.0), config())[0][:3], pose, atol=1e-6)
+
+
+def test_pose_from_refuses_nearly_coincident_landmarks_whatever_the_sigmas():
+    # Two landmarks delta apart: the pose turns about them almost freely as delta -> 0. Whether the fit is refused
+    # is a property of the geometry (the determinant against the trace cubed), not of the sigmas' scale.
+    def refused(delta, scale):
+        cfg = MonitorConfig(sigma_scale=scale, bearing_sigma_rad=0.01, far_bearing_sigma_rad=0.01)
+        meas = _truth_measurements((0.0, 0.0, 0.0), [(10.0, 0.0), (10.0, delta)])
+        return pose_from(meas, (0.0, 0.0, 0.0, 0.0), cfg) is None
+
+    deltas = np.logspace(-7, 0, 22)
+    decisions = [refused(d, 1.0) for d in deltas]
+    assert decisions[0] and not decisions[-1]  # 0.1 um apart refused, 1 m apart fitted
+    for scale in (1e-3, 1e3):
+        assert [refused(d, scale) for d in deltas] == decisions
+
+
+def test_a_landmark_is_tested_only_against_others_that_agree_and_fix_the_pose():
+    pose = (0.0, 0.0, 0.1, 1.0)
+    good = _truth_measurements(pose, [(30.0, 5.0), (-10.0, 25.0), (5.0, -30.0)])
+    # C's range 5 m off: A's and B's others (B or A with C, one degree of freedom) disagree, so only C is tested.
+    bad = [*good[:2], MonitoredLandmark("L2", good[2].position, good[2].range_m + 5.0, good[2].bearing_rad, 0.2)]
+    mon = LandmarkMonitor(config(min_agreeing=1))
+    mon.update(0.0, pose, bad)
+    assert set(mon.last_nis) == {"L2"}
+    # D and E at one point: the first landmark's others (D, E) cannot fix the pose; D's and E's can.
+    same = _truth_measurements(pose, [(30.0, 5.0), (-10.0, 25.0), (-10.0, 25.0)])
+    same = [
+        same[0],
+        *(
+            MonitoredLandmark(i, m.position, m.range_m, m.bearing_rad, m.sigma_m)
+            for i, m in zip(("D", "E"), same[1:], strict=True)
+        ),
+    ]
+    mon.update(0.2, pose, same)
+    assert set(mon.last_nis) == {"D", "E"}
+
+
+def test_raim_evidence_at_exactly_min_agreeing_and_with_a_one_dof_fit():
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = [m for m in _truth_measurements(pose, list(LANDMARKS.values())) if m.id != "L4"]
+    mon = LandmarkMonitor(config(min_observations=1, raim_nis=1e3))
+    assert [d.id for d in mon.update(0.0, pose, ms[:3], raim_excluded=("L4",))] == ["L4"]  # 3 = min_agreeing
+    # Two landmarks (a fit with one degree of freedom) that disagree: no evidence on the excluded one.
+    two = [ms[0], MonitoredLandmark(ms[1].id, ms[1].position, ms[1].range_m + 5.0, ms[1].bearing_rad, ms[1].sigma_m)]
+    mon2 = LandmarkMonitor(config(min_observations=1, raim_nis=1e3, min_agreeing=1))
+    assert mon2.update(0.0, pose, two, raim_excluded=("L4",)) == ()
+
+
+def test_the_window_forgets_old_frames():
+    # L2 1.17 m off, NIS ~ 6.2 a frame: ten frames sum below chi2.ppf(1 - 1e-7, 20), twenty would pass theirs.
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = _truth_measurements(pose, list(LANDMARKS.values()), sigma=0.4)
+    ms[2] = MonitoredLandmark("L2", ms[2].position, ms[2].range_m + 1.17, ms[2].bearing_rad, 0.4)
+    mon = LandmarkMonitor(config(window=10))
+    mon.update(0.0, pose, ms)
+    nis = mon.last_nis["L2"]
+    assert 10 * nis < mon.threshold(10) and 20 * nis >= mon.threshold(20)  # the case this test is about
+    for k in range(1, 40):
+        assert mon.update(0.2 * k, pose, ms) == ()
+
+
+def test_suspects_skip_short_windows_and_declared_landmarks():
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = _truth_measurements(pose, list(LANDMARKS.values()), sigma=0.4)
+    ms[2] = MonitoredLandmark("L2", ms[2].position, ms[2].range_m + 1.5, ms[2].bearing_rad, 0.4)
+    mon = LandmarkMonitor(config())
+    mon.update(0.0, pose, ms)  # L0's only frame: its window stays short, and it comes first
+    for k in range(1, 4):  # then three frames without L0: L2 (1.5 m off) fails the 1e-3 test, not yet 1e-7
+        assert mon.update(0.2 * k, pose, ms[1:]) == ()
+    assert mon.suspect_offset_m() == pytest.approx(1.5, abs=1e-6)
+    # Once L2 is declared it is no suspect any more.
+    big = [*ms[:2], MonitoredLandmark("L2", ms[2].position, ms[2].range_m + 5.0, ms[2].bearing_rad, 0.4), *ms[3:]]
+    for k in range(4, 20):
+        if mon.update(0.2 * k, pose, big):
+            break
+    assert mon.excluded == frozenset({"L2"}) and mon.suspect_offset_m() == 0.0
