@@ -435,3 +435,67 @@ def test_direct_lbfgsb_driver_matches_scipy_minimize_bit_for_bit(n, seed, sigma,
     assert x.tobytes() == ref.x.tobytes()
     assert fun == ref.fun
     assert nit == ref.nit
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# mutation-found gaps (docs/mutation.md, third round)
+
+
+def test_stereo_range_sigma_bounds_and_messages():
+    assert stereo_range_sigma(0.0, 700.0, 0.12) == 0.0  # a range of 0 is a range
+    assert stereo_range_sigma(0.5, 700.0, 0.12, 0.25) == pytest.approx(0.25 * 0.25 / (700.0 * 0.12))
+    with pytest.raises(ValueError, match=r"^range_m must be finite and >= 0, got -1.0$"):
+        stereo_range_sigma(-1.0, 700.0, 0.12)
+    for name in ("focal_px", "baseline_m", "disparity_sigma_px"):
+        args = {"focal_px": 700.0, "baseline_m": 0.12, "disparity_sigma_px": 0.25} | {name: 0.0}
+        with pytest.raises(ValueError, match=rf"^{name} must be finite and > 0, got 0.0$"):
+            stereo_range_sigma(10.0, **args)
+
+
+RING = [(150 + 45 * math.cos(a), 140 + 45 * math.sin(a)) for a in (0.3, 1.4, 2.9, 4.3, 5.3)]
+
+
+def _exact(truth, landmarks=RING, sigma=0.3):
+    return [RangeMeasurement(f"L{i}", p, math.dist(p, truth), sigma) for i, p in enumerate(landmarks)]
+
+
+def test_exact_ranges_need_no_refinement():
+    # The linear solution of exact ranges is the answer: L-BFGS-B starts there and takes no step.
+    fix = trilaterate(_exact((150.0, 140.0)), None)
+    assert fix.iterations == 0 and isinstance(fix.iterations, int)
+
+
+@pytest.mark.parametrize("bounds", [(0.0, 0.0, 148.0, 300.0), (0.0, 0.0, 300.0, 137.0)])
+def test_a_binding_bound_gives_the_constrained_optimum(bounds):
+    # The rover at (150, 140), the map ending short of it: the fix is the least-squares point on the map's edge
+    # (found here by a 1-D search along that edge), not the free optimum pushed onto it.
+    from scipy.optimize import minimize_scalar
+
+    meas = _exact((150.0, 140.0))
+    pos = np.array([m.position for m in meas])
+    r = np.array([m.range_m for m in meas])
+
+    def cost(x, y):
+        return float(np.sum((np.hypot(pos[:, 0] - x, pos[:, 1] - y) - r) ** 2))
+
+    fix = trilaterate(meas, bounds)
+    if bounds[2] < 150.0:
+        best = minimize_scalar(
+            lambda y: cost(bounds[2], y), bounds=(100.0, 180.0), method="bounded", options={"xatol": 1e-9}
+        )
+        assert fix.x == pytest.approx(bounds[2]) and fix.y == pytest.approx(best.x, abs=1e-4)
+    else:
+        best = minimize_scalar(
+            lambda x: cost(x, bounds[3]), bounds=(100.0, 200.0), method="bounded", options={"xatol": 1e-9}
+        )
+        assert fix.y == pytest.approx(bounds[3]) and fix.x == pytest.approx(best.x, abs=1e-4)
+    assert abs(best.x - (140.0 if bounds[2] < 150.0 else 150.0)) > 0.05  # the free optimum's other coordinate differs
+
+
+def test_refusals_name_their_landmarks_and_code():
+    meas = _exact((150.0, 140.0))
+    meas[1] = RangeMeasurement("L1", meas[1].position, meas[1].range_m + 3.0, 0.3)
+    rms = trilaterate(meas, MAP).residual_rms_m
+    assert isinstance(trilaterate(meas, MAP, max_residual_m=rms), Fix)  # at the limit: kept
+    refused = trilaterate(meas, MAP, max_residual_m=rms * 0.99)
+    assert refused.landmarks == ("L0", "L1", "L2", "L3", "L4") and refused.code == "inconsistent"
