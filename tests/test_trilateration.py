@@ -499,3 +499,43 @@ def test_refusals_name_their_landmarks_and_code():
     assert isinstance(trilaterate(meas, MAP, max_residual_m=rms), Fix)  # at the limit: kept
     refused = trilaterate(meas, MAP, max_residual_m=rms * 0.99)
     assert refused.landmarks == ("L0", "L1", "L2", "L3", "L4") and refused.code == "inconsistent"
+
+
+def test_exact_ranges_give_the_exact_linear_solution():
+    fix = trilaterate(_exact((150.0, 140.0)), None)
+    assert fix.initial == pytest.approx((150.0, 140.0), abs=1e-9)
+
+
+def _info_inverse(points, at, sigmas):
+    """(J^T W J)^-1 with J's rows the unit vectors from the landmarks to ``at``, a landmark at ``at`` left out."""
+    rows = [
+        (np.subtract(at, p) / math.dist(at, p), s) for p, s in zip(points, sigmas, strict=True) if math.dist(at, p) > 0
+    ]
+    info = sum(np.outer(u, u) / (s * s) for u, s in rows)
+    return np.linalg.inv(info)
+
+
+def test_a_fix_on_a_landmark_has_the_covariance_of_the_others():
+    # The rover exactly at L0 (range 0) with L1 half a metre away: L0 gives no direction, L1 a full one.
+    lms = [(150.0, 140.0), (150.5, 140.0), (150.0, 185.0), (110.0, 120.0), (190.0, 110.0)]
+    meas = _exact((150.0, 140.0), lms)
+    fix = trilaterate(meas, None, hint=(150.2, 140.1))
+    assert fix.position == pytest.approx((150.0, 140.0), abs=1e-6)
+    np.testing.assert_allclose(fix.covariance, _info_inverse(lms, fix.position, [0.3] * 5), rtol=1e-5)
+
+
+def test_the_singularity_test_does_not_depend_on_orientation_or_scale():
+    # Two landmarks seen at directions delta apart: nearly parallel rows. Refused or not, the same whether the
+    # layout is turned or every sigma scaled.
+    from secnav.perception.trilateration import _covariance
+
+    def refused(delta, turn, sigma):
+        a = np.array([turn, turn + delta])
+        diff = np.stack([np.cos(a), np.sin(a)], axis=1) * 20.0
+        return _covariance(diff, np.full(2, 20.0), np.full(2, sigma)) is None
+
+    deltas = np.logspace(-9, -1, 25)
+    decisions = [refused(d, 0.0, 0.3) for d in deltas]
+    assert decisions[0] and not decisions[-1]
+    for turn, sigma in ((0.7, 0.3), (2.0, 0.3), (0.0, 1e-3), (0.0, 1e3), (1.1, 20.0)):
+        assert [refused(d, turn, sigma) for d in deltas] == decisions
