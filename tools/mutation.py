@@ -84,13 +84,18 @@ MODULES: dict[str, list[str]] = {
 }
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
-# run is (docs/mutation.md). Guidance, trilateration and stereo have no run after their tests; resection is at 94 %.
+# run is (docs/mutation.md). hull, safe_path, controller, trilateration and stereo are not there yet, nor the
+# kinematic world's batched maths (no selected test).
 SAMPLE_MODULES = (
     "metrics.py",
     "estimation/motion.py",
     "estimation/ekf.py",
     "estimation/estimators.py",
     "estimation/landmark_model.py",
+    "estimation/integrity.py",
+    "perception/raim.py",
+    "perception/resection.py",
+    "guidance/corners.py",
 )
 
 KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
