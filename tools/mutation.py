@@ -93,6 +93,7 @@ SAMPLE_MODULES = (
     "estimation/estimators.py",
     "estimation/landmark_model.py",
     "estimation/integrity.py",
+    "estimation/landmark_monitor.py",
     "perception/raim.py",
     "perception/resection.py",
     "guidance/corners.py",
