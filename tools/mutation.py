@@ -84,7 +84,7 @@ MODULES: dict[str, list[str]] = {
 }
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
-# run is (docs/mutation.md). hull, safe_path, controller, trilateration and stereo are not there yet, nor the
+# run is (docs/mutation.md). hull, safe_path, trilateration and stereo are not there yet, nor the
 # kinematic world's batched maths (no selected test).
 SAMPLE_MODULES = (
     "metrics.py",
@@ -97,6 +97,7 @@ SAMPLE_MODULES = (
     "perception/raim.py",
     "perception/resection.py",
     "guidance/corners.py",
+    "guidance/controller.py",
 )
 
 KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
