@@ -56,8 +56,7 @@ _STEREO_PURE = [
     "xǁRangeBearingǁfrom_body_origin",
 ]
 
-# Report row -> mutmut name patterns. The integrity/protection-level code and the kinematic world's batched
-# maths go here (one row each) when they land, with their files in pyproject.toml's [tool.mutmut].
+# Report row -> mutmut name patterns, each module's file in pyproject.toml's [tool.mutmut] only_mutate.
 MODULES: dict[str, list[str]] = {
     "metrics.py": ["secnav.metrics.*"],
     "estimation/motion.py": ["secnav.estimation.motion.*"],
@@ -76,16 +75,29 @@ MODULES: dict[str, list[str]] = {
     "perception/stereo.py": [  # the range/bearing maths only
         f"secnav.perception.stereo.{f}__mutmut_*" for f in _STEREO_PURE
     ],
+    # The kinematic world's batched maths: generated, but only tests/test_kinematic.py calls it, which is not in
+    # pytest_add_cli_args_test_selection (adding it changes mutmut's test-selection fingerprint, which clears every
+    # cached verdict: it waits for a full `make mutation`), so their mutants read "no test" (docs/mutation.md).
+    "estimation/batch.py": ["secnav.estimation.batch.*"],
+    "guidance/batch.py": ["secnav.guidance.batch.*"],
+    "perception/batch_trilateration.py": ["secnav.perception.batch_trilateration.*"],
 }
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
-# run is (docs/mutation.md). Guidance, trilateration and stereo have no run after their tests; resection is at 94 %.
+# run is (docs/mutation.md). hull, safe_path, trilateration and stereo are not there yet, nor the
+# kinematic world's batched maths (no selected test).
 SAMPLE_MODULES = (
     "metrics.py",
     "estimation/motion.py",
     "estimation/ekf.py",
     "estimation/estimators.py",
     "estimation/landmark_model.py",
+    "estimation/integrity.py",
+    "estimation/landmark_monitor.py",
+    "perception/raim.py",
+    "perception/resection.py",
+    "guidance/corners.py",
+    "guidance/controller.py",
 )
 
 KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
