@@ -451,6 +451,7 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
             opt("--world", lambda t: t == "physics", choices("physics")),
             opt("--profile", lambda t: t == "calibrated", choices("calibrated")),
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
+            opt("--fix-method", lambda t: t in ("trilateration", "resection"), choices("trilateration", "resection")),
             fixed("--record", out_files),
             fixed("--out", out_dirs),
             opt(
@@ -537,6 +538,7 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
             WORKERS,
             SEED,
             opt("--perception", lambda t: t in ("rendered", "model"), choices("rendered", "model")),
+            opt("--fix-method", lambda t: t in ("trilateration", "resection"), choices("trilateration", "resection")),
             BACKEND,
             opt("--paths", paths_ok, PATH_LISTS),
             fixed("--out", out_dirs),
