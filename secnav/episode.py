@@ -279,9 +279,7 @@ def _perception(
     """
     rig = rig_calibration(scenario)  # the rover's calibration, whatever the true rig (baseline_error)
     d = config.navigator.defences
-    method = config.navigator.fix_method
-    # None: LanBLoc's and the sensor model's own default (the paper's trilateration, no RAIM).
-    lanbloc = lanbloc_config(scenario, d, method) if d.raim or method != "trilateration" else None
+    lanbloc = lanbloc_config(scenario, d, config.navigator.fix_method)
     if config.perception == "rendered":
         sensor: Sensor = RenderedStereo(world.model)
         if plan is None:

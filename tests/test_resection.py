@@ -61,6 +61,16 @@ def angle_diff(a, b):
     return math.remainder(a - b, 2 * math.pi)
 
 
+def _central_jacobian(q, a, h):
+    """The residuals' Jacobian at ``q`` by central differences of step ``h`` (the reference for the analytic one)."""
+    num = np.empty((len(residuals(q, *a)[0]), 3))
+    for k in range(3):
+        step = np.zeros(3)
+        step[k] = h
+        num[:, k] = (residuals(q + step, *a)[0] - residuals(q - step, *a)[0]) / (2 * h)
+    return num
+
+
 # --- Jacobian ---------------------------------------------------------------------------------------------
 
 
@@ -73,12 +83,7 @@ def test_jacobian_matches_central_differences():
     q = np.array([97.0, 83.0, 0.55])
     res, jac = residuals(q, *a)
     assert res.shape == (9,) and jac.shape == (9, 3)
-    num = np.empty_like(jac)
-    for k in range(3):
-        h = np.zeros(3)
-        h[k] = 1e-6
-        num[:, k] = (residuals(q + h, *a)[0] - residuals(q - h, *a)[0]) / 2e-6
-    np.testing.assert_allclose(jac, num, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(jac, _central_jacobian(q, a, 1e-6), rtol=1e-6, atol=1e-5)
 
 
 # --- exactness --------------------------------------------------------------------------------------------
@@ -383,9 +388,4 @@ def test_jacobian_near_a_landmark_matches_central_differences():
     a = arrays(measure(POSE, lms))
     q = np.array(POSE)
     _, jac = residuals(q, *a)
-    num = np.empty_like(jac)
-    for k in range(3):
-        h = np.zeros(3)
-        h[k] = 1e-7
-        num[:, k] = (residuals(q + h, *a)[0] - residuals(q - h, *a)[0]) / 2e-7
-    np.testing.assert_allclose(jac, num, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(jac, _central_jacobian(q, a, 1e-7), rtol=1e-5, atol=1e-4)
