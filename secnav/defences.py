@@ -1,6 +1,6 @@
 """The navigator's defences: which are on, and their state over an episode (docs/integrity.md).
 
-Four defences, each switchable so that its value can be measured (``secnav run --defences``):
+Five defences, each switchable so that its value can be measured (``secnav run --defences``):
 
 - ``raim``: LanBLoc's fix tested with a χ² over its range residuals, one faulty landmark excluded with ≥ 4
   landmarks, the fix flagged and not used with 3 (:mod:`secnav.perception.raim`; it runs where the fix is made:
@@ -11,7 +11,10 @@ Four defences, each switchable so that its value can be measured (``secnav run -
   and a streak of them is a detected fault whose size enters the protection level
   (:class:`secnav.estimation.integrity.FaultBias`);
 - ``integrity``: the fail-safe on the horizontal protection level instead of the fixed ``max_fix_age_s`` timer
-  (:mod:`secnav.estimation.integrity`).
+  (:mod:`secnav.estimation.integrity`);
+- ``scale``: a common scale error on every range (a stereo rig off its baseline calibration), which none of the
+  above can exclude, estimated from ranges and bearings together and, once declared, corrected on every range
+  before the fix (:mod:`secnav.estimation.range_scale`; the navigator redoes the fix).
 
 All off (the default) is the paper's navigator, byte for byte. :class:`DefenceState` is what the navigator keeps:
 counters for ``summary.json`` and the events of each tick for the recording.
@@ -29,6 +32,7 @@ import numpy as np
 
 from secnav.estimation.integrity import FaultBias, GuardDecision, IntegrityConfig, IntegrityGuard, protection_level
 from secnav.estimation.landmark_monitor import LandmarkMonitor, MonitorConfig, MonitoredLandmark
+from secnav.estimation.range_scale import RangeScaleConfig, RangeScaleMonitor
 from secnav.perception.identification import LanBLocConfig, LandmarkRef
 from secnav.perception.raim import DEFAULT_RAIM_ALPHA, RaimOutcome
 from secnav.perception.stereo import RangeBearing
@@ -36,7 +40,7 @@ from secnav.perception.stereo import RangeBearing
 if TYPE_CHECKING:
     from secnav.description.scenario import Scenario
 
-DEFENCES = ("raim", "monitor", "gate", "integrity")
+DEFENCES = ("raim", "monitor", "gate", "integrity", "scale")
 
 
 @dataclass(frozen=True)
@@ -47,9 +51,11 @@ class DefenceConfig:
     monitor: bool = False
     gate: bool = False
     integrity: bool = False
+    scale: bool = False
     raim_alpha: float = DEFAULT_RAIM_ALPHA
     monitor_config: MonitorConfig = field(default_factory=MonitorConfig)
     integrity_config: IntegrityConfig = field(default_factory=IntegrityConfig)
+    scale_config: RangeScaleConfig = field(default_factory=RangeScaleConfig)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.raim_alpha < 1.0:
@@ -57,7 +63,7 @@ class DefenceConfig:
 
     @property
     def any(self) -> bool:
-        return self.raim or self.monitor or self.gate or self.integrity
+        return any(getattr(self, d) for d in DEFENCES)
 
     @property
     def enabled(self) -> tuple[str, ...]:
@@ -65,7 +71,7 @@ class DefenceConfig:
 
     @classmethod
     def parse(cls, text: str) -> DefenceConfig:
-        """``off``, ``on`` (all four) or a comma list of :data:`DEFENCES`; ValueError naming the bad item."""
+        """``off``, ``on`` (all five) or a comma list of :data:`DEFENCES`; ValueError naming the bad item."""
         t = text.strip().lower()
         if t in ("off", "none", ""):
             return cls()
@@ -81,8 +87,8 @@ class DefenceConfig:
 @dataclass(frozen=True)
 class DefenceEvent:
     """Something a defence did: ``kind`` is ``raim_exclusion``, ``raim_flag``, ``monitor_exclusion``,
-    ``gate_fault``, ``reinit``, ``slow_down``, ``stop``, ``resume`` or ``safe_stop``; ``landmark`` the landmark
-    concerned."""
+    ``gate_fault``, ``reinit``, ``slow_down``, ``stop``, ``resume``, ``safe_stop`` or ``scale_fault``;
+    ``landmark`` the landmark concerned."""
 
     t: float
     kind: str
@@ -92,12 +98,16 @@ class DefenceEvent:
 
 
 class DefenceState:
-    """One episode's defences: monitor, guard, fault bias, counters, events."""
+    """One episode's defences: monitor, guard, fault bias, range scale, counters, events. ``camera_xy_body``: the
+    left camera's place on the body (where the stereo ranges start; the range scale acts from there)."""
 
-    def __init__(self, config: DefenceConfig, landmarks: Sequence[LandmarkRef]) -> None:
+    def __init__(
+        self, config: DefenceConfig, landmarks: Sequence[LandmarkRef], camera_xy_body: tuple[float, float]
+    ) -> None:
         self.config = config
         self._xy = {lm.id: lm.position for lm in landmarks}
         self.monitor = LandmarkMonitor(config.monitor_config) if config.monitor else None
+        self.scale = RangeScaleMonitor(camera_xy_body, config.scale_config) if config.scale else None
         self.guard = IntegrityGuard(config.integrity_config) if config.integrity else None
         ic = config.integrity_config
         self.fault_bias = FaultBias(ic.gate_streak, ic.reinit_separation)
@@ -110,11 +120,13 @@ class DefenceState:
             "monitor_exclusions": 0,
             "gate_rejections": 0,
             "gate_faults": 0,
+            "scale_detections": 0,
         }
         self.exclusions: list[dict[str, Any]] = []  # monitor declarations: landmark, t_s
         self.events: list[DefenceEvent] = []  # this tick's, cleared by the navigator each tick
         self._gate_fault = False
         self.covariance_pl: float | None = None  # the last protection level's covariance part (k sigma_major)
+        self._rebase = False  # a range scale was declared: the next fix replaces the estimate (take_rebase)
 
     # -- per capture -------------------------------------------------------------------------------------------
     def raim(self, t: float, outcome: RaimOutcome | None) -> None:
@@ -151,6 +163,41 @@ class DefenceState:
             text = f"monitor: {d.id} declared moved (window chi2 {d.statistic:.1f} >= {d.threshold:.1f}, {d.frames})"
             self._event(t, "monitor_exclusion", text, d.id)
         return any(lm.id in self.monitor.excluded for lm, _ in pairs)
+
+    def rescale(self, t: float, state: np.ndarray, pairs: Sequence[tuple[LandmarkRef, RangeBearing]]) -> bool:
+        """Feed the range-scale monitor one capture's identified and ranged landmarks (as measured; ``state`` the
+        prior, which starts the fit); True once a scale error is declared (then :meth:`recalibrate` the ranges)."""
+        if self.scale is None:
+            return False
+        lms = [MonitoredLandmark(lm.id, lm.position, rb.range_m, rb.bearing_rad, rb.sigma_m) for lm, rb in pairs]
+        d = self.scale.update(t, state, lms)
+        if d is not None:
+            self.counts["scale_detections"] += 1
+            self._rebase = True
+            text = (
+                f"range scale: every range x{d.scale:.4f} (baseline x{1 / d.scale:.4f} its calibration, "
+                f"SE {d.log_scale_se:.4f} from {d.frames} frames); ranges re-calibrated"
+            )
+            self._event(t, "scale_fault", text)
+        return self.scale.declared is not None
+
+    def take_rebase(self) -> bool:
+        """True once after a range-scale declaration: the estimate rests on fixes made with the wrong scale, so
+        the next (re-calibrated) fix replaces its position (the estimators' ``rebase``)."""
+        rebase, self._rebase = self._rebase, False
+        return rebase
+
+    def recalibrate(self, pairs: Sequence[tuple[LandmarkRef, RangeBearing]]) -> list[tuple[LandmarkRef, RangeBearing]]:
+        """The pairs as a rig at the estimated range scale measures them: range and bearing moved along the camera
+        ray by ``1/k``, the range's sigma divided by ``k`` (it is relative to the range)."""
+        if self.scale is None:
+            return list(pairs)
+        k = self.scale.scale
+        out = []
+        for lm, rb in pairs:
+            r, b = self.scale.correct(rb.range_m, rb.bearing_rad)
+            out.append((lm, dataclasses.replace(rb, range_m=r, bearing_rad=b, sigma_m=rb.sigma_m / k)))
+        return out
 
     @property
     def excluded(self) -> frozenset[str]:
@@ -220,6 +267,16 @@ class DefenceState:
         out["slowdowns"] = g.slowdowns if g is not None else 0
         out["stops"] = g.stops if g is not None else 0
         out["resumes"] = g.resumes if g is not None else 0
+        if self.scale is not None:
+            lam, se, m = self.scale.estimate()
+            out["range_scale"] = {
+                "declared_t_s": None if self.scale.declared is None else round(self.scale.declared.t, 3),
+                "applied": self.scale.scale,
+                "estimate": math.exp(lam) if m else None,
+                "log_se": se if m else None,
+                "frames_used": self.scale.frames_used,
+                "frames_rejected": self.scale.frames_rejected,
+            }
         return out
 
 

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from secnav.defences import DefenceConfig, DefenceEvent, DefenceState, innovation_length, lanbloc_config
+from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import Scenario
 from secnav.estimation.estimators import APPROACHES, EstimatorConfig, make_estimator
 from secnav.estimation.landmark_model import LandmarkMeasurement
@@ -136,6 +137,9 @@ class Navigator:
         self._map_xy = {lm.id: lm.position for lm in self._map}
         self._by_id = {lm.id: lm for lm in self._map}
         d = self.config.defences
+        # Where the stereo ranges start on the body: the rig's calibration (rendered), else the default rig's
+        # left camera, as the sensor model's (model).
+        self._camera_xy = localizer.rig.camera_xy_body if localizer is not None else left_camera_xy()
         # The fix step again without excluded landmarks: the localizer's own identifier (rendered), else one
         # configured as the sensor model's (model).
         self._identifier = (
@@ -150,7 +154,7 @@ class Navigator:
         self.estimator = make_estimator(
             self.config.approach, self.start, self.limits, self.config.estimator, propagate_covariance=d.any
         )
-        self.defences = DefenceState(d, self._map)
+        self.defences = DefenceState(d, self._map, self._camera_xy)
         self.guidance.reset()
         self._prev_angles: np.ndarray | None = None
         self._last_v_des = 0.0
@@ -194,7 +198,10 @@ class Navigator:
                 xy, cov, heading, heading_sigma = fix
                 t1 = time.perf_counter()
                 reinits = getattr(self.estimator, "reinitialisations", 0)
-                res = self.estimator.correct(xy, cov, heading, heading_sigma, landmarks)
+                if self.defences.take_rebase():
+                    res = self.estimator.rebase(xy, cov)
+                else:
+                    res = self.estimator.correct(xy, cov, heading, heading_sigma, landmarks)
                 log.timings["estimate"] += time.perf_counter() - t1
                 log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
                 self.fixes += 1
@@ -253,9 +260,22 @@ class Navigator:
         """RAIM's outcome, the monitor, and the fix again without the landmarks it excluded. Returns the fix to
         correct with (or None) and, for ``ekf-landmarks``, its landmarks."""
         d = self.defences
-        outcome, raim_excluded = self._raim_outcome(observation, log)
+        if not d.rescale(t, prior, self._unbiased(self._ranged(observation, log), observation, log)):
+            outcome, raim_excluded = self._raim_outcome(observation, log)
+            pairs = self._pairs(observation, log) if fix is not None else []
+        else:
+            # The range scale is re-calibrated: the fix step again on every identified landmark's corrected
+            # range (the bearings it used for the estimate are left as measured, cut boxes included).
+            keep = [p for p in d.recalibrate(self._ranged(observation, log)) if p[0].id not in d.excluded]
+            refix, heading, heading_sigma = self._identifier.fix_from_landmarks(keep, tuple(prior[:3]))
+            outcome = getattr(refix, "raim", None)
+            raim_excluded = (outcome.excluded,) if outcome is not None and outcome.excluded is not None else ()
+            if isinstance(refix, Fix):
+                fix = (refix.position, np.asarray(refix.covariance), heading, heading_sigma)
+                pairs = [p for p in keep if p[0].id in refix.landmarks]
+            else:
+                fix, pairs = None, []
         d.raim(t, outcome)
-        pairs = self._pairs(observation, log) if fix is not None else []
         if d.watch(t, prior, prior_cov, self._unbiased(pairs, observation, log), raim_excluded):
             keep = [p for p in pairs if p[0].id not in d.excluded]
             refix, heading, heading_sigma = self._identifier.fix_from_landmarks(keep, tuple(prior[:3]))
@@ -302,6 +322,16 @@ class Navigator:
         }
         return [p for p in pairs if p[0].id not in cut]
 
+    def _ranged(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:
+        """Every landmark identified and ranged this frame, whether the fix used it or not."""
+        if log.result is not None:
+            return [
+                (self._by_id[o.landmark_id], m)
+                for o in log.result.observations
+                if o.landmark_id in self._by_id and isinstance(m := o.measurement, RangeBearing)
+            ]
+        return self._entries(observation, int(observation["lm_ranged"]))
+
     def _pairs(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:
         """The landmarks this frame's fix used, with their measurements."""
         if log.result is not None:
@@ -310,7 +340,10 @@ class Navigator:
                 for o in log.result.observations
                 if o.used and o.landmark_id in self._by_id and isinstance(m := o.measurement, RangeBearing)
             ]
-        n = int(observation["lm_count"])
+        return self._entries(observation, int(observation["lm_count"]))
+
+    def _entries(self, observation: Mapping[str, Any], n: int) -> list[tuple[LandmarkRef, RangeBearing]]:
+        """The model sensor's first ``n`` per-landmark entries."""
         keys = ("lm_index", "lm_range_m", "lm_bearing_rad", "lm_sigma_m")
         idx, rng, brg, sig = (np.asarray(observation[k]) for k in keys)
         return [

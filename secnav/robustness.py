@@ -40,7 +40,9 @@ FAULT_GRID: Mapping[str, tuple[str, ...]] = MappingProxyType(
 ``remove`` has no value: its strengths are three start times. Slip acts at the start (a patch where the wheels
 need traction; mid-path on a straight they need almost none, docs/faults.md)."""
 
-DEFENDED: Mapping[str, str] = MappingProxyType({"ekf": "raim,monitor,gate,integrity", "lanbloc": "raim,monitor,gate"})
+DEFENDED: Mapping[str, str] = MappingProxyType(
+    {"ekf": "raim,monitor,gate,integrity,scale", "lanbloc": "raim,monitor,gate,scale"}
+)
 """The defended set per approach: approach 1 (``lanbloc``) without the ``integrity`` fail-safe, which stops it at
 the start (its protection level is a single fix's, docs/integrity.md)."""
 
@@ -179,7 +181,7 @@ class CellStats:
     correct: int  # of those, the fault's landmark
     delay_s: tuple[float, ...]  # declaration minus the fault's start, per detection
     delay_2m_s: tuple[float, ...]  # declaration minus when the landmark had moved 2 m (spoofs)
-    alarms: int  # monitor declarations + fail-safe stops + gate faults (all false in the clean cell)
+    alarms: int  # monitor declarations + fail-safe stops + gate faults + scale declarations (all false when clean)
     raim_detections: int
     hours: float  # simulated driving time
     epochs: int
@@ -227,7 +229,10 @@ def _cell(key: tuple[str, str, str], rows: Sequence[Mapping[str, Any]]) -> CellS
         correct=correct,
         delay_s=tuple(delays),
         delay_2m_s=tuple(delays_2m),
-        alarms=sum(_int(r["monitor_exclusions"]) + _int(r["stops"]) + _int(r["gate_faults"]) for r in rows),
+        alarms=sum(
+            _int(r["monitor_exclusions"]) + _int(r["stops"]) + _int(r["gate_faults"]) + _int(r["scale_detections"])
+            for r in rows
+        ),
         raim_detections=sum(_int(r["raim_detections"]) for r in rows),
         hours=sum(float(r["sim_time_s"]) for r in rows) / 3600.0,
         epochs=sum(_int(r["epochs"]) for r in rows),

@@ -6,10 +6,11 @@
   rendering and the real pipeline; observation ``fix_ok``, ``fix_xy``, ``fix_cov``, ``fix_heading``,
   ``fix_heading_sigma`` (False and NaN on ticks without a fix, and on every non-capture tick); and the landmarks
   that fix used, for ``ekf-landmarks``, in arrays padded to the map's size N: ``lm_count`` (how many are
-  filled), ``lm_index`` (N,) (each one's index in the landmark database, -1 in the padding), ``lm_range_m``,
-  ``lm_bearing_rad`` (from the rover's reference point) and ``lm_sigma_m`` (the reported range sigma; NaN pads);
-  and the fix's RAIM test (``fix_raim``, ``fix_raim_excluded``, ``fix_raim_chi2``, ``fix_raim_dof``,
-  ``fix_raim_threshold``; 0 / -1 / NaN when it is off, see :func:`_raim_entries`).
+  filled; ``lm_ranged``: how many with the identified and ranged landmarks the fix did not use after them, also
+  on a capture without a fix), ``lm_index`` (N,) (each one's index in the landmark database, -1 in the
+  padding), ``lm_range_m``, ``lm_bearing_rad`` (from the rover's reference point) and ``lm_sigma_m`` (the
+  reported range sigma; NaN pads); and the fix's RAIM test (``fix_raim``, ``fix_raim_excluded``,
+  ``fix_raim_chi2``, ``fix_raim_dof``, ``fix_raim_threshold``; 0 / -1 / NaN when it is off, see :func:`_raim_entries`).
 
 Both also declare ``frame_lost`` (always False here: a capture whose frame was lost, which the ``drop`` fault of
 :mod:`secnav.faults` sets). Both satisfy the :class:`secnav.env.Sensor` protocol: an observation spec,
@@ -107,6 +108,7 @@ class ModelSensor:
             "fix_heading": specs.Array((), np.float64, "fix_heading"),
             "fix_heading_sigma": specs.Array((), np.float64, "fix_heading_sigma"),
             "lm_count": specs.Array((), np.int64, "lm_count"),
+            "lm_ranged": specs.Array((), np.int64, "lm_ranged"),
             **{k: specs.Array((), dt, k) for k, dt in _RAIM.items()},
             **{k: specs.Array((len(self._index),), dt, k) for k, dt in _LM_ARRAYS.items()},
             "frame_lost": _FRAME_LOST,
@@ -149,18 +151,22 @@ _LM_ARRAYS = {"lm_index": np.int64, "lm_range_m": np.float64, "lm_bearing_rad": 
 
 
 def _landmark_entries(result: LanBLocResult | None, index: Mapping[str, int]) -> dict[str, np.ndarray]:
-    """The landmarks the fix used (identified and ranged), padded to the map's size."""
+    """The landmarks the fix used (``lm_count``), then the other identified and ranged ones (up to
+    ``lm_ranged`` in all: what the fix step was given, for the range-scale defence), padded to the map's size."""
     n = len(index)
     out = {k: np.full(n, -1 if dt is np.int64 else np.nan, dtype=dt) for k, dt in _LM_ARRAYS.items()}
-    used = []
-    if result is not None and result.ok:
-        used = [o for o in result.observations if o.used and o.landmark_id is not None and o.landmark_id in index]
-        used = [o for o in used if isinstance(o.measurement, RangeBearing)]
-    for i, o in enumerate(used[:n]):
+    ranged = []
+    if result is not None:
+        ranged = [o for o in result.observations if o.landmark_id is not None and o.landmark_id in index]
+        ranged = [o for o in ranged if isinstance(o.measurement, RangeBearing)]
+    used = [o for o in ranged if o.used] if result is not None and result.ok else []
+    taken = {id(o) for o in used}
+    rows = (used + [o for o in ranged if id(o) not in taken])[:n]
+    for i, o in enumerate(rows):
         m = o.measurement
         out["lm_index"][i] = index[o.landmark_id]
         out["lm_range_m"][i], out["lm_bearing_rad"][i], out["lm_sigma_m"][i] = m.range_m, m.bearing_rad, m.sigma_m
-    return {"lm_count": np.int64(min(len(used), n)), **out}
+    return {"lm_count": np.int64(min(len(used), n)), "lm_ranged": np.int64(len(rows)), **out}
 
 
 _RAIM = {

@@ -86,6 +86,7 @@ DEFENCE_FIELDS = (
     "gate_faults",
     "slowdowns",
     "stops",
+    "scale_detections",
 )
 """The defences' counters of ``summary.json`` (empty in a row without defences)."""
 EPISODE_FIELDS = (
@@ -109,7 +110,9 @@ FIELDS = SPEC_FIELDS + SUMMARY_FIELDS + DEFENCE_FIELDS + EPISODE_FIELDS + ("wall
 """Columns of ``results.csv``, in order. Only ``wall_time_s`` depends on the machine."""
 LEGACY_FIELDS = tuple(f for f in FIELDS if f not in ("defences", "fix_method", *DEFENCE_FIELDS, *EPISODE_FIELDS))
 """The columns before defences existed: such a file is read (its rows without defences) and rewritten in FIELDS."""
-PRE_FIX_METHOD_FIELDS = tuple(f for f in FIELDS if f != "fix_method")
+PRE_SCALE_FIELDS = tuple(f for f in FIELDS if f != "scale_detections")
+"""The columns before the range-scale defence: such a file's defended rows have no scale detection."""
+PRE_FIX_METHOD_FIELDS = tuple(f for f in PRE_SCALE_FIELDS if f != "fix_method")
 """The columns before the fix method was a choice: such a file's rows are trilateration's."""
 DISPLACEMENT_FOR_DELAY_M = 2.0
 
@@ -419,12 +422,22 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         text = text[: text.rfind("\n") + 1]
     reader = csv.DictReader(io.StringIO(text))
     columns = tuple(reader.fieldnames or ())
-    if columns in (LEGACY_FIELDS, PRE_FIX_METHOD_FIELDS):  # from before defences (no defences, no per-episode
-        # figures) or before the fix method was a choice (every fix trilateration's)
-        return [{k: r.get(k, "trilateration" if k == "fix_method" else "") for k in FIELDS} for r in reader]
+    if columns in (LEGACY_FIELDS, PRE_FIX_METHOD_FIELDS, PRE_SCALE_FIELDS):  # from before defences (no defences,
+        # no per-episode figures), before the fix method was a choice (every fix trilateration's) or before the
+        # range-scale defence (no scale detection where defences were on)
+        return [{k: r.get(k, _missing(k, r)) for k in FIELDS} for r in reader]
     if columns != FIELDS:
         raise ValueError(f"{path}: columns {reader.fieldnames} are not a sweep's results ({', '.join(FIELDS)})")
     return list(reader)
+
+
+def _missing(column: str, row: dict[str, str]) -> str:
+    """The value of a column an older results file lacks."""
+    if column == "fix_method":
+        return "trilateration"
+    if column == "scale_detections" and row.get("defences"):
+        return "0"
+    return ""
 
 
 def _row_key(row: dict[str, Any]) -> tuple[str, ...]:

@@ -132,7 +132,15 @@ def test_recording_has_the_protection_level_and_the_defence_log(tmp_path):
     assert rows["integrity/alert_limit_m", "Scalars:scalars"] == s.ticks
     d = s.defences
     assert d["slowdowns"] >= 1
-    kinds = ("slowdowns", "stops", "resumes", "raim_detections", "monitor_exclusions", "gate_faults")
+    kinds = (
+        "slowdowns",
+        "stops",
+        "resumes",
+        "raim_detections",
+        "monitor_exclusions",
+        "gate_faults",
+        "scale_detections",
+    )
     assert rows["log/defences", "TextLog:text"] == sum(d[k] for k in kinds)
     assert rows["world/defences/slow_down", "Points3D:positions"] == d["slowdowns"]
 
@@ -157,3 +165,48 @@ def test_a_ramped_spoof_seen_late_is_blamed_on_the_right_landmark():
         )
         res = run_episode(scenario, cfg)
         assert [e["landmark"] for e in res.summary.defences["excluded_landmarks"]] == ["c04-chimney"], seed
+
+
+def _baseline_error_episode(defences: str, seed: int = 0):
+    cfg = EpisodeConfig(
+        path_id=PATH,
+        perception="model",
+        seed=seed,
+        time_limit_s=20.0,
+        navigator=NavigatorConfig(defences=DefenceConfig.parse(defences)),
+        faults=("baseline_error=1.05",),
+    )
+    return run_episode(load_scenario(BATTLEFIELD), cfg)
+
+
+def test_the_range_scale_defence_recalibrates_a_stereo_baseline_error():
+    # The rig's true baseline is 1.05 x its calibration: every range 1/1.05 of the truth. Without the scale
+    # defence the monitor blames good landmarks (it looks for one at odds with the others) and the estimate is
+    # metres off; with it the scale is found in the first second, the ranges are corrected and nothing is excluded.
+    on = _baseline_error_episode("raim,monitor,gate,integrity,scale")
+    d = on.summary.defences
+    rs = d["range_scale"]
+    assert d["scale_detections"] == 1 and rs["declared_t_s"] <= 2.0
+    assert rs["applied"] == pytest.approx(1 / 1.05, rel=0.01)
+    assert d["excluded_landmarks"] == [] and d["hmi_epochs"] == 0
+    after = on.t > rs["declared_t_s"] + 0.5
+    assert float(on.horizontal_error[after].max()) < 0.6
+    off = _baseline_error_episode("raim,monitor,gate,integrity")
+    assert off.summary.defences["excluded_landmarks"] != []  # good landmarks declared moved
+    assert float(off.horizontal_error[after].max()) > 2 * float(on.horizontal_error[after].max())
+
+
+def test_the_range_scale_defence_is_silent_on_a_clean_run_and_a_spoof():
+    clean = run_episode(
+        load_scenario(BATTLEFIELD),
+        EpisodeConfig(
+            path_id=PATH,
+            perception="model",
+            time_limit_s=20.0,
+            navigator=NavigatorConfig(defences=DefenceConfig.parse("scale")),
+        ),
+    )
+    d = clean.summary.defences
+    assert d["scale_detections"] == 0 and d["range_scale"]["applied"] == 1.0 and d["range_scale"]["frames_used"] > 50
+    nav, _, _, _ = _spoofed_episode(DefenceConfig.parse("on"))
+    assert nav.defences.summary()["scale_detections"] == 0

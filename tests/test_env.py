@@ -124,12 +124,17 @@ def test_model_sensor_lists_the_landmarks_its_fix_used():
     ts, seen = env.reset(), 0
     for _ in range(20):
         obs, result = ts.observation, sensor.last_result
-        n = int(obs["lm_count"])
-        assert obs["lm_index"].shape == (len(ids),) and (obs["lm_index"][n:] == -1).all()
-        assert np.isnan(obs["lm_range_m"][n:]).all()
+        n, n_ranged = int(obs["lm_count"]), int(obs["lm_ranged"])
+        assert obs["lm_index"].shape == (len(ids),) and (obs["lm_index"][n_ranged:] == -1).all()
+        assert np.isnan(obs["lm_range_m"][n_ranged:]).all()
         used = [o for o in result.observations if o.used] if result is not None and result.ok else []
         assert n == len(used)
-        for k, o in enumerate(used):
+        # After the used ones, the identified and ranged landmarks the fix left out (the range-scale defence's).
+        observed = result.observations if result is not None else ()
+        ranged = [o for o in observed if o.landmark_id is not None and hasattr(o.measurement, "range_m")]
+        unused = [o for o in ranged if not (o.used and result.ok)]
+        assert n_ranged == len(used) + len(unused)
+        for k, o in enumerate(used + unused):
             assert ids[obs["lm_index"][k]] == o.landmark_id
             assert obs["lm_range_m"][k] == o.measurement.range_m
             assert obs["lm_bearing_rad"][k] == o.measurement.bearing_rad

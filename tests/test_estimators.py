@@ -66,6 +66,30 @@ def test_ekf_reinitialises_after_consecutive_rejected_fixes():
     assert ekf.correct((8.05, -3.0), cov, None, None).accepted
 
 
+def test_rebase_adopts_the_fix_without_the_gate_and_without_counting_a_reinitialisation():
+    # The range-scale defence found that the fixes fused so far were scaled wrong: the next fix replaces the
+    # position whatever the gate would say, and the refusals so far are forgotten.
+    cfg = EstimatorConfig(max_consecutive_rejections=3)
+    est = EkfEstimator((0.0, 0.0, 0.3), LIMITS, cfg)
+    cov = np.eye(2) * 0.05**2
+    for _ in range(20):
+        est.correct((0.0, 0.0), cov, None, None)
+    assert not est.correct((2.0, 1.0), cov, None, None).accepted and est.rejected_in_a_row == 1
+    before = est.covariance
+    fix_cov = np.array([[0.04, 0.01], [0.01, 0.09]])
+    res = est.rebase((1.5, -0.5), fix_cov)
+    assert res.accepted and math.isnan(res.nis)
+    assert est.state[:2] == pytest.approx([1.5, -0.5]) and est.state[2] == pytest.approx(0.3, abs=1e-3)
+    P = est.covariance
+    assert P[:2, :2] == pytest.approx(fix_cov) and np.all(P[:2, 2:] == 0.0) and np.all(P[2:, :2] == 0.0)
+    assert P[2:, 2:] == pytest.approx(before[2:, 2:])
+    assert est.reinitialisations == 0 and est.rejected_in_a_row == 0
+    tight = LandmarkEkfEstimator((0.0, 0.0, 0.3), LIMITS, cfg)  # the same EKF, updated per landmark
+    assert tight.rebase((1.5, -0.5), np.eye(2) * 0.04).accepted and tight.state[:2] == pytest.approx([1.5, -0.5])
+    fix = FixEstimator((0.0, 0.0, 0.3), LIMITS, cfg)
+    assert fix.rebase((1.5, -0.5), np.eye(2) * 0.04).accepted and fix.state[:2] == pytest.approx([1.5, -0.5])
+
+
 def test_scattered_outliers_never_reinitialise():
     cfg = EstimatorConfig(max_consecutive_rejections=3)
     ekf = EkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg)

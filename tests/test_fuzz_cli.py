@@ -206,10 +206,12 @@ FAULT_VALUES: dict[str, tuple[float, float, bool] | None] = {
 
 
 def defences_ok(text: str) -> bool:
-    """off/none/empty, on/all, or a comma list of raim, monitor, gate, integrity (any case)."""
+    """off/none/empty, on/all, or a comma list of raim, monitor, gate, integrity, scale (any case)."""
     t = text.strip().lower()
     items = [i.strip() for i in t.split(",") if i.strip()]
-    return t in ("off", "none", "", "on", "all") or all(i in ("raim", "monitor", "gate", "integrity") for i in items)
+    return t in ("off", "none", "", "on", "all") or all(
+        i in ("raim", "monitor", "gate", "integrity", "scale") for i in items
+    )
 
 
 def fault_ok(text: str) -> bool:
@@ -437,9 +439,9 @@ COMMANDS: dict[str, tuple[Callable[[Path], list[str]], list[Option]]] = {
                 "--defences",
                 defences_ok,
                 st.one_of(
-                    st.lists(st.sampled_from(["raim", "monitor", "gate", "integrity", "RAIM", "bogus", " "])).map(
-                        ",".join
-                    ),
+                    st.lists(
+                        st.sampled_from(["raim", "monitor", "gate", "integrity", "scale", "RAIM", "bogus", " "])
+                    ).map(",".join),
                     choices("off", "on", "all", "none"),
                 ),
             ),

@@ -146,6 +146,7 @@ class KinematicRover:
             "fix_heading": self.x[2] + self.rng.normal(0, 0.005) if ok else np.nan,
             "fix_heading_sigma": 0.005 if ok else np.nan,
             "lm_count": 0,
+            "lm_ranged": 0,
             "lm_index": np.full(self.n, -1),
             "lm_range_m": pad,
             "lm_bearing_rad": pad,

@@ -181,3 +181,20 @@ def test_the_fix_method_is_part_of_the_row_and_its_key(tmp_path):
     kin = dataclasses.replace(res, world="kinematic")
     with pytest.raises(ValueError, match="trilateration only"):
         sweep.run_batch([kin])
+
+
+def test_a_results_file_from_before_the_scale_defence_reads_no_scale_detection(tmp_path):
+    # Written before the range-scale defence: a defended row had no scale detection (0), an undefended row has
+    # no defence counters at all (""), and every other column is read as written.
+    rows = [{k: f"v{i}" for i, k in enumerate(sweep.PRE_SCALE_FIELDS)} for _ in range(2)]
+    rows[0]["defences"], rows[1]["defences"] = "", "raim,monitor,gate"
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=sweep.PRE_SCALE_FIELDS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    old = tmp_path / "results.csv"
+    old.write_text(buf.getvalue())
+    read = sweep.read_rows(old)
+    assert [r["scale_detections"] for r in read] == ["", "0"]
+    assert all(tuple(r) == sweep.FIELDS for r in read)
+    assert [{k: r[k] for k in sweep.PRE_SCALE_FIELDS} for r in read] == rows

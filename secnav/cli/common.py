@@ -254,7 +254,7 @@ def add_defences_argument(p: argparse.ArgumentParser) -> None:
         "--defences",
         type=parse_defences,
         default="off",
-        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity",
+        help="off (default: the paper's navigator), on (all), or a comma list of raim,monitor,gate,integrity,scale",
     )
 
 

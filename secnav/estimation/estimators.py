@@ -148,7 +148,19 @@ class EkfEstimator:
         self.rejected_in_a_row = 0
         self._rejected_innovations.clear()
 
+    def rebase(self, xy: tuple[float, float], cov: np.ndarray) -> UpdateResult:
+        """Position := the fix, ungated and not counted as a re-initialisation: the fixes fused so far carried a
+        fault that is now corrected (the range-scale defence, :mod:`secnav.defences`), so the estimate they made
+        is no evidence against this fix. The refusals so far are forgotten."""
+        self._set_position(np.asarray(xy, dtype=float), np.asarray(cov, dtype=float))
+        self._clear_rejections()
+        return UpdateResult(accepted=True, nis=math.nan, gate=self.filter.gate(2))
+
     def _reinitialise(self, z: np.ndarray, R: np.ndarray) -> None:
+        self._set_position(z, R)
+        self.reinitialisations += 1
+
+    def _set_position(self, z: np.ndarray, R: np.ndarray) -> None:
         """Position := the fix, its covariance := the fix's; the position's correlations are dropped."""
         f = self.filter
         f.x[:2] = z
@@ -157,7 +169,6 @@ class EkfEstimator:
         P[:, :2] = 0.0
         P[:2, :2] = R
         f.P = P
-        self.reinitialisations += 1
 
 
 def _heading_jacobian(x: np.ndarray) -> np.ndarray:
@@ -234,6 +245,10 @@ class FixEstimator:
         if self.propagate_covariance:
             self._reset_covariance(heading is not None and self.config.fuse_heading, heading_sigma)
         return UpdateResult(accepted=True, nis=math.nan, gate=math.inf)
+
+    def rebase(self, xy: tuple[float, float], cov: np.ndarray) -> UpdateResult:
+        """As every fix does here: the fix replaces the position (the EKF's :meth:`EkfEstimator.rebase`)."""
+        return self.correct(xy, cov, None, None)
 
     def _reset_covariance(self, heading_replaced: bool, heading_sigma: float | None) -> None:
         """Position (and heading) replaced: their rows of P are the fix's, uncorrelated with the rest."""
