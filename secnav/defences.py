@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.special import chdtri
 
 from secnav.estimation.integrity import FaultBias, GuardDecision, IntegrityConfig, IntegrityGuard, protection_level
 from secnav.estimation.landmark_monitor import LandmarkMonitor, MonitorConfig, MonitoredLandmark
@@ -87,7 +88,7 @@ class DefenceConfig:
 @dataclass(frozen=True)
 class DefenceEvent:
     """Something a defence did: ``kind`` is ``raim_exclusion``, ``raim_flag``, ``monitor_exclusion``,
-    ``gate_fault``, ``reinit``, ``slow_down``, ``stop``, ``resume``, ``safe_stop`` or ``scale_fault``;
+    ``gate_fault``, ``reinit``, ``release``, ``slow_down``, ``stop``, ``resume``, ``safe_stop`` or ``scale_fault``;
     ``landmark`` the landmark concerned."""
 
     t: float
@@ -121,15 +122,20 @@ class DefenceState:
             "gate_rejections": 0,
             "gate_faults": 0,
             "scale_detections": 0,
+            "separation_releases": 0,
         }
         self.exclusions: list[dict[str, Any]] = []  # monitor declarations: landmark, t_s
         self.events: list[DefenceEvent] = []  # this tick's, cleared by the navigator each tick
         self._gate_fault = False
         self.covariance_pl: float | None = None  # the last protection level's covariance part (k sigma_major)
         self._rebase = False  # a range scale was declared: the next fix replaces the estimate (take_rebase)
+        self._fix_check: tuple[RaimOutcome | None, int] = (None, 0)  # this capture's RAIM outcome, fix landmarks
+        self._confirming_nis: list[float] = []  # the NIS of the fixes in a row that could confirm a re-initialisation
+        self._scale_frames_at_reinit = 0
 
     # -- per capture -------------------------------------------------------------------------------------------
     def raim(self, t: float, outcome: RaimOutcome | None) -> None:
+        self._fix_check = (outcome, 0)
         if outcome is None or not self.config.raim:
             return
         self.counts["raim_tests"] += 1
@@ -199,16 +205,26 @@ class DefenceState:
             out.append((lm, dataclasses.replace(rb, range_m=r, bearing_rad=b, sigma_m=rb.sigma_m / k)))
         return out
 
+    def fix_landmarks(self, n: int) -> None:
+        """How many landmarks this capture's fix (the one the estimator gets) was made from."""
+        self._fix_check = (self._fix_check[0], int(n))
+
     @property
     def excluded(self) -> frozenset[str]:
         return self.monitor.excluded if self.monitor is not None else frozenset()
 
     def gate(
-        self, t: float, accepted: bool, innovation_m: float, reinitialised: bool = False, prior: Any = None
+        self,
+        t: float,
+        accepted: bool,
+        innovation_m: float,
+        reinitialised: bool = False,
+        prior: Any = None,
+        nis: float = math.nan,
     ) -> None:
-        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres);
-        ``reinitialised``: the estimator adopted it after a run of refusals (it reports that as accepted), leaving
-        the estimate ``prior``."""
+        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres, ``nis``
+        its 2-D NIS); ``reinitialised``: the estimator adopted it after a run of refusals (it reports that as
+        accepted), leaving the estimate ``prior``."""
         if not self.config.gate:
             return
         self.counts["gate_rejections"] += int(not accepted and not reinitialised)
@@ -224,7 +240,46 @@ class DefenceState:
         if reinitialised:
             kept = " (kept in the protection level)" if self.fault_bias.reinit_separation else ""
             self._event(t, "reinit", f"EKF re-initialised to the fix: {innovation_m:.2f} m jump{kept}")
+            self._confirming_nis.clear()
+            self._scale_frames_at_reinit = self.scale.frames_used if self.scale is not None else 0
+        elif self.fault_bias.abandoned_xy is not None:
+            self._confirm(t, accepted, nis)
         self._gate_fault = fault
+
+    def _confirm(self, t: float, accepted: bool, nis: float) -> None:
+        """After a re-initialisation, count the fixes that exclude its other hypothesis (the fixes are faulty and
+        the abandoned estimate right), and release the separation after ``release_fixes`` in a row: each accepted,
+        from >= ``release_landmarks`` landmarks that RAIM found consistent (a single faulty landmark would show),
+        the range scale monitored since (a common-mode scale error would show), no landmark suspected, and the
+        filter consistent with them (their summed NIS below ``chi2.ppf(0.999, 2 n)``: on a slip patch the
+        odometry lies, the fixes are accepted one by one while the innovations stay on one side, and a release
+        there left the error above the protection level)."""
+        ic = self.config.integrity_config
+        if ic.release_fixes == 0 or not (self.config.raim and self.config.scale):
+            return
+        outcome, n = self._fix_check
+        scale = self.scale
+        lam, _, m = scale.estimate()
+        scale_clear = scale.declared is not None or not (m and abs(lam) >= scale.config.min_error)
+        watched = scale.frames_used - self._scale_frames_at_reinit >= scale.config.min_frames
+        suspect = self.monitor is not None and self.monitor.suspect_offset_m() > 0.0
+        good = accepted and outcome is not None and not outcome.detected and n >= ic.release_landmarks
+        if good and not suspect and math.isfinite(nis):
+            self._confirming_nis.append(float(nis))
+        else:
+            self._confirming_nis.clear()
+        recent = self._confirming_nis[-ic.release_fixes :]
+        consistent = len(recent) >= ic.release_fixes and sum(recent) < float(chdtri(2 * len(recent), 1e-3))
+        if consistent and watched and scale_clear:
+            self.fault_bias.release()
+            self.counts["separation_releases"] += 1
+            self._confirming_nis.clear()
+            self._event(
+                t,
+                "release",
+                f"re-initialisation confirmed by {ic.release_fixes} consistent fixes from >= {ic.release_landmarks} "
+                "landmarks with the range scale monitored: the abandoned estimate is dropped from the protection level",
+            )
 
     # -- per tick ----------------------------------------------------------------------------------------------
     def moved(self, delta_xy: np.ndarray) -> None:

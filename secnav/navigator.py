@@ -206,7 +206,7 @@ class Navigator:
                 log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
                 self.fixes += 1
                 reinit = getattr(self.estimator, "reinitialisations", 0) > reinits
-                self.defences.gate(t, res.accepted, innovation_length(xy, prior), reinit, prior)
+                self.defences.gate(t, res.accepted, innovation_length(xy, prior), reinit, prior, res.nis)
                 if res.accepted:
                     self._last_fix_time = t
 
@@ -284,6 +284,7 @@ class Navigator:
                 pairs = [p for p in keep if p[0].id in refix.landmarks]
             else:
                 fix, pairs = None, []
+        d.fix_landmarks(len(pairs) if fix is not None else 0)
         landmarks = ()
         if fix is not None and self.config.approach == "ekf-landmarks":
             landmarks = tuple(

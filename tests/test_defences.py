@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from secnav.description.resources import SENSOR_MODEL
 from secnav.description.scenario import load_scenario
 from secnav.env import EnvConfig, make_env, true_pose
 from secnav.episode import EpisodeConfig, rig_calibration, run_episode, write_outputs
+from secnav.estimation.integrity import IntegrityConfig
 from secnav.guidance.safe_path import build_safe_path
 from secnav.metrics import integrity_stats
 from secnav.navigator import Navigator, NavigatorConfig
@@ -210,3 +212,92 @@ def test_the_range_scale_defence_is_silent_on_a_clean_run_and_a_spoof():
     assert d["scale_detections"] == 0 and d["range_scale"]["applied"] == 1.0 and d["range_scale"]["frames_used"] > 50
     nav, _, _, _ = _spoofed_episode(DefenceConfig.parse("on"))
     assert nav.defences.summary()["scale_detections"] == 0
+
+
+def _kidnap_episode(integrity=None, defences: str = "on", seed: int = 0):
+    d = DefenceConfig.parse(defences)
+    if integrity is not None:
+        d = dataclasses.replace(d, integrity_config=integrity)
+    cfg = EpisodeConfig(
+        path_id=PATH,
+        perception="model",
+        seed=seed,
+        navigator=NavigatorConfig(defences=d),
+        faults=("kidnap=5,at=15",),
+    )
+    return run_episode(load_scenario(BATTLEFIELD), cfg)
+
+
+def test_a_kidnapped_rover_is_released_by_consistent_fixes_and_reaches_the_goal():
+    # Carried 5 m at 15 s: the gate refuses the fixes, the EKF re-initialises onto them, and the separation from the
+    # abandoned estimate holds the rover stopped. Fixes from >= 4 landmarks that RAIM finds consistent, with the
+    # range scale monitored and the filter consistent with them, exclude the other hypothesis (the fixes are
+    # faulty): the separation is released and the rover drives on. Never releasing (the first version) ends
+    # stopped, safely, short of the goal.
+    for seed in (0, 1):
+        res = _kidnap_episode(seed=seed)
+        d = res.summary.defences
+        assert res.summary.status == "goal" and res.summary.metrics.inside_fraction == 1.0, seed
+        assert d["separation_releases"] >= 1 and d["hmi_epochs"] == 0
+    kept = _kidnap_episode(IntegrityConfig(release_fixes=0))
+    assert kept.summary.status == "safe_stop" and kept.summary.defences["separation_releases"] == 0
+    # Without the range-scale monitor a common-mode scale error could not be ruled out: never released.
+    unscaled = _kidnap_episode(defences="raim,monitor,gate,integrity")
+    assert unscaled.summary.status == "safe_stop" and unscaled.summary.defences["separation_releases"] == 0
+
+
+def _release_rig(**integrity):
+    """A DefenceState after a re-initialisation, and one capture's worth of inputs to feed it."""
+    from secnav.defences import DefenceState
+    from secnav.perception.identification import LandmarkRef
+    from secnav.perception.raim import RaimOutcome
+    from secnav.perception.stereo import RangeBearing
+
+    refs = [LandmarkRef(f"L{i}", "tank", p) for i, p in enumerate([(30, 5), (25, -12), (40, 20), (35, -3)])]
+    pairs = [
+        (lm, RangeBearing(math.hypot(*lm.position), math.atan2(lm.position[1], lm.position[0]), 0, 1, 0.2))
+        for lm in refs
+    ]
+    config = dataclasses.replace(
+        DefenceConfig.parse("raim,monitor,gate,integrity,scale"), integrity_config=IntegrityConfig(**integrity)
+    )
+    d = DefenceState(config, refs, (0.0, 0.0))
+    d.gate(0.0, True, 4.0, reinitialised=True, prior=np.array([0.0, 4.0]))
+    assert d.fault_bias.abandoned_xy is not None
+    state = np.array([0.0, 0.0, 0.0, 0.0])
+
+    def capture(t, n=4, detected=False, nis=2.0, accepted=True):
+        d.raim(t, RaimOutcome(1.0, 2, 13.8, detected))
+        d.rescale(t, state, pairs)
+        d.fix_landmarks(n)
+        d.gate(t, accepted, 0.1, False, None, nis)
+        return d.fault_bias.abandoned_xy is None
+
+    return d, capture
+
+
+def test_the_separation_is_released_after_exactly_release_fixes_consistent_fixes():
+    d, capture = _release_rig(release_fixes=10)
+    assert [capture(0.2 * i) for i in range(1, 11)] == [False] * 9 + [True]
+    assert d.counts["separation_releases"] == 1 and [e.kind for e in d.events][-1] == "release"
+
+
+@pytest.mark.parametrize("bad", [{"n": 3}, {"detected": True}, {"accepted": False}, {"nis": float("nan")}])
+def test_a_fix_that_cannot_confirm_restarts_the_count(bad):
+    _, capture = _release_rig(release_fixes=10)
+    for i in range(1, 10):
+        assert not capture(0.2 * i)
+    assert not capture(2.0, **bad)  # the tenth: from 3 landmarks, inconsistent, refused or without a NIS
+    assert [capture(2.0 + 0.2 * i) for i in range(1, 11)] == [False] * 9 + [True]
+
+
+def test_fixes_the_filter_is_not_consistent_with_do_not_release():
+    # Their summed NIS must stay below chi2.ppf(0.999, 2 n) (45.3 for 10 fixes): just above it, never; just
+    # below it, at the tenth.
+    from scipy.stats import chi2
+
+    threshold = chi2.isf(1e-3, 20)
+    _, capture = _release_rig(release_fixes=10)
+    assert not any(capture(0.2 * i, nis=threshold / 10 + 0.01) for i in range(1, 31))
+    _, capture = _release_rig(release_fixes=10)
+    assert [capture(0.2 * i, nis=threshold / 10 - 0.01) for i in range(1, 11)][-1]

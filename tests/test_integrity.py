@@ -307,6 +307,8 @@ def test_sigma_major_reads_only_the_position_block_of_a_full_covariance():
         ("stop_wait_s", -1.0, r"^IntegrityConfig.stop_wait_s must be >= 0, got -1.0$"),
         ("rate_time_constant_s", float("nan"), r"^IntegrityConfig.rate_time_constant_s must be >= 0, got nan$"),
         ("gate_streak", 0, r"^IntegrityConfig.gate_streak must be >= 1, got 0$"),
+        ("release_fixes", -1, r"^IntegrityConfig.release_fixes must be >= 0, got -1$"),
+        ("release_landmarks", 3, r"^IntegrityConfig.release_landmarks must be >= 4 \(RAIM can exclude\), got 3$"),
     ],
 )
 def test_integrity_config_rejects_each_bad_field_naming_it(field, value, message):
@@ -325,8 +327,11 @@ def test_integrity_config_accepts_its_closed_bounds():
         stop_wait_s=0.0,
         rate_time_constant_s=0.0,
         gate_streak=1,
+        release_fixes=0,
+        release_landmarks=4,
     )
     assert (cfg.stop_fraction, cfg.resume_fraction, cfg.gate_streak) == (1.0, 1.0, 1)
+    assert (cfg.release_fixes, cfg.release_landmarks) == (0, 4)
     assert IntegrityConfig(resume_fraction=0.9).resume_fraction == 0.9  # = stop_fraction
 
 

@@ -77,6 +77,11 @@ class IntegrityConfig:
     rate_time_constant_s: float = 2.0  # smoothing of the HPL's growth rate
     gate_streak: int = 3  # refused fixes in a row before they are declared a fault (gate_faults, an alarm)
     reinit_separation: bool = True  # a re-initialisation's jump stays in the HPL (FaultBias); False: trusted at once
+    # The separation is released after this many accepted fixes in a row, each from >= release_landmarks landmarks
+    # that RAIM found consistent, with the range scale monitored (the raim and scale defences on; docs/integrity.md,
+    # section 3); 0: never released.
+    release_fixes: int = 10
+    release_landmarks: int = 4
 
     def __post_init__(self) -> None:
         k_factor(self.integrity_risk)  # validates
@@ -93,6 +98,11 @@ class IntegrityConfig:
                 raise ValueError(f"IntegrityConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.gate_streak < 1:
             raise ValueError(f"IntegrityConfig.gate_streak must be >= 1, got {self.gate_streak}")
+        if self.release_fixes < 0:
+            raise ValueError(f"IntegrityConfig.release_fixes must be >= 0, got {self.release_fixes}")
+        if self.release_landmarks < 4:
+            n = self.release_landmarks
+            raise ValueError(f"IntegrityConfig.release_landmarks must be >= 4 (RAIM can exclude), got {n}")
 
     @property
     def k(self) -> float:
@@ -210,6 +220,10 @@ class FaultBias:
             self._streak.clear()
         else:
             self._streak.append(float(innovation_m))
+
+    def release(self) -> None:
+        """Drop the separation: the faulty-fix hypothesis it covered is excluded (docs/integrity.md, section 3)."""
+        self.abandoned_xy = None
 
     def move(self, delta_xy: np.ndarray) -> None:
         """The estimate's motion by odometry this tick: the abandoned estimate goes the same way."""
