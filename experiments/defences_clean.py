@@ -6,7 +6,8 @@
 Every chosen battlefield path x approach x seed, once with ``--defences off`` (the paper's navigator) and once
 with the chosen defences, no fault injected. Writes ``OUT/results.csv`` (one row per episode: the navigation
 figures and the defences' counts), ``OUT/table.md`` (per approach and defences: mean ADE, FDE, APE RMSE, worst
-inside fraction and margin, goals; false alarms = monitor exclusions + fail-safe stops + gate faults, and RAIM
+inside fraction and margin, goals; false alarms = monitor exclusions + fail-safe stops + gate faults + range-scale
+declarations, and RAIM
 detections per fix against its alpha), ``OUT/stanford.npz`` (per epoch HPL, error, alert limit of the defended
 runs) and ``OUT/stanford.png`` (:func:`secnav.plots.stanford_diagram`). Serial (one core): ~5 s an episode.
 """
@@ -45,6 +46,8 @@ COUNTS = (
     "gate_faults",
     "slowdowns",
     "stops",
+    "scale_detections",
+    "separation_releases",
     "availability",
     "mi_epochs",
     "hmi_epochs",
@@ -66,6 +69,7 @@ def episode(scenario, path: str, approach: str, perception: str, seed: int, defe
     row.update({k: s[k] for k in NAV})
     d = s.get("defences") or {}
     row.update({k: d.get(k, "") for k in COUNTS})
+    row["scale_max_abs_log"] = d["range_scale"]["max_abs_log"] if "range_scale" in d else ""
     return row, (res.hpl, res.horizontal_error, res.alert_limit)
 
 
@@ -73,8 +77,8 @@ def table(rows: list[dict]) -> str:
     out = io.StringIO()
     out.write(
         "| approach | defences | episodes | goal | ADE m | FDE m | APE rmse m | min inside | min margin m | "
-        "false alarms | RAIM detections / tests | slow-downs | availability | MI | HMI |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "false alarms | RAIM detections / tests | slow-downs | availability | MI | HMI | range scale max abs ln k |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     for ap, de in sorted({(r["approach"], r["defences"]) for r in rows}):
         sel = [r for r in rows if r["approach"] == ap and r["defences"] == de]
@@ -86,8 +90,14 @@ def table(rows: list[dict]) -> str:
             return int(sum(int(r[k] or 0) for r in sel))
 
         on = de != "off"
-        alarms = total("monitor_exclusions") + total("stops") + total("gate_faults") if on else "-"
+        alarms = (
+            total("monitor_exclusions") + total("stops") + total("gate_faults") + total("scale_detections")
+            if on
+            else "-"
+        )
         raim = f"{total('raim_detections')} / {total('raim_tests')}" if on else "-"
+        scaled = [float(r["scale_max_abs_log"]) for r in sel if r["scale_max_abs_log"] != ""]
+        scale = f"{max(scaled):.4f}" if scaled else "-"
         epochs = total("epochs") if on else 0
         avail = f"{sum(float(r['availability']) * int(r['epochs']) for r in sel) / epochs:.4f}" if epochs else "-"
         out.write(
@@ -95,7 +105,7 @@ def table(rows: list[dict]) -> str:
             f"{mean('ade_m'):.3f} | {mean('fde_m'):.3f} | {mean('ape_rmse_m'):.3f} | "
             f"{min(float(r['inside_fraction']) for r in sel):.3f} | {min(float(r['min_margin_m']) for r in sel):.2f} | "
             f"{alarms} | {raim} | {total('slowdowns') if on else '-'} | {avail} | "
-            f"{total('mi_epochs') if on else '-'} | {total('hmi_epochs') if on else '-'} |\n"
+            f"{total('mi_epochs') if on else '-'} | {total('hmi_epochs') if on else '-'} | {scale} |\n"
         )
     return out.getvalue()
 

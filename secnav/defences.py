@@ -329,6 +329,7 @@ class DefenceState:
                 "applied": self.scale.scale,
                 "estimate": math.exp(lam) if m else None,
                 "log_se": se if m else None,
+                "max_abs_log": self.scale.max_abs_log_scale,
                 "frames_used": self.scale.frames_used,
                 "frames_rejected": self.scale.frames_rejected,
             }

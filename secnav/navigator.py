@@ -260,12 +260,16 @@ class Navigator:
         """RAIM's outcome, the monitor, and the fix again without the landmarks it excluded. Returns the fix to
         correct with (or None) and, for ``ekf-landmarks``, its landmarks."""
         d = self.defences
-        if not d.rescale(t, prior, self._unbiased(self._ranged(observation, log), observation, log)):
+        scaled = d.scale is not None and d.rescale(
+            t, prior, self._unbiased(self._ranged(observation, log), observation, log)
+        )
+        if not scaled:
             outcome, raim_excluded = self._raim_outcome(observation, log)
             pairs = self._pairs(observation, log) if fix is not None else []
         else:
             # The range scale is re-calibrated: the fix step again on every identified landmark's corrected
-            # range (the bearings it used for the estimate are left as measured, cut boxes included).
+            # range and bearing (as in the monitor's re-fix below, the heading then takes every bearing, a box
+            # cut by the image border included).
             keep = [p for p in d.recalibrate(self._ranged(observation, log)) if p[0].id not in d.excluded]
             refix, heading, heading_sigma = self._identifier.fix_from_landmarks(keep, tuple(prior[:3]))
             outcome = getattr(refix, "raim", None)

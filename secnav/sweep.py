@@ -136,7 +136,7 @@ class EpisodeSpec:
     time_limit_s: float | None = None
     profile: str = "calibrated"  # the kinematic world's noise profile (secnav.kinematic.PROFILES); physics: unused
     faults: str = ""  # secnav.description.faults.canonical_faults of the injected faults; "" for none
-    defences: str = ""  # canonical_defences of the defences on ("raim,monitor,gate,integrity"); "" for none
+    defences: str = ""  # canonical_defences of the defences on ("raim,monitor,gate,integrity,scale"); "" for none
     fix_method: str = "trilateration"  # LanBLoc's fix (NavigatorConfig.fix_method); the kinematic world: only this
 
     @property

@@ -227,6 +227,7 @@ class RangeScaleMonitor:
         self.declared: ScaleDeclaration | None = None
         self.frames_used = 0
         self.frames_rejected = 0  # fits that were inconsistent
+        self.max_abs_log_scale = 0.0  # the largest |λ̄| of a window of >= min_frames before any declaration
 
     def estimate(self, without: str | None = None) -> tuple[float, float, int]:
         """The window's ``(λ̄, SE, m)`` (NaN and 0 frames when empty); ``without``: from every frame's fit
@@ -285,9 +286,11 @@ class RangeScaleMonitor:
         # A common scale error shows whichever landmark is left out; one that goes away without a landmark is
         # that landmark's fault (moved, misidentified), not the rig's: a landmark moved 3 m among 4 in view gave a
         # scale error of several per cent in the all-landmark fits.
+        lam, se, m = self.estimate()
+        if m >= c.min_frames:
+            self.max_abs_log_scale = max(self.max_abs_log_scale, abs(lam))
         ids = set().union(*(f.ids for f in self._frames))
         if self._fails(None) and all(self._fails(i) for i in sorted(ids)):
-            lam, se, m = self.estimate()
             self.declared = ScaleDeclaration(float(t), math.exp(lam), se, m)
             return self.declared
         return None
