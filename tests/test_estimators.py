@@ -78,7 +78,7 @@ def test_rebase_adopts_the_fix_without_the_gate_and_without_counting_a_reinitial
     before = est.covariance
     fix_cov = np.array([[0.04, 0.01], [0.01, 0.09]])
     res = est.rebase((1.5, -0.5), fix_cov)
-    assert res.accepted and math.isnan(res.nis)
+    assert res.accepted and math.isnan(res.nis) and res.gate == pytest.approx(stats.chi2.ppf(cfg.gate_probability, 2))
     assert est.state[:2] == pytest.approx([1.5, -0.5]) and est.state[2] == pytest.approx(0.3, abs=1e-3)
     P = est.covariance
     assert P[:2, :2] == pytest.approx(fix_cov) and np.all(P[:2, 2:] == 0.0) and np.all(P[2:, :2] == 0.0)

@@ -437,3 +437,14 @@ def test_fault_bias_is_the_latest_refused_innovation_and_the_separation_after_a_
     off = FaultBias(gate_streak=3, reinit_separation=False)
     off.update(False, 2.0, reinitialised=True, prior_xy=np.array([3.0, 4.0]))
     assert off.bias_m(origin) == 0.0
+    # Released (the faulty-fix hypothesis excluded): the separation is gone, odometry no longer carries it, a
+    # refusal still counts, and the next re-initialisation keeps its own abandoned estimate.
+    fb.update(True, 0.0)
+    fb.release()
+    assert fb.abandoned_xy is None and fb.bias_m(np.array([4.0, 0.0])) == 0.0
+    fb.move(np.array([1.0, 0.0]))
+    assert fb.abandoned_xy is None
+    fb.update(False, 0.5)
+    assert fb.bias_m(origin) == 0.5
+    fb.update(False, 3.0, reinitialised=True, prior_xy=np.array([0.0, 6.0]))
+    assert fb.bias_m(origin) == pytest.approx(6.0)
