@@ -88,8 +88,8 @@ class DefenceConfig:
 @dataclass(frozen=True)
 class DefenceEvent:
     """Something a defence did: ``kind`` is ``raim_exclusion``, ``raim_flag``, ``monitor_exclusion``,
-    ``gate_fault``, ``reinit``, ``release``, ``slow_down``, ``stop``, ``resume``, ``safe_stop`` or ``scale_fault``;
-    ``landmark`` the landmark concerned."""
+    ``gate_fault``, ``reinit``, ``release``, ``slow_down``, ``stop``, ``resume``, ``safe_stop`` or
+    ``scale_fault``; ``landmark`` the landmark concerned."""
 
     t: float
     kind: str
@@ -130,7 +130,8 @@ class DefenceState:
         self.covariance_pl: float | None = None  # the last protection level's covariance part (k sigma_major)
         self._rebase = False  # a range scale was declared: the next fix replaces the estimate (take_rebase)
         self._fix_check: tuple[RaimOutcome | None, int] = (None, 0)  # this capture's RAIM outcome, fix landmarks
-        self._confirming_nis: list[float] = []  # the NIS of the fixes in a row that could confirm a re-initialisation
+        # The whitened innovations of the fixes in a row that could confirm a re-initialisation.
+        self._confirming: list[np.ndarray] = []
         self._scale_frames_at_reinit = 0
 
     # -- per capture -------------------------------------------------------------------------------------------
@@ -220,11 +221,12 @@ class DefenceState:
         innovation_m: float,
         reinitialised: bool = False,
         prior: Any = None,
-        nis: float = math.nan,
+        whitened: np.ndarray | None = None,
     ) -> None:
-        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres, ``nis``
-        its 2-D NIS); ``reinitialised``: the estimator adopted it after a run of refusals (it reports that as
-        accepted), leaving the estimate ``prior``."""
+        """A fix the estimator's χ² gate took or refused (``innovation_m``: fix − prior position, metres;
+        ``whitened``: that innovation whitened by its covariance, ``L⁻¹ y`` with ``L Lᵀ = P_xy + R``, so that
+        ``|w|²`` is its 2-D NIS); ``reinitialised``: the estimator adopted it after a run of refusals (it reports
+        that as accepted), leaving the estimate ``prior``."""
         if not self.config.gate:
             return
         self.counts["gate_rejections"] += int(not accepted and not reinitialised)
@@ -240,20 +242,21 @@ class DefenceState:
         if reinitialised:
             kept = " (kept in the protection level)" if self.fault_bias.reinit_separation else ""
             self._event(t, "reinit", f"EKF re-initialised to the fix: {innovation_m:.2f} m jump{kept}")
-            self._confirming_nis.clear()
+            self._confirming.clear()
             self._scale_frames_at_reinit = self.scale.frames_used if self.scale is not None else 0
         elif self.fault_bias.abandoned_xy is not None:
-            self._confirm(t, accepted, nis)
+            self._confirm(t, accepted, whitened)
         self._gate_fault = fault
 
-    def _confirm(self, t: float, accepted: bool, nis: float) -> None:
+    def _confirm(self, t: float, accepted: bool, whitened: np.ndarray | None) -> None:
         """After a re-initialisation, count the fixes that exclude its other hypothesis (the fixes are faulty and
         the abandoned estimate right), and release the separation after ``release_fixes`` in a row: each accepted,
         from >= ``release_landmarks`` landmarks that RAIM found consistent (a single faulty landmark would show),
         the range scale monitored since (a common-mode scale error would show), no landmark suspected, and the
-        filter consistent with them (their summed NIS below ``chi2.ppf(0.999, 2 n)``: on a slip patch the
-        odometry lies, the fixes are accepted one by one while the innovations stay on one side, and a release
-        there left the error above the protection level)."""
+        filter consistent with them: their summed NIS below ``chi2.ppf(0.999, 2 n)`` and their mean whitened
+        innovation unbiased, ``n |w̄|² < chi2.ppf(0.999, 2)``. On a slip patch the odometry lies: the fixes are
+        accepted one by one while the innovations stay on one side, and releases there left the error above the
+        protection level (the summed NIS alone let 2 of 10 trials through)."""
         ic = self.config.integrity_config
         if ic.release_fixes == 0 or not (self.config.raim and self.config.scale):
             return
@@ -264,16 +267,22 @@ class DefenceState:
         watched = scale.frames_used - self._scale_frames_at_reinit >= scale.config.min_frames
         suspect = self.monitor is not None and self.monitor.suspect_offset_m() > 0.0
         good = accepted and outcome is not None and not outcome.detected and n >= ic.release_landmarks
-        if good and not suspect and math.isfinite(nis):
-            self._confirming_nis.append(float(nis))
+        if good and not suspect and whitened is not None and bool(np.all(np.isfinite(whitened))):
+            self._confirming.append(np.asarray(whitened, dtype=float))
         else:
-            self._confirming_nis.clear()
-        recent = self._confirming_nis[-ic.release_fixes :]
-        consistent = len(recent) >= ic.release_fixes and sum(recent) < float(chdtri(2 * len(recent), 1e-3))
+            self._confirming.clear()
+        recent = self._confirming[-ic.release_fixes :]
+        consistent = False
+        if len(recent) >= ic.release_fixes:
+            w = np.array(recent)
+            n = len(w)
+            scatter = float(np.sum(w * w)) < float(chdtri(2 * n, 1e-3))
+            bias = n * float(np.sum(w.mean(axis=0) ** 2)) < float(chdtri(2, 1e-3))
+            consistent = scatter and bias
         if consistent and watched and scale_clear:
             self.fault_bias.release()
             self.counts["separation_releases"] += 1
-            self._confirming_nis.clear()
+            self._confirming.clear()
             self._event(
                 t,
                 "release",
@@ -338,6 +347,21 @@ class DefenceState:
 
 def innovation_length(xy: Sequence[float], prior: Sequence[float]) -> float:
     return math.hypot(float(xy[0]) - float(prior[0]), float(xy[1]) - float(prior[1]))
+
+
+def whitened_innovation(
+    xy: Sequence[float], prior: Sequence[float], prior_cov: np.ndarray, fix_cov: np.ndarray
+) -> np.ndarray | None:
+    """The fix's innovation against the prior position whitened by ``P_xy + R``: ``L⁻¹ (xy − prior)`` with
+    ``L Lᵀ = P_xy + R`` (its squared length is the fix's NIS); None when that covariance is not positive
+    definite."""
+    S = np.asarray(prior_cov, dtype=float)[:2, :2] + np.asarray(fix_cov, dtype=float)
+    try:
+        L = np.linalg.cholesky(0.5 * (S + S.T))
+    except np.linalg.LinAlgError:
+        return None
+    y = np.array([float(xy[0]) - float(prior[0]), float(xy[1]) - float(prior[1])])
+    return np.linalg.solve(L, y)
 
 
 def lanbloc_config(scenario: Scenario, defences: DefenceConfig, fix_method: str = "trilateration") -> LanBLocConfig:

@@ -36,7 +36,14 @@ from typing import Any
 
 import numpy as np
 
-from secnav.defences import DefenceConfig, DefenceEvent, DefenceState, innovation_length, lanbloc_config
+from secnav.defences import (
+    DefenceConfig,
+    DefenceEvent,
+    DefenceState,
+    innovation_length,
+    lanbloc_config,
+    whitened_innovation,
+)
 from secnav.description.rover_geometry import left_camera_xy
 from secnav.description.scenario import Scenario
 from secnav.estimation.estimators import APPROACHES, EstimatorConfig, make_estimator
@@ -206,7 +213,8 @@ class Navigator:
                 log.fix_xy, log.fix_cov, log.fix_accepted, log.nis = xy, cov, res.accepted, res.nis
                 self.fixes += 1
                 reinit = getattr(self.estimator, "reinitialisations", 0) > reinits
-                self.defences.gate(t, res.accepted, innovation_length(xy, prior), reinit, prior, res.nis)
+                w = whitened_innovation(xy, prior, prior_cov, cov) if self.config.defences.gate else None
+                self.defences.gate(t, res.accepted, innovation_length(xy, prior), reinit, prior, w)
                 if res.accepted:
                     self._last_fix_time = t
 

@@ -266,11 +266,18 @@ def _release_rig(**integrity):
     assert d.fault_bias.abandoned_xy is not None
     state = np.array([0.0, 0.0, 0.0, 0.0])
 
-    def capture(t, n=4, detected=False, nis=2.0, accepted=True):
+    count = [0]
+
+    def capture(t, n=4, detected=False, nis=2.0, accepted=True, bias=False):
+        """One capture whose fix has the given NIS: whitened innovations of alternating sign (unbiased), or all
+        alike (``bias``)."""
         d.raim(t, RaimOutcome(1.0, 2, 13.8, detected))
         d.rescale(t, state, pairs)
         d.fix_landmarks(n)
-        d.gate(t, accepted, 0.1, False, None, nis)
+        count[0] += 1
+        sign = 1.0 if bias or count[0] % 2 else -1.0
+        w = None if math.isnan(nis) else sign * np.full(2, math.sqrt(nis / 2))
+        d.gate(t, accepted, 0.1, False, None, w)
         return d.fault_bias.abandoned_xy is None
 
     return d, capture
@@ -301,3 +308,28 @@ def test_fixes_the_filter_is_not_consistent_with_do_not_release():
     assert not any(capture(0.2 * i, nis=threshold / 10 + 0.01) for i in range(1, 31))
     _, capture = _release_rig(release_fixes=10)
     assert [capture(0.2 * i, nis=threshold / 10 - 0.01) for i in range(1, 11)][-1]
+
+
+def test_fixes_whose_innovations_stay_on_one_side_do_not_release():
+    # A slip patch: each fix is fine alone (NIS 1.62, the 10 sum to 16 < 45.3) but all are off the same way: the
+    # mean whitened innovation, n |w|^2 = 16.2 against chi2.ppf(0.999, 2) = 13.8, says the filter is biased.
+    _, capture = _release_rig(release_fixes=10)
+    assert not any(capture(0.2 * i, nis=1.62, bias=True) for i in range(1, 31))
+    _, capture = _release_rig(release_fixes=10)
+    assert [capture(0.2 * i, nis=1.62) for i in range(1, 11)][-1]  # the same sizes, alternating: released
+
+
+def test_the_whitened_innovation_has_the_nis_as_its_squared_length():
+    from secnav.defences import whitened_innovation
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a, b = rng.normal(size=(2, 2)), rng.normal(size=(2, 2))
+        P = np.zeros((4, 4))
+        P[:2, :2] = a @ a.T + 0.01 * np.eye(2)
+        R = b @ b.T + 0.01 * np.eye(2)
+        xy, prior = rng.normal(size=2), rng.normal(size=4)
+        w = whitened_innovation(xy, prior, P, R)
+        y = xy - prior[:2]
+        assert float(w @ w) == pytest.approx(float(y @ np.linalg.solve(P[:2, :2] + R, y)), rel=1e-9)
+    assert whitened_innovation((1.0, 0.0), (0.0, 0.0), np.zeros((4, 4)), -np.eye(2)) is None
