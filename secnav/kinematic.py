@@ -51,7 +51,7 @@ from secnav.estimation.motion import THETA, MotionLimits, ProcessNoise, V
 from secnav.files import atomic_write_text
 from secnav.guidance.batch import BatchGuidance
 from secnav.guidance.safe_path import SafePathGeometry, build_safe_path
-from secnav.metrics import path_metrics_many, reference_clearance
+from secnav.metrics import path_metrics_packed, reference_clearance
 from secnav.navigator import NavigatorConfig
 from secnav.perception.batch_sensor_model import BatchSensorModel, scaled_params
 from secnav.perception.rig import RigCalibration
@@ -363,8 +363,9 @@ def run_trials(
         raise ValueError(f"noise_scales: expected one per seed ({n}), got {len(noise_scales)}")
     batch.scale = None if noise_scales is None else np.asarray(noise_scales, dtype=float)
     width = 8 if record else 4
-    current = np.full((n, width), np.nan)
-    frames: list[np.ndarray] = []
+    # Per tick, the active trials' ids and their row (truth xy, estimate xy[, headings, fix]): packed into one
+    # array, trial after trial, once the ticks are known.
+    frames: list[tuple[np.ndarray, np.ndarray]] = []
     ticks, status, fixes = np.zeros(n, dtype=np.int64), np.full(n, "", dtype=object), np.zeros(n, dtype=np.int64)
     k, cap_first = 0, 0
     while True:
@@ -396,8 +397,7 @@ def run_trials(
         row = np.concatenate([batch.truth[:, :2], est.state[:, :2]], axis=1)
         if record:
             row = np.concatenate([row, batch.truth[:, 2:3], est.state[:, 2:3], fix_xy], axis=1)
-        current[batch.ids] = row
-        frames.append(current.copy())
+        frames.append((batch.ids, row))
         timeout = ~done & (k >= step_limit)
         finish = done | timeout
         if finish.any():
@@ -416,7 +416,11 @@ def run_trials(
         _move(batch, odo, v_des, dtheta, batch.noise(0, off), std, limits, dt, prof)
         k += 1
     wall = time.perf_counter() - wall0
-    track = np.stack(frames, axis=1)  # (n, ticks, width): each trial's run contiguous for its metrics
+    # Each trial's run contiguous, one after the other (trial i's tick k at row starts[i] + k): what the metrics take.
+    track = np.empty((int(ticks.sum()), width))
+    starts = np.cumsum(ticks) - ticks
+    for tick, (ids, row) in enumerate(frames):
+        track[starts[ids] + tick] = row
     del frames
     rows, tracks = _rows(track, ticks, status, fixes, scenario, path, geometry, config, wall, record, dt, ce)
     return KinematicRun(rows, tracks, time.perf_counter() - wall0, path, geometry)
@@ -458,13 +462,16 @@ def _rows(
     dt: float,
     capture_every: int,
 ) -> tuple[list[dict[str, Any]], list[dict[str, np.ndarray]] | None]:
-    """The summary row of each trial (the physics world's metrics, :func:`secnav.metrics.path_metrics`)."""
-    n = track.shape[0]
+    """The summary row of each trial (the physics world's metrics, :func:`secnav.metrics.path_metrics`); ``track``
+    holds the trials' runs packed (``ticks[i]`` rows each, in order)."""
+    n = len(ticks)
     rows, tracks = [], [] if record else None
-    runs = [track[i, : int(ticks[i])] for i in range(n)]
-    every = path_metrics_many(
-        [r[:, 0:2] for r in runs],
-        [r[:, 2:4] for r in runs],
+    ends = np.cumsum(ticks)
+    runs = [track[int(e) - int(m) : int(e)] for e, m in zip(ends, ticks, strict=True)]
+    every = path_metrics_packed(
+        track[:, 0:2],
+        track[:, 2:4],
+        ticks,
         geometry,
         scenario.hazards,
         config.goal_radius_m,

@@ -43,6 +43,7 @@ __all__ = [
     "min_margin_m",
     "path_metrics",
     "path_metrics_many",
+    "path_metrics_packed",
     "reached_goal",
     "reference_clearance",
     "resample_by_arc_length",
@@ -382,10 +383,50 @@ def path_metrics_many(
         raise ValueError("truth_xy and estimate_xy must hold the same runs with the same numbers of points")
     if not runs:
         return []
-    radius = _positive(goal_radius_m, "goal_radius_m")
     counts = np.array([len(t) for t in runs])
+    return _packed_metrics(
+        np.concatenate(runs), np.concatenate(ests), counts, geometry, hazards, goal_radius_m, corridor
+    )
+
+
+def path_metrics_packed(
+    truth_xy: ArrayLike,
+    estimate_xy: ArrayLike,
+    counts: ArrayLike,
+    geometry: SafePathGeometry,
+    hazards: Sequence[Hazard],
+    goal_radius_m: float,
+    *,
+    corridor: str = "polygon",
+) -> list[PathMetrics]:
+    """:func:`path_metrics_many` of runs packed end to end: run i is the next ``counts[i]`` rows of ``truth_xy`` and
+    ``estimate_xy`` ((m, 2) each); the same numbers as :func:`path_metrics_many` of the runs one by one. The
+    kinematic world records its trials so, which spares gathering a thousand runs into one array again."""
+    if corridor not in ("polygon", "buffer"):
+        raise ValueError(f"corridor must be 'polygon' or 'buffer', got {corridor!r}")
+    pts, est = _xy(truth_xy, "truth_xy", 0), _xy(estimate_xy, "estimate_xy", 0)
+    n = np.asarray(counts)
+    if n.ndim != 1 or not np.issubdtype(n.dtype, np.integer) or (n < 1).any():
+        raise ValueError("counts must be a 1-D array of positive integers")
+    if len(est) != len(pts) or int(n.sum()) != len(pts):
+        raise ValueError("truth_xy and estimate_xy must both hold sum(counts) points")
+    if not len(n):
+        return []
+    return _packed_metrics(pts, est, n.astype(np.int64), geometry, hazards, goal_radius_m, corridor)
+
+
+def _packed_metrics(
+    pts: np.ndarray,
+    est_pts: np.ndarray,
+    counts: np.ndarray,
+    geometry: SafePathGeometry,
+    hazards: Sequence[Hazard],
+    goal_radius_m: float,
+    corridor: str,
+) -> list[PathMetrics]:
+    """:func:`path_metrics_packed` on validated arguments (``counts`` >= 1 each, summing to the points)."""
+    radius = _positive(goal_radius_m, "goal_radius_m")
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    pts = np.concatenate(runs)
     approx = geometry.margin_m - _polyline_distance(pts, geometry.reference)
     # The corridor is the reference buffered by margin_m with its arcs cut into chords (shapely's 16 per quarter
     # circle): it lies inside the exact buffer and holds every point within margin_m (1 - cos(pi/64)) less than
@@ -404,7 +445,7 @@ def path_metrics_many(
     inside_count = np.add.reduceat(inside.astype(np.int64), starts)
     first = np.zeros(len(pts), dtype=bool)
     first[starts] = True
-    intrusions = np.zeros(len(runs), dtype=np.int64)
+    intrusions = np.zeros(len(counts), dtype=np.int64)
     px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
     box_lo, box_hi = np.array([px.min(), py.min()]), np.array([px.max(), py.max()])
     for hz in hazards:
@@ -425,12 +466,12 @@ def path_metrics_many(
     r_points = {}  # the reference resampled, by point count
     # The per-point numbers of all runs at once (each elementwise, so a run's values are those of its own points):
     # the estimate's error and the length of each step (across a run boundary meaningless, and never used).
-    est_pts = np.concatenate(ests)
     err_all = np.hypot(est_pts[:, 0] - pts[:, 0], est_pts[:, 1] - pts[:, 1])
     sq_all = err_all**2
     step_all = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
-    for i, t in enumerate(runs):
+    for i in range(len(counts)):
         a, b = int(starts[i]), int(starts[i] + counts[i])
+        t = pts[a:b]
         err, s = err_all[a:b], np.concatenate([[0.0], np.cumsum(step_all[a : b - 1])])  # s: _cumulative_length(t)
         k = max(len(t), len(r))
         if k not in r_points:

@@ -34,6 +34,7 @@ from secnav.metrics import (
     min_margin_m,
     path_metrics,
     path_metrics_many,
+    path_metrics_packed,
     reached_goal,
     reference_clearance,
     resample_by_arc_length,
@@ -546,6 +547,33 @@ def test_path_metrics_many_buffer_is_the_round_corridor_of_the_reference():
         assert others == {k: v for k, v in p.to_dict().items() if k not in ("inside_fraction", "min_margin_m")}
     assert got[0].inside_fraction == 1.0 > polygon[0].inside_fraction  # the band is inside the round buffer
     assert got[1].inside_fraction == 5 / 6  # (15, 2) and (15, -2) are exactly margin_m away: inside
+
+
+def test_path_metrics_packed_is_path_metrics_many_of_the_runs_one_by_one():
+    """The runs packed end to end (strided columns of one array, as the kinematic world passes them) give every
+    run what path_metrics_many of the separate runs gives it, with either corridor."""
+    geo = build_safe_path(L_PATH)
+    runs, ests = _l_runs()
+    packed = np.concatenate([np.concatenate([t, e], axis=1) for t, e in zip(runs, ests, strict=True)])
+    counts = np.array([len(t) for t in runs])
+    for corridor in ("polygon", "buffer"):
+        want = path_metrics_many(runs, ests, geo, L_HAZARDS, goal_radius_m=1.5, corridor=corridor)
+        got = path_metrics_packed(packed[:, 0:2], packed[:, 2:4], counts, geo, L_HAZARDS, 1.5, corridor=corridor)
+        assert got == want
+    assert path_metrics_packed(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=int), geo, (), 1.0) == []
+    two = np.array([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)])
+    with pytest.raises(ValueError, match=r"^counts must be a 1-D array of positive integers$"):
+        path_metrics_packed(two, two, [3, 0], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^counts must be a 1-D array of positive integers$"):
+        path_metrics_packed(two, two, [1.5, 1.5], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^truth_xy and estimate_xy must both hold sum\(counts\) points$"):
+        path_metrics_packed(two, two, [1, 1], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^truth_xy and estimate_xy must both hold sum\(counts\) points$"):
+        path_metrics_packed(two, two[:2], [3], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^estimate_xy must be finite"):
+        path_metrics_packed(two, np.where(two > 1.5, np.nan, two), [3], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^corridor must be 'polygon' or 'buffer', got 'round'$"):
+        path_metrics_packed(two, two, [3], geo, (), 1.0, corridor="round")
 
 
 def test_path_metrics_many_names_its_bad_arguments():
