@@ -150,6 +150,40 @@ def test_the_batched_guidance_projects_a_point_behind_its_search_start_as_the_sc
     np.testing.assert_allclose(got.s, [23.0, 23.0, 23.0, 23.0, 24.0], atol=1e-12)
 
 
+def test_the_batched_projection_leaves_out_only_edges_that_cannot_hold_the_nearest_point():
+    """A serpentine whose lanes are 3 m apart: rows on the first lane are nearer to the second lane (20-40 m ahead
+    in arc length) than to their own, so the edges far ahead must stay; the lanes beyond the bound go. The
+    projection equals the rule evaluated on every edge, written here point by point in float arithmetic."""
+    lanes = [((0.0, 3.0 * k), (20.0, 3.0 * k)) if k % 2 == 0 else ((20.0, 3.0 * k), (0.0, 3.0 * k)) for k in range(10)]
+    points = tuple(p for lane in lanes for p in lane)
+    geometry = build_safe_path(SafePath(id="s", path_class=1, points=points, margin_m=1.2, segment_length_m=10.0))
+    lim = motion.MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.8)
+    rng = np.random.default_rng(8)
+    xy = np.column_stack([rng.uniform(6.0, 14.0, 200), rng.uniform(-0.5, 1.8, 200)])
+    batch = BatchGuidance(geometry, lim, 0.1, len(xy), GuidanceConfig())
+    batch.progress = rng.uniform(7.0, 9.0, len(xy))
+    start = batch.progress - GuidanceConfig().max_backtrack_m
+    edges = batch._edges(xy, start)
+    assert isinstance(edges, np.ndarray) and 2 < len(edges) < len(points) - 1  # some edges left out, not all
+    ref = np.asarray(geometry.reference, dtype=float)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ref, axis=0).T))])
+    want = []
+    for (x, y), s_start in zip(xy, start, strict=True):
+        best, best_s = math.inf, None
+        for j in range(len(ref) - 1):
+            ax, ay, abx, aby = ref[j, 0], ref[j, 1], ref[j + 1, 0] - ref[j, 0], ref[j + 1, 1] - ref[j, 1]
+            t = min(max(((x - ax) * abx + (y - ay) * aby) / max(abx * abx + aby * aby, 1e-12), 0.0), 1.0)
+            ex, ey = ax + t * abx - x, ay + t * aby - y
+            s_j = cum[j] + t * math.sqrt(max(abx * abx + aby * aby, 1e-12))
+            d = math.sqrt(ex * ex + ey * ey) if s_j >= s_start else math.inf
+            if d < best:
+                best, best_s = d, s_j
+        want.append(s_start if best_s is None else best_s)
+    got = batch._project(xy)
+    assert got.tolist() == want
+    assert (got > 20.0).any() and (got < 20.0).any()  # some rows' nearest point is on the next lane
+
+
 def test_path_metrics_many_equals_path_metrics(battlefield):
     geometry = build_safe_path(battlefield.path("pc1-p3"))
     rng = np.random.default_rng(2)

@@ -11,6 +11,8 @@ rule; on a convex hull the two agree, within the same boundary band).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from secnav.description.geometry import wrap_angle
@@ -66,6 +68,7 @@ class BatchGuidance:
         self._seg_len = np.sqrt(self._len2)
         self._s0 = self._s[:-1].copy()
         self._s_end = self._s0 + 1.0 * self._seg_len  # the largest arc length the projection gives on each edge
+        self._edge_lo, self._edge_hi = np.minimum(ref[:-1], ref[1:]), np.maximum(ref[:-1], ref[1:])  # bounding boxes
         poly = self._hulls
         e = np.roll(poly, -1, axis=1) - poly
         length = np.hypot(e[..., 0], e[..., 1])
@@ -87,23 +90,47 @@ class BatchGuidance:
         # The arc length of the nearest point of the reference (searched from progress - max_backtrack_m on), per
         # coordinate: rel·ab is rel_x ab_x + rel_y ab_y and the distance sqrt(dx² + dy²), as the sums over the
         # last axis of the (B, S, 2) form computed them.
-        # The reference edges that end before every row's search start (an arc length on an edge is at most its
-        # end) are left out: the rule would set their distances to inf for every row, and the last edge (ending at
-        # the path's length, beyond any search start) always stays.
         start = self.progress - self.config.max_backtrack_m
-        first = start.min()
-        j0 = min(int(np.searchsorted(self._s_end, first)), len(self._s_end) - 1) if first == first else 0  # NaN: all
+        edges = self._edges(xy, start)
         x, y = xy[:, 0:1], xy[:, 1:2]
-        ax, ay, abx, aby = self._ax[j0:], self._ay[j0:], self._abx[j0:], self._aby[j0:]
+        ax, ay, abx, aby = self._ax[edges], self._ay[edges], self._abx[edges], self._aby[edges]
         rx, ry = x - ax, y - ay
-        t = np.clip((rx * abx + ry * aby) / self._len2[j0:], 0.0, 1.0)
+        t = np.clip((rx * abx + ry * aby) / self._len2[edges], 0.0, 1.0)
         ex, ey = ax + t * abx - x, ay + t * aby - y
-        s = self._s0[j0:] + t * self._seg_len[j0:]
+        s = self._s0[edges] + t * self._seg_len[edges]
         d = np.sqrt(ex * ex + ey * ey)
         behind = s < start[:, None]
         d[behind] = np.inf
         # A row behind its search start on every edge takes the start itself, as Guidance._project explains.
         return np.where(behind.all(axis=1), start, s[np.arange(len(xy)), np.argmin(d, axis=1)])
+
+    def _edges(self, xy: np.ndarray, start: np.ndarray) -> np.ndarray | slice:
+        """The reference edges :meth:`_project` must evaluate: every edge that can hold some row's nearest point.
+
+        Left out: the edges that end before every row's search start (an arc length on an edge is at most its end:
+        the rule would set their distances to inf for every row; the last edge, ending at the path's length, always
+        stays), and the edges farther from the rows' bounding box than ``bound``, the largest over the rows of the
+        distance to the first edge that starts at or after the row's search start (an edge the rule never marks
+        behind for that row, so its nearest point is at most that far). A left-out edge is then farther from every
+        row than a kept one (by 1e-6 m at least, far more than rounding), so it is never the minimum nor ties it:
+        the same argmin, and no row is behind on every kept edge unless it was on every edge.
+        """
+        first = start.min()
+        j0 = min(int(np.searchsorted(self._s_end, first)), len(self._s_end) - 1) if first == first else 0  # NaN: all
+        ahead = np.searchsorted(self._s0, start)  # each row's first edge starting at or after its search start
+        if len(self._s0) - j0 <= 2 or not len(xy) or ahead.max() >= len(self._s0):
+            return slice(j0, None)
+        x, y = xy[:, 0], xy[:, 1]
+        ax, ay, abx, aby = self._ax[ahead], self._ay[ahead], self._abx[ahead], self._aby[ahead]
+        t = np.clip(((x - ax) * abx + (y - ay) * aby) / self._len2[ahead], 0.0, 1.0)
+        ex, ey = ax + t * abx - x, ay + t * aby - y
+        bound = float(np.sqrt(ex * ex + ey * ey).max())
+        x0, x1, y0, y1 = float(x.min()), float(x.max()), float(y.min()), float(y.max())
+        if not all(map(math.isfinite, (bound, x0, x1, y0, y1))):  # a NaN row: every edge, as the rule has it
+            return slice(j0, None)
+        gx = np.maximum(np.maximum(self._edge_lo[j0:, 0] - x1, x0 - self._edge_hi[j0:, 0]), 0.0)
+        gy = np.maximum(np.maximum(self._edge_lo[j0:, 1] - y1, y0 - self._edge_hi[j0:, 1]), 0.0)
+        return j0 + np.nonzero(np.hypot(gx, gy) <= bound * (1.0 + 1e-9) + 1e-6)[0]
 
     def _point_at(self, s: np.ndarray) -> np.ndarray:
         s = np.clip(s, 0.0, self.length)
