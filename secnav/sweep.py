@@ -605,4 +605,21 @@ def _run(work: Sequence[Batch], backend: str, workers: int, address: str | None)
         return ()
     if backend == "loky" and (workers == 1 or len(work) == 1):
         backend = "serial"  # a pool of one process (or for one batch) only adds start-up time
+    if backend != "serial":
+        work = _longest_first(work)
     return _BACKENDS[backend](work, workers, address)
+
+
+def _longest_first(work: Sequence[Batch]) -> list[Batch]:
+    """The batches, the longest first (path length times episodes, a batch's cost to within its approach): on a
+    pool the last batches to start are then short ones, so the workers finish close together instead of one
+    running a long batch alone at the end (list scheduling, longest processing time first). The rows do not
+    depend on the order, and the file is rewritten in spec order at the end."""
+
+    def cost(batch: Batch) -> float:
+        try:
+            return _scenario(batch[0].scenario).path(batch[0].path).length_m * len(batch)
+        except (OSError, ValueError):  # the batch itself will report it; its place in the queue does not matter
+            return 0.0
+
+    return sorted(work, key=cost, reverse=True)  # stable: equal costs keep their order

@@ -198,3 +198,17 @@ def test_a_results_file_from_before_the_scale_defence_reads_no_scale_detection(t
     assert [r["scale_detections"] for r in read] == ["", "0"]
     assert all(tuple(r) == sweep.FIELDS for r in read)
     assert [{k: r[k] for k in sweep.PRE_SCALE_FIELDS} for r in read] == rows
+
+
+def test_a_pool_gets_the_longest_batches_first():
+    """Kinematic batches on a pool: longest first (path length times trials), equal costs in their order."""
+    specs = sweep.expand_grid(
+        BATTLEFIELD, ["pc1-p1", "pc3-p6", "pc2-p3"], ("lanbloc", "ekf"), ("model",), trials=3, world="kinematic"
+    )
+    specs += sweep.expand_grid(BATTLEFIELD, ["pc1-p2"], ("ekf",), ("model",), trials=7, world="kinematic")
+    order = [(b[0].path, b[0].approach, len(b)) for b in sweep._longest_first(sweep.batches(specs))]
+    # pc3-p6 283 m x 3, pc1-p2 99 m x 7, pc2-p3 141 m x 3, pc1-p1 46 m x 3
+    assert order == [
+        ("pc3-p6", "lanbloc", 3), ("pc3-p6", "ekf", 3), ("pc1-p2", "ekf", 7), ("pc2-p3", "lanbloc", 3),
+        ("pc2-p3", "ekf", 3), ("pc1-p1", "lanbloc", 3), ("pc1-p1", "ekf", 3),
+    ]  # fmt: skip
