@@ -184,6 +184,30 @@ def test_the_batched_projection_leaves_out_only_edges_that_cannot_hold_the_neare
     assert (got > 20.0).any() and (got < 20.0).any()  # some rows' nearest point is on the next lane
 
 
+def test_the_batched_roll_out_stops_before_the_goal_as_the_scalar_one(battlefield):
+    """Rows whose goal lies within the horizon (remaining 0 to 1.6 m, at speeds 0 to 1.5 m/s, turning or not) and
+    rows far from it: the point each keeps is the scalar roll-out's (a wrong stop is a whole step, ~0.1 m, off)."""
+    geometry = build_safe_path(battlefield.path("pc1-p3"))
+    lim = motion.MotionLimits.from_limits(battlefield.rover.limits)
+    rng = np.random.default_rng(9)
+    n = 300
+    state = np.column_stack(
+        [rng.uniform(0, 50, n), rng.uniform(0, 50, n), rng.uniform(-3, 3, n), rng.uniform(0, 1.5, n)]
+    )
+    v_des = rng.uniform(0.0, 1.5, n)
+    dtheta = rng.uniform(-1, 1, n) * lim.m * 0.1
+    err = rng.uniform(-1, 1, n)
+    remaining = np.where(np.arange(n) % 3 == 0, rng.uniform(20, 40, n), rng.uniform(0, 1.6, n))
+    batch = BatchGuidance(geometry, lim, 0.1, n, GuidanceConfig())
+    px, py = batch._predict(state, v_des, dtheta, err, remaining)
+    scalar = Guidance(geometry, lim, 0.1, GuidanceConfig())
+    want = np.array([scalar._predict(*a) for a in zip(state, v_des, dtheta, err, remaining, strict=True)])
+    np.testing.assert_allclose(np.column_stack([px, py]), want, rtol=0, atol=1e-9)
+    moved = np.hypot(px - state[:, 0], py - state[:, 1])
+    assert (moved[np.arange(n) % 3 != 0] < remaining[np.arange(n) % 3 != 0]).all()
+    assert (moved == 0).any() and (moved > 0.5).any()  # some stop at once, some roll on
+
+
 def test_path_metrics_many_equals_path_metrics(battlefield):
     geometry = build_safe_path(battlefield.path("pc1-p3"))
     rng = np.random.default_rng(2)
@@ -498,6 +522,18 @@ def test_col_sum_is_numpys_sum_over_a_strided_axis_bit_for_bit(n):
                     assert col_sum(u[..., i] * v[..., j]).tobytes() == info[:, i, j].tobytes()
             assert col_sum(u[..., 0]).tobytes() == u.sum(axis=1)[:, 0].tobytes()
             assert col_sum(w * u[..., 1]).tobytes() == np.einsum("bn,bnk->bk", w, u)[:, 1].tobytes()
+
+
+def test_clip_is_numpys_clip_bit_for_bit():
+    from secnav.description.reductions import clip
+
+    rng = np.random.default_rng(6)
+    a = rng.normal(0, 2, 500)
+    a[:8] = [-0.0, 0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 0.5]  # signed zeros, NaN, the bounds themselves
+    for lo, hi in ((0.0, 1.0), (-1.0, 1.0), (-np.inf, np.inf), (np.float64(-0.0), np.float64(0.0)), (-3.0, -3.0)):
+        assert clip(a, lo, hi).tobytes() == np.clip(a, lo, hi).tobytes()
+    b, hi = rng.normal(0, 2, (4, 50)), rng.uniform(0, 2, 50)  # broadcast bounds
+    assert clip(b, -1.0, hi).tobytes() == np.clip(b, -1.0, hi).tobytes()
 
 
 def test_hypot_exceeds_is_the_hypot_test():

@@ -11,7 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["col_sum", "hypot_exceeds", "row_sum"]
+__all__ = ["clip", "col_sum", "hypot_exceeds", "row_sum"]
+
+# ``clip(a, lo, hi)``: the ufunc that ``np.clip`` of a float array with both bounds ends in, called directly, without
+# np.clip's two Python wrappers (~2 µs a call; a batch makes a hundred thousand calls): the same function, so the
+# same numbers (tests/test_kinematic.py checks). Another NumPy layout falls back to np.clip itself.
+try:
+    from numpy._core.umath import clip
+except ImportError:  # pragma: no cover
+    clip = np.clip
 
 
 def row_sum(a: np.ndarray) -> np.ndarray:

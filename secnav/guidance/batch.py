@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from secnav.description.geometry import wrap_angle
+from secnav.description.reductions import clip
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import GuidanceConfig
 from secnav.guidance.hull import PIP_RTOL, polygon_area
@@ -95,7 +96,7 @@ class BatchGuidance:
         x, y = xy[:, 0:1], xy[:, 1:2]
         ax, ay, abx, aby = self._ax[edges], self._ay[edges], self._abx[edges], self._aby[edges]
         rx, ry = x - ax, y - ay
-        t = np.clip((rx * abx + ry * aby) / self._len2[edges], 0.0, 1.0)
+        t = clip((rx * abx + ry * aby) / self._len2[edges], 0.0, 1.0)
         ex, ey = ax + t * abx - x, ay + t * aby - y
         s = self._s0[edges] + t * self._seg_len[edges]
         d = np.sqrt(ex * ex + ey * ey)
@@ -122,7 +123,7 @@ class BatchGuidance:
             return slice(j0, None)
         x, y = xy[:, 0], xy[:, 1]
         ax, ay, abx, aby = self._ax[ahead], self._ay[ahead], self._abx[ahead], self._aby[ahead]
-        t = np.clip(((x - ax) * abx + (y - ay) * aby) / self._len2[ahead], 0.0, 1.0)
+        t = clip(((x - ax) * abx + (y - ay) * aby) / self._len2[ahead], 0.0, 1.0)
         ex, ey = ax + t * abx - x, ay + t * aby - y
         bound = float(np.sqrt(ex * ex + ey * ey).max())
         x0, x1, y0, y1 = float(x.min()), float(x.max()), float(y.min()), float(y.max())
@@ -133,7 +134,7 @@ class BatchGuidance:
         return j0 + np.nonzero(np.hypot(gx, gy) <= bound * (1.0 + 1e-9) + 1e-6)[0]
 
     def _point_at(self, s: np.ndarray) -> np.ndarray:
-        s = np.clip(s, 0.0, self.length)
+        s = clip(s, 0.0, self.length)
         return np.stack([np.interp(s, self._s, self._ref[:, 0]), np.interp(s, self._s, self._ref[:, 1])], axis=1)
 
     def __call__(self, state: np.ndarray) -> BatchCommand:
@@ -177,7 +178,7 @@ class BatchGuidance:
         heading = np.arctan2(target[:, 1] - xy[:, 1], target[:, 0] - xy[:, 0])
         err = np.asarray(wrap_angle(heading - theta), dtype=float).reshape(len(xy))
         bound = lim.m * self.dt
-        dtheta = np.clip(cfg.heading_gain * err * self.dt, -bound, bound)
+        dtheta = clip(cfg.heading_gain * err * self.dt, -bound, bound)
         cruise = cfg.cruise_fraction * lim.v_max
         v_des = cruise * np.maximum(cfg.min_speed_fraction, np.cos(err))
         v_des = np.minimum(v_des, np.sqrt(2.0 * cfg.stop_decel_fraction * lim.d * np.maximum(remaining, 0.0)))
@@ -206,7 +207,7 @@ class BatchGuidance:
         turn = np.copysign(np.minimum(size, np.maximum(left, 0.0)), dtheta)
         bound = lim.m * dt
         if not np.all(size <= bound):  # guidance's own commands are within it: the clip is then the identity
-            turn = np.clip(turn, -bound, bound)
+            turn = clip(turn, -bound, bound)
         heading = np.cumsum(np.concatenate([th[None], turn]), axis=0)[1:]
         target = np.minimum(v_des, lim.v_max)
         floor = np.maximum(target, 0.0)
@@ -233,9 +234,17 @@ class BatchGuidance:
         np.multiply(travel, np.sin(heading), out=py[1:])
         np.cumsum(px, axis=0, out=px)
         np.cumsum(py, axis=0, out=py)
-        travelled = np.cumsum(np.hypot(px[1:] - px[:-1], py[1:] - py[:-1]), axis=0)
-        past = travelled > remaining
-        last = np.where(past.any(axis=0), np.argmax(past, axis=0), steps)
+        # Only a row that may pass the goal needs its distance travelled: each step's length (the hypot of the
+        # positions' difference) is |travel| to within rounding (< 1e-12 m on the battlefield), so a row whose
+        # |travel| sum, with 1e-9 of it and 1e-6 m to spare, is below remaining never passes it (nor does a NaN
+        # row: its comparison is False either way) and keeps its last point.
+        last = np.full(m, steps)
+        near = np.nonzero(np.abs(travel).sum(axis=0) * (1.0 + 1e-9) + 1e-6 >= remaining)[0]
+        if len(near):
+            hx, hy = px[:, near], py[:, near]
+            travelled = np.cumsum(np.hypot(hx[1:] - hx[:-1], hy[1:] - hy[:-1]), axis=0)
+            past = travelled > remaining[near]
+            last[near] = np.where(past.any(axis=0), np.argmax(past, axis=0), steps)
         cols = np.arange(m)
         return px[last, cols], py[last, cols]
 

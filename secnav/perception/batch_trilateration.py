@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from secnav.description.reductions import col_sum, hypot_exceeds, row_sum
+from secnav.description.reductions import clip, col_sum, hypot_exceeds, row_sum
 from secnav.perception.trilateration import DEFAULT_COLLINEARITY_TOL, HINTED_COLLINEARITY_TOL, Bounds
 
 __all__ = ["CODES", "BatchFix", "trilaterate_batch"]
@@ -168,14 +168,14 @@ def _gauss_newton(
             sx = np.where(good, -(c * gx - b * gy) / det, 0.0)
             sy = np.where(good, -(a * gy - b * gx) / det, 0.0)
         x0, y0 = qx[live], qy[live]
-        nx, ny = np.clip(x0 + sx, lo[0], hi[0]), np.clip(y0 + sy, lo[1], hi[1])
+        nx, ny = clip(x0 + sx, lo[0], hi[0]), clip(y0 + sy, lo[1], hi[1])
         ndx, ndy, nd, ne, ncost = _residuals(nx, ny, px, py, r, w)
         worse = ~(ncost < cost)
         idx = np.nonzero(worse)[0]
         if len(idx):  # the full step almost always lowers the cost; the shorter ones are for the rest
             m, f, n = len(idx), len(halves), px.shape[1]
-            hx = np.clip(x0[idx] + halves * sx[idx], lo[0], hi[0])  # (F, m): fraction-major
-            hy = np.clip(y0[idx] + halves * sy[idx], lo[1], hi[1])
+            hx = clip(x0[idx] + halves * sx[idx], lo[0], hi[0])  # (F, m): fraction-major
+            hy = clip(y0[idx] + halves * sy[idx], lo[1], hi[1])
             # _residuals of the F·m points, each row's landmarks broadcast over the fractions.
             hdx = (hx[:, :, None] - px[idx]).reshape(-1, n)
             hdy = (hy[:, :, None] - py[idx]).reshape(-1, n)
@@ -242,7 +242,7 @@ def trilaterate_batch(
     else:
         lo, hi = np.array([bounds[0], bounds[1]], dtype=float), np.array([bounds[2], bounds[3]], dtype=float)
     start = linear if hint is None else np.asarray(hint, dtype=float).reshape(B, 2)
-    start = np.clip(np.where(np.isfinite(start), start, 0.0), lo, hi)
+    start = clip(np.where(np.isfinite(start), start, 0.0), lo, hi)
     q = start.copy()
     go = np.nonzero(code == OK)[0]  # only the fixes still in the running are refined
     q[go] = _gauss_newton(start[go], pos[go], rng[go], w[go], lo, hi)
@@ -270,7 +270,7 @@ def trilaterate_batch(
     cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = i11, -i01, -i10, i00
     cov = cov / det[:, None, None]
     nan = ~ok
-    xy = np.clip(q, lo, hi)
+    xy = clip(q, lo, hi)
     xy[nan] = np.nan
     cov[nan] = np.nan
     return BatchFix(ok, xy, cov, np.where(ok, rms, np.nan), np.where(ok, chi2, np.nan), code)
