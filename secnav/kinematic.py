@@ -305,8 +305,8 @@ class _Batch:
 
     def noise(self, part: int, *index: int | slice) -> np.ndarray:
         """The active trials' entries of block array ``part`` at ``index`` (rows in the trials' order)."""
-        a = self.block[part]  # type: ignore[index]
-        return a[(slice(None), *index)] if self.block_rows is None else a[(self.block_rows, *index)]
+        a = self.block[part][(slice(None), *index)]  # type: ignore[index]
+        return a if self.block_rows is None else a.take(self.block_rows, axis=0)  # take: faster than a[rows]
 
 
 def _draw_block(batch: _Batch, block: int) -> None:

@@ -194,7 +194,8 @@ class BatchEkf:
         accepted = np.zeros(len(self.x), dtype=bool)
         if not len(rows):
             return accepted
-        x, P, zr, Rr = self.x[rows], self.P[rows], z[rows], R[rows]
+        # take: the rows indexing would copy, without its per-row cost
+        x, P, zr, Rr = (a.take(rows, axis=0) for a in (self.x, self.P, z, R))
         y = zr - x[:, :2]
         S = P[:, :2, :2] + Rr
         det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]

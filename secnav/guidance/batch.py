@@ -79,6 +79,9 @@ class BatchGuidance:
         # guarded division gave): dividing it by 1 instead keeps the test as it was.
         self._hlen = np.where(length > 0, length, 1.0)
         self._hpad = np.where(length > 0, 0.0, np.inf)  # padding edges do not bound the clearance
+        # The six per-edge tables stacked (6, segments, k): one take gathers a row's hull (faster than indexing
+        # each table, the same elements).
+        self._hull_table = np.stack([self._hx, self._hy, self._hex, self._hey, self._hlen, self._hpad])
         self._steps = max(1, round(self.config.horizon_s / self.dt))
         self._hmax = np.abs(poly).max(axis=(1, 2))
         self.segment = np.zeros(n, dtype=np.int64)
@@ -103,7 +106,8 @@ class BatchGuidance:
         behind = s < start[:, None]
         d[behind] = np.inf
         # A row behind its search start on every edge takes the start itself, as Guidance._project explains.
-        return np.where(behind.all(axis=1), start, s[np.arange(len(xy)), np.argmin(d, axis=1)])
+        nearest = s.take(np.arange(len(xy)) * s.shape[1] + np.argmin(d, axis=1))  # s[rows, argmin], flat
+        return np.where(behind.all(axis=1), start, nearest)
 
     def _edges(self, xy: np.ndarray, start: np.ndarray) -> np.ndarray | slice:
         """The reference edges :meth:`_project` must evaluate: every edge that can hold some row's nearest point.
@@ -159,13 +163,14 @@ class BatchGuidance:
         safe = self._clearance(xy[:, 0], xy[:, 1], self.segment) > reach + 1e-6
         todo = np.nonzero(~safe)[0]
         if len(todo):
-            px, py = self._predict(state[todo], v_des[todo], dtheta[todo], err[todo], remaining[todo])
+            px, py = self._predict(state.take(todo, axis=0), v_des[todo], dtheta[todo], err[todo], remaining[todo])
             inside = self._inside(px, py, np.stack([self.segment[todo], nxt[todo]], axis=1))
             safe[todo] = inside[:, 0] | (has_next[todo] & inside[:, 1])
-        aim = self._centroids[np.where(has_next, nxt, self.segment)]
-        cv, cd, _ = self._steer(xy, theta, aim, remaining)
-        v_des = np.where(safe, v_des, cv * cfg.correction_speed_fraction)
-        dtheta = np.where(safe, dtheta, cd)
+        bad = np.nonzero(~safe)[0]
+        if len(bad):  # ComputeNewControlInput for the unsafe rows only (elementwise: each row's own numbers)
+            aim = self._centroids.take(np.where(has_next[bad], nxt[bad], self.segment[bad]), axis=0)
+            cv, cd, _ = self._steer(xy[bad], theta[bad], aim, remaining[bad])
+            v_des[bad], dtheta[bad] = cv * cfg.correction_speed_fraction, cd
         v_des = np.where(stop, 0.0, v_des)
         dtheta = np.where(stop, 0.0, dtheta)
         done = stop & (np.abs(v) < cfg.stopped_speed)
@@ -241,20 +246,20 @@ class BatchGuidance:
         last = np.full(m, steps)
         near = np.nonzero(np.abs(travel).sum(axis=0) * (1.0 + 1e-9) + 1e-6 >= remaining)[0]
         if len(near):
-            hx, hy = px[:, near], py[:, near]
+            hx, hy = px.take(near, axis=1), py.take(near, axis=1)
             travelled = np.cumsum(np.hypot(hx[1:] - hx[:-1], hy[1:] - hy[:-1]), axis=0)
             past = travelled > remaining[near]
             last[near] = np.where(past.any(axis=0), np.argmax(past, axis=0), steps)
-        cols = np.arange(m)
-        return px[last, cols], py[last, cols]
+        flat = last * m + np.arange(m)  # px[last, cols] through the flat index
+        return px.take(flat), py.take(flat)
 
     def _inside(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
         """Whether each point (px, py) (b,) lies in the hulls of ``segment`` (b, j): (b, j); the boundary band as
         the scalar tests'."""
-        ax, ay = self._hx[segment], self._hy[segment]  # (b, j, k)
-        cross = self._hex[segment] * (py[:, None, None] - ay) - self._hey[segment] * (px[:, None, None] - ax)
-        signed = cross / self._hlen[segment]
-        band = PIP_RTOL * np.maximum(self._hmax[segment], np.maximum(np.abs(px), np.abs(py))[:, None])
+        ax, ay, ex, ey, length, _ = self._hull_table.take(segment, axis=1)  # (b, j, k) each
+        cross = ex * (py[:, None, None] - ay) - ey * (px[:, None, None] - ax)
+        signed = cross / length
+        band = PIP_RTOL * np.maximum(self._hmax.take(segment), np.maximum(np.abs(px), np.abs(py))[:, None])
         inside = signed >= -band[..., None]
         out = inside[..., 0]
         for j in range(1, inside.shape[2]):  # np.all over the edges, without the reduction's per-row cost
@@ -264,9 +269,9 @@ class BatchGuidance:
     def _clearance(self, px: np.ndarray, py: np.ndarray, segment: np.ndarray) -> np.ndarray:
         """The distance of each point (b,) inside its segment's hull to the hull's edges (the smallest signed
         distance to their lines; negative outside)."""
-        ax, ay = self._hx[segment], self._hy[segment]  # (b, k)
-        cross = self._hex[segment] * (py[:, None] - ay) - self._hey[segment] * (px[:, None] - ax)
-        signed = cross / self._hlen[segment] + self._hpad[segment]
+        ax, ay, ex, ey, length, pad = self._hull_table.take(segment, axis=1)  # (b, k) each
+        cross = ex * (py[:, None] - ay) - ey * (px[:, None] - ax)
+        signed = cross / length + pad
         out = signed[:, 0]
         for j in range(1, signed.shape[1]):  # the row minimum (np.minimum as min's reduction, value for value)
             out = np.minimum(out, signed[:, j])

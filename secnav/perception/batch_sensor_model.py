@@ -194,8 +194,9 @@ class BatchSensorModel:
         # The landmark culls bound all poses at once: a pose that is not finite (which sees nothing by the rule)
         # would spoil the bounds for the others, so they are skipped then.
         finite = bool(np.isfinite(poses).all())
-        if finite:
-            gap = np.maximum(np.maximum(poses[:, :2].min(axis=0) - lxy, lxy - poses[:, :2].max(axis=0)), 0.0)
+        if finite:  # the poses' box (min and max are exact in any order; 1-D columns reduce fastest)
+            lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
+            gap = np.maximum(np.maximum(lo - lxy, lxy - hi), 0.0)
             cols = np.nonzero(np.hypot(gap[:, 0], gap[:, 1]) <= self._range_bound)[0]
         else:
             cols = np.arange(len(lxy))
@@ -216,18 +217,19 @@ class BatchSensorModel:
             near &= np.abs(lat) <= self._fov_tan * fwd + 1e-9
         bi, ci = np.nonzero(near)
         li = cols[ci]
-        pvx, pvy = vx[bi, ci], vy[bi, ci]
+        flat = bi * len(cols) + ci  # the pairs' flat index into the fresh (B, C) arrays: take is faster than [bi, ci]
+        pvx, pvy = vx.take(flat), vy.take(flat)
         b_cam = wrap_angle_mod(np.arctan2(pvy, pvx) - th[bi])
         if self._axis_only:  # footprint_in_view 0: |bearing| + 0 * half is |bearing| (as Visibility)
             keep = np.abs(b_cam) <= self._view_limit
-            bi, ci, li, pvx, pvy = bi[keep], ci[keep], li[keep], pvx[keep], pvy[keep]
+            bi, flat, li, pvx, pvy = bi[keep], flat[keep], li[keep], pvx[keep], pvy[keep]
             ok = hypot_exceeds(pvx, pvy, vis.own_radius[li])  # the camera outside the landmark's own disc
         else:
             d_cam = np.hypot(pvx, pvy)
             r_own = vis.own_radius[li]
             half = np.arcsin(np.minimum(1.0, r_own / np.maximum(d_cam, 1e-9)))
             ok = (np.abs(b_cam) + vis.footprint_in_view * half <= self._view_limit) & (d_cam > r_own)
-        rng = np.hypot(dx[bi, ci], dy[bi, ci])
+        rng = np.hypot(dx.take(flat), dy.take(flat))
         ok &= rng <= vis.max_range_m
         bi, li, pvx, pvy, rng = bi[ok], li[ok], pvx[ok], pvy[ok], rng[ok]
         if len(bi):  # line of sight only for the pairs still in the running (a few per pose)
@@ -320,14 +322,16 @@ class BatchSensorModel:
         rel = p["range_bias_rel"][bins] + spread * z_range[bi, li]
         r_meas = np.maximum(sight.rng * (1.0 + rel), 0.0)
         hit = (u_det[bi, li] < p["p_detect"][bins]) & (r_meas <= self.config.max_range_m)
+        # (Pairs of a fresh (B, N) array are set and read through its flat index, rows of the landmark table taken
+        # with take: the same elements as indexing, without its per-row cost.)
         vis = np.zeros((B, N), dtype=bool)
-        vis[bi, li] = True
+        vis.reshape(-1)[bi * N + li] = True
         ranged = np.zeros((B, N), dtype=bool)
         hb, hl = bi[hit], li[hit]
-        ranged[hb, hl] = True
+        ranged.reshape(-1)[hb * N + hl] = True
         idx, used = _columns(ranged, hb, hl)
         # The measurements of those columns (B, k), by the same elementwise rule.
-        lm_xy = self.landmark_xy[idx]  # (B, k, 2)
+        lm_xy = self.landmark_xy.take(idx, axis=0)  # (B, k, 2)
         rows = np.arange(B)[:, None]
         dx, dy = lm_xy[..., 0] - poses[:, 0][:, None], lm_xy[..., 1] - poses[:, 1][:, None]
         r_true = np.hypot(dx, dy)
@@ -380,13 +384,15 @@ def _columns(ranged: np.ndarray, hb: np.ndarray, hl: np.ndarray) -> tuple[np.nda
     count = np.bincount(hb, minlength=B)
     k = min(max(int(count.max(initial=0)), 1), N)  # no candidate at all: no column
     idx = np.empty((B, k), dtype=np.int64)
-    idx[hb, np.arange(len(hb)) - (np.cumsum(count) - count)[hb]] = hl
+    flat = idx.reshape(-1)  # pairs set through the flat index (faster than idx[rows, cols], the same elements)
+    flat[hb * k + np.arange(len(hb)) - (np.cumsum(count) - count)[hb]] = hl
     # A pose with fewer than k ranged landmarks takes the first k - count others: they lie among its first
     # k + count <= 2k columns.
-    free = ~ranged[:, : min(N, 2 * k)]
+    w = min(N, 2 * k)
+    free = ~ranged[:, :w]
     rank = np.cumsum(free, axis=1)
     fr, fc = np.nonzero(free & (rank <= (k - count)[:, None]))
-    idx[fr, count[fr] + rank[fr, fc] - 1] = fc
+    flat[fr * k + count[fr] + rank.reshape(-1).take(fr * w + fc) - 1] = fc
     return idx, np.arange(k)[None] < count[:, None]
 
 

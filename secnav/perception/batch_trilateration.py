@@ -176,11 +176,12 @@ def _gauss_newton(
             m, f, n = len(idx), len(halves), px.shape[1]
             hx = clip(x0[idx] + halves * sx[idx], lo[0], hi[0])  # (F, m): fraction-major
             hy = clip(y0[idx] + halves * sy[idx], lo[1], hi[1])
-            # _residuals of the F·m points, each row's landmarks broadcast over the fractions.
-            hdx = (hx[:, :, None] - px[idx]).reshape(-1, n)
-            hdy = (hy[:, :, None] - py[idx]).reshape(-1, n)
+            # _residuals of the F·m points, each row's landmarks broadcast over the fractions. (Rows of 2-D
+            # arrays are gathered with take: the same copy as indexing, without its per-row cost.)
+            hdx = (hx[:, :, None] - px.take(idx, axis=0)).reshape(-1, n)
+            hdy = (hy[:, :, None] - py.take(idx, axis=0)).reshape(-1, n)
             hd = np.sqrt(hdx * hdx + hdy * hdy)
-            he = ((hd.reshape(f, m, n) - r[idx]) * w[idx]).reshape(-1, n)
+            he = ((hd.reshape(f, m, n) - r.take(idx, axis=0)) * w.take(idx, axis=0)).reshape(-1, n)
             hcost = np.einsum("bn,bn->b", he, he)
             hx, hy = hx.reshape(-1), hy.reshape(-1)
             lower = hcost.reshape(f, m) < cost[idx]
@@ -188,16 +189,18 @@ def _gauss_newton(
             pick = np.argmax(lower, axis=0)[found] * m + np.nonzero(found)[0]  # the largest fraction that lowers
             k = idx[found]
             nx[k], ny[k], ndx[k], ndy[k], nd[k], ne[k], ncost[k] = (
-                hx[pick], hy[pick], hdx[pick], hdy[pick], hd[pick], he[pick], hcost[pick],
+                hx[pick], hy[pick], hdx.take(pick, axis=0), hdy.take(pick, axis=0), hd.take(pick, axis=0),
+                he.take(pick, axis=0), hcost[pick],
             )  # fmt: skip
             worse[k] = False
         moved = ~worse
         qx[live[moved]], qy[live[moved]] = nx[moved], ny[moved]
         keep = moved & hypot_exceeds(sx, sy, _STEP_TOL_M)
-        if not keep.all():
+        if not keep.all():  # compress: the rows indexing would copy, without its per-row cost
             live = live[keep]
-            px, py, r, w = px[keep], py[keep], r[keep], w[keep]
-            dx, dy, d, e, cost = ndx[keep], ndy[keep], nd[keep], ne[keep], ncost[keep]
+            px, py, r, w = (a.compress(keep, axis=0) for a in (px, py, r, w))
+            dx, dy, d, e = (a.compress(keep, axis=0) for a in (ndx, ndy, nd, ne))
+            cost = ncost[keep]
         else:
             dx, dy, d, e, cost = ndx, ndy, nd, ne, ncost
     return np.stack([qx, qy], axis=1)
@@ -245,7 +248,9 @@ def trilaterate_batch(
     start = clip(np.where(np.isfinite(start), start, 0.0), lo, hi)
     q = start.copy()
     go = np.nonzero(code == OK)[0]  # only the fixes still in the running are refined
-    q[go] = _gauss_newton(start[go], pos[go], rng[go], w[go], lo, hi)
+    q[go] = _gauss_newton(
+        start.take(go, axis=0), pos.take(go, axis=0), rng.take(go, axis=0), w.take(go, axis=0), lo, hi
+    )
     code[(code == OK) & ~(np.isfinite(q[:, 0]) & np.isfinite(q[:, 1]))] = NO_SOLUTION
 
     dx, dy = q[:, 0:1] - px, q[:, 1:2] - py
@@ -269,8 +274,6 @@ def trilaterate_batch(
     cov = np.empty((B, 2, 2))
     cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = i11, -i01, -i10, i00
     cov = cov / det[:, None, None]
-    nan = ~ok
-    xy = clip(q, lo, hi)
-    xy[nan] = np.nan
-    cov[nan] = np.nan
+    xy = np.where(ok[:, None], clip(q, lo, hi), np.nan)
+    cov = np.where(ok[:, None, None], cov, np.nan)
     return BatchFix(ok, xy, cov, np.where(ok, rms, np.nan), np.where(ok, chi2, np.nan), code)
