@@ -362,7 +362,6 @@ def run_trials(
     if noise_scales is not None and len(noise_scales) != n:
         raise ValueError(f"noise_scales: expected one per seed ({n}), got {len(noise_scales)}")
     batch.scale = None if noise_scales is None else np.asarray(noise_scales, dtype=float)
-    width = 8 if record else 4
     # Per tick, the active trials' ids and their row (truth xy, estimate xy[, headings, fix]): packed into one
     # array, trial after trial, once the ticks are known.
     frames: list[tuple[np.ndarray, np.ndarray]] = []
@@ -417,10 +416,12 @@ def run_trials(
         k += 1
     wall = time.perf_counter() - wall0
     # Each trial's run contiguous, one after the other (trial i's tick k at row starts[i] + k): what the metrics take.
-    track = np.empty((int(ticks.sum()), width))
+    # The ticks' rows, stacked tick after tick, are moved there by one take of the inverse permutation.
     starts = np.cumsum(ticks) - ticks
-    for tick, (ids, row) in enumerate(frames):
-        track[starts[ids] + tick] = row
+    where = np.concatenate([starts[ids] + tick for tick, (ids, _) in enumerate(frames)])
+    order = np.empty_like(where)
+    order[where] = np.arange(len(where))
+    track = np.concatenate([row for _, row in frames]).take(order, axis=0)
     del frames
     rows, tracks = _rows(track, ticks, status, fixes, scenario, path, geometry, config, wall, record, dt, ce)
     return KinematicRun(rows, tracks, time.perf_counter() - wall0, path, geometry)

@@ -116,7 +116,7 @@ def _resample(pts: np.ndarray, n: int, s: np.ndarray | None = None) -> np.ndarra
         return np.repeat(pts[:1], n, axis=0)
     # np.interp needs strictly increasing abscissae: keep the first point and every point that moved.
     moved = np.concatenate([[True], np.diff(s) > 0.0])
-    s, pts_m = s[moved], pts[moved]
+    s, pts_m = s[moved], pts.compress(moved, axis=0)  # compress: pts[moved] without its per-row cost
     target = np.linspace(0.0, total, n)
     out = np.stack([np.interp(target, s, pts_m[:, 0]), np.interp(target, s, pts_m[:, 1])], axis=1)
     out[0] = pts[0]

@@ -11,6 +11,7 @@ rule; on a convex hull the two agree, within the same boundary band).
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -69,6 +70,7 @@ class BatchGuidance:
         self._seg_len = np.sqrt(self._len2)
         self._s0 = self._s[:-1].copy()
         self._s_end = self._s0 + 1.0 * self._seg_len  # the largest arc length the projection gives on each edge
+        self._s_end_list = self._s_end.tolist()
         self._edge_lo, self._edge_hi = np.minimum(ref[:-1], ref[1:]), np.maximum(ref[:-1], ref[1:])  # bounding boxes
         poly = self._hulls
         e = np.roll(poly, -1, axis=1) - poly
@@ -120,8 +122,9 @@ class BatchGuidance:
         row than a kept one (by 1e-6 m at least, far more than rounding), so it is never the minimum nor ties it:
         the same argmin, and no row is behind on every kept edge unless it was on every edge.
         """
-        first = start.min()
-        j0 = min(int(np.searchsorted(self._s_end, first)), len(self._s_end) - 1) if first == first else 0  # NaN: all
+        first = float(start.min())
+        # bisect_left on the list is searchsorted's side="left", without its per-call cost for one number
+        j0 = min(bisect.bisect_left(self._s_end_list, first), len(self._s_end) - 1) if first == first else 0  # NaN: all
         ahead = np.searchsorted(self._s0, start)  # each row's first edge starting at or after its search start
         if len(self._s0) - j0 <= 2 or not len(xy) or ahead.max() >= len(self._s0):
             return slice(j0, None)
@@ -211,9 +214,11 @@ class BatchGuidance:
         np.cumsum(left, axis=0, out=left)  # the error left before each step (negative once used up)
         turn = np.copysign(np.minimum(size, np.maximum(left, 0.0)), dtheta)
         bound = lim.m * dt
-        if not np.all(size <= bound):  # guidance's own commands are within it: the clip is then the identity
+        if not (size <= bound).all():  # guidance's own commands are within it: the clip is then the identity
             turn = clip(turn, -bound, bound)
-        heading = np.cumsum(np.concatenate([th[None], turn]), axis=0)[1:]
+        heading = np.empty((steps + 1, m))
+        heading[0], heading[1:] = th, turn
+        heading = np.cumsum(heading, axis=0, out=heading)[1:]
         target = np.minimum(v_des, lim.v_max)
         floor = np.maximum(target, 0.0)
         up, down = lim.a * dt, lim.d * dt

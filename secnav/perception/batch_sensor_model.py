@@ -143,6 +143,9 @@ class BatchSensorModel:
         ).reshape(-1)
         self._poly_r = np.sqrt(self._poly_r2)
         self._disc_r2 = self.blockers.disc_r**2
+        # Coordinates as 1-D arrays: gathering from them is faster than indexing a column of the (G, 2) ones.
+        self._disc_x, self._disc_y = (self.blockers.disc_xy[:, i].copy() for i in range(2))
+        self._poly_cx, self._poly_cy = (self._poly_centre[:, i].copy() for i in range(2))
         own = self.visibility.own_disc
         self._own_rows, self._own_cols = np.nonzero(own >= 0)[0], own[own >= 0]
         self._view_limit = self.visibility.hfov_rad / 2 - self.visibility.margin_rad
@@ -275,7 +278,7 @@ class BatchSensorModel:
             cand[self._own_rows, self._own_cols] = False  # a landmark's own disc does not hide it
             pi, gi = _expand(li, cand)
             if len(pi):
-                wx, wy = bl.disc_xy[gi, 0] - cx[pi], bl.disc_xy[gi, 1] - cy[pi]
+                wx, wy = self._disc_x[gi] - cx[pi], self._disc_y[gi] - cy[pi]
                 hit = disc_cuts_sight(wx, wy, vx[pi], vy[pi], self._disc_r2[gi])
                 clear[pi[hit]] = False
         if len(bl.edge_a):
@@ -285,7 +288,7 @@ class BatchSensorModel:
             )  # fmt: skip
             pi, gi = _expand(li, cand)
             if len(pi):
-                wx, wy = self._poly_centre[gi, 0] - cx[pi], self._poly_centre[gi, 1] - cy[pi]
+                wx, wy = self._poly_cx[gi] - cx[pi], self._poly_cy[gi] - cy[pi]
                 near = disc_cuts_sight(wx, wy, vx[pi], vy[pi], self._poly_r2[gi])
                 pi, gi = pi[near], gi[near]
                 if len(pi):

@@ -188,10 +188,13 @@ def _gauss_newton(
             found = lower.any(axis=0)
             pick = np.argmax(lower, axis=0)[found] * m + np.nonzero(found)[0]  # the largest fraction that lowers
             k = idx[found]
-            nx[k], ny[k], ndx[k], ndy[k], nd[k], ne[k], ncost[k] = (
-                hx[pick], hy[pick], hdx.take(pick, axis=0), hdy.take(pick, axis=0), hd.take(pick, axis=0),
-                he.take(pick, axis=0), hcost[pick],
-            )  # fmt: skip
+            nx[k], ny[k], ncost[k] = hx[pick], hy[pick], hcost[pick]
+            # The picked rows of the (F·m, n) arrays into rows k of the (b, n) ones (all fresh, contiguous),
+            # through flat indices: the same elements as ndx[k] = hdx[pick], without indexing's per-row cost.
+            cols = np.arange(n)
+            dst, src = (k[:, None] * n + cols).reshape(-1), (pick[:, None] * n + cols).reshape(-1)
+            for to, of in ((ndx, hdx), (ndy, hdy), (nd, hd), (ne, he)):
+                to.reshape(-1)[dst] = of.reshape(-1).take(src)
             worse[k] = False
         moved = ~worse
         qx[live[moved]], qy[live[moved]] = nx[moved], ny[moved]
