@@ -539,3 +539,241 @@ def test_the_singularity_test_does_not_depend_on_orientation_or_scale():
     assert decisions[0] and not decisions[-1]
     for turn, sigma in ((0.7, 0.3), (2.0, 0.3), (0.0, 1e-3), (0.0, 1e3), (1.1, 20.0)):
         assert [refused(d, turn, sigma) for d in deltas] == decisions
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# mutation-found gaps (docs/mutation.md, fourth round)
+
+
+def _noisy_cases(seed, n_cases, box=(0.0, 0.0, 100.0, 100.0)):
+    """Noisy ranges from 5 random landmarks of the box to rovers in and a little outside it (bounds that bind)."""
+    rng = np.random.default_rng(seed)
+    cases = []
+    for _ in range(n_cases):
+        lms = rng.uniform(box[:2], box[2:], (5, 2))
+        truth = rng.uniform(np.subtract(box[:2], 10.0), np.add(box[2:], 10.0))
+        s = rng.uniform(0.1, 2.0)
+        cases.append(
+            [
+                RangeMeasurement(
+                    f"L{i}", tuple(p), abs(math.dist(truth, p) + rng.normal(0, s)), s * rng.uniform(0.5, 2)
+                )
+                for i, p in enumerate(lms)
+            ]
+        )
+    return cases
+
+
+def test_the_minimize_fallback_gives_the_same_fixes(monkeypatch):
+    # Without SciPy >= 1.15's setulb the refinement runs minimize itself, with the same bounds and tolerances: the
+    # module docstring promises the same bits, bounds binding or not.
+    if trilateration._setulb is None:
+        pytest.skip("this SciPy has no setulb with the >= 1.15 signature; minimize is used anyway")
+    box = (0.0, 0.0, 100.0, 100.0)
+    cases = _noisy_cases(3, 40, box)
+    direct = [trilaterate(ms, box) for ms in cases]
+    monkeypatch.setattr(trilateration, "_setulb", None)
+    fallback = [trilaterate(ms, box) for ms in cases]
+    assert all(isinstance(f, Fix) for f in direct)
+    assert fallback == direct
+    assert any(f.x in (0.0, 100.0) or f.y in (0.0, 100.0) for f in direct)  # some fixes on a bound
+
+
+def test_fixes_on_a_binding_bound_are_inside_it_exactly():
+    # Awkward bounds: L-BFGS-B's point on a bound, scaled back and moved by the centre, can land a rounding error
+    # outside; the fix itself never does.
+    rng = np.random.default_rng(1)
+    on_bound = 0
+    for _ in range(300):
+        box = (*(rng.uniform(-0.5, 0.5, 2) + 10.123), *(rng.uniform(-0.5, 0.5, 2) + 90.77))
+        lms = rng.uniform(0, 100, (4, 2))
+        truth = rng.uniform(-20, 120, 2)
+        s = rng.uniform(0.05, 0.7)
+        ms = [
+            RangeMeasurement(f"L{i}", tuple(p), abs(math.dist(truth, p) + rng.normal(0, s)), s)
+            for i, p in enumerate(lms)
+        ]
+        fix = trilaterate(ms, box, collinearity_tol=0.0)
+        if isinstance(fix, Fix):
+            assert box[0] <= fix.x <= box[2] and box[1] <= fix.y <= box[3], (box, fix.position)
+            on_bound += fix.x in (box[0], box[2]) or fix.y in (box[1], box[3])
+    assert on_bound > 30
+
+
+def test_the_lbfgsb_driver_stops_at_the_iteration_limit_as_minimize_does():
+    # A curved valley far steeper than Rosenbrock's takes L-BFGS-B more than _MAXITER iterations: the driver must
+    # stop where minimize stops, at the same point.
+    def valley(z):
+        x, y = z
+        return (1 - x) ** 2 + 1e4 * (y - x * x) ** 2, np.array(
+            [-2 * (1 - x) - 4e4 * x * (y - x * x), 2e4 * (y - x * x)]
+        )
+
+    lo, hi = np.array([-5.0, -5.0]), np.array([5.0, 10.0])
+    x0 = np.array([-1.9, 2.0])
+    opts = {"ftol": trilateration._FTOL, "gtol": trilateration._GTOL, "maxiter": trilateration._MAXITER}
+    ref = minimize(valley, x0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)), options=opts)
+    assert ref.nit == trilateration._MAXITER and ref.status == 1  # the limit is what stopped it
+    x, fun, nit = trilateration._lbfgsb_in_box(valley, x0, (), lo, hi)
+    assert (x.tobytes(), fun, nit) == (ref.x.tobytes(), ref.fun, ref.nit)
+
+
+def test_the_collinearity_test_is_scale_free():
+    # The spread ratio compares singular values, so a layout 100 times smaller gets the same decision and ratio.
+    triangle = [(0.0, 0.0), (50.0, 0.0), (25.0, 43.0)]
+    line = [(0.0, 0.0), (50.0, 0.5), (100.0, 0.0)]
+    for scale in (1.0, 0.01):
+        fix = trilaterate(_exact((30.0 * scale, 200.0 * scale), [(x * scale, y * scale) for x, y in triangle]), None)
+        assert isinstance(fix, Fix) and math.dist(fix.position, (30.0 * scale, 200.0 * scale)) < 1e-6 * (1 + scale)
+        refused = trilaterate(_exact((60.0 * scale, 70.0 * scale), [(x * scale, y * scale) for x, y in line]), None)
+        assert refused.code == "collinear"
+        # Centred, the line's points are (-50, -1/6), (0, 1/3), (50, -1/6): singular values sqrt(5000) and sqrt(1/6).
+        ratio = math.sqrt((1 / 6) / 5000)
+        assert refused.reason.startswith(f"landmarks are collinear (spread ratio {ratio:.3g} < 0.05)")
+
+
+def test_a_spread_ratio_exactly_at_the_tolerance_is_accepted():
+    # Centred at 0, the scatter of these four is diag(800, 200): a spread ratio of exactly sqrt(200/800) = 0.5.
+    layout = [(-20.0, 0.0), (20.0, 0.0), (0.0, -10.0), (0.0, 10.0)]
+    meas = _exact((3.0, 4.0), layout)
+    assert isinstance(trilaterate(meas, None, collinearity_tol=0.5), Fix)
+    refused = trilaterate(meas, None, collinearity_tol=0.5000000001)
+    assert (refused.reason, refused.code) == (
+        "landmarks are collinear (spread ratio 0.5 < 0.5): the position is ambiguous by reflection across their line",
+        "collinear",
+    )
+
+
+def test_landmarks_exactly_on_a_line_with_no_tolerance_are_singular():
+    # collinearity_tol = 0 lets collinear landmarks through to the linear system, whose matrix then has an exactly
+    # zero column (every x is 0): its condition number is infinite.
+    result = trilaterate(_exact((30.0, 20.0), [(0.0, 0.0), (0.0, 50.0), (0.0, 100.0)]), None, collinearity_tol=0.0)
+    assert (result.reason, result.landmarks, result.code) == (
+        "ill-conditioned landmark geometry (weighted condition number inf): the ranges do not fix a point",
+        ("L0", "L1", "L2"),
+        "ill_conditioned",
+    )
+
+
+@pytest.mark.parametrize(("sigma", "refused"), [(1e5, False), (1e7, True)])
+def test_a_nearly_weightless_landmark_is_refused_by_its_condition_number(sigma, refused):
+    # A third landmark with a huge sigma leaves two that count: the weighted system still has full rank, and its
+    # condition number grows with that sigma; above 1e10 the fix is refused, naming the number.
+    meas = _exact((60.0, 30.0), [(0.0, 0.0), (100.0, 0.0), (50.0, 90.0)], sigma=0.1)
+    meas[2] = dataclasses.replace(meas[2], sigma_m=sigma)
+    result = trilaterate(meas, MAP)
+    if not refused:
+        assert isinstance(result, Fix) and math.dist(result.position, (60.0, 30.0)) < 1e-6
+        return
+    found = re.fullmatch(
+        r"ill-conditioned landmark geometry \(weighted condition number ([0-9.e+]+)\): the ranges do not fix a point",
+        result.reason,
+    )
+    assert found and 1e10 < float(found.group(1)) < 1e15, result.reason
+    assert result.code == "ill_conditioned"
+
+
+def test_a_linear_solution_that_overflows_is_no_fix():
+    # Ranges of 1e152 m to landmarks a micrometre apart in x: the linear solution's x overflows (its y does not).
+    meas = [
+        RangeMeasurement("L0", (0.0, 0.0), 1e152, 1.0),
+        RangeMeasurement("L1", (1e-6, 0.0), 1.5e152, 1.0),
+        RangeMeasurement("L2", (0.0, 1.0), 1e152, 1.0),
+    ]
+    result = trilaterate(meas, None, collinearity_tol=0.0)
+    assert result == NoFix("linear least squares gave no finite position", ("L0", "L1", "L2"), "no_solution")
+
+
+@pytest.mark.parametrize("bounds", [None, MAP])
+def test_a_hint_that_is_not_a_number_gives_no_position(bounds):
+    result = trilaterate(_exact((60.0, 30.0), RING), bounds, hint=(math.nan, 5.0))
+    assert result == NoFix("L-BFGS-B gave no finite position", ("L0", "L1", "L2", "L3", "L4"), "no_solution")
+
+
+def test_a_rover_far_from_a_compact_layout_has_a_singular_covariance():
+    # Landmarks within a metre, the rover 1000 km away: every direction to it is the same to 1e-6, so the
+    # information matrix is singular to its own precision.
+    result = trilaterate(_exact((1e6, 3e5), [(0.0, 0.0), (1.0, 0.0), (0.5, 0.9)]), None)
+    assert result == NoFix("singular range geometry at the solution", ("L0", "L1", "L2"), "ill_conditioned")
+
+
+def test_the_covariance_leaves_out_a_landmark_at_the_point():
+    from secnav.perception.trilateration import _covariance
+
+    lms = [(0.0, 0.0), (0.5, 0.0), (0.0, 30.0), (-25.0, -10.0)]  # the first at the point, the second 0.5 m away
+    sigmas = np.array([0.3, 0.2, 0.5, 0.4])
+    diff = -np.array(lms)
+    cov = _covariance(diff, np.hypot(diff[:, 0], diff[:, 1]), sigmas)
+    np.testing.assert_allclose(cov, _info_inverse(lms, (0.0, 0.0), sigmas), rtol=1e-12)
+
+
+def test_the_gradient_at_a_landmark_is_that_of_the_other_terms():
+    # At p = l_0 the first term's cone has no gradient; the documented subgradient leaves it out, so the gradient
+    # is the finite-difference gradient of the other terms (smooth there), one of them 0.5 m away.
+    p = np.array([10.0, 20.0])
+    lms = np.array([[10.0, 20.0], [10.5, 20.0], [40.0, 25.0], [-5.0, 60.0]])
+    ranges, sigmas = np.array([1.0, 2.0, 25.0, 38.0]), np.array([0.3, 0.2, 1.5, 0.7])
+    _, grad = weighted_range_cost(p, lms, ranges, sigmas)
+    h = 1e-6
+    rest = (lms[1:], ranges[1:], sigmas[1:])
+    numeric = [
+        (weighted_range_cost(p + h * e, *rest)[0] - weighted_range_cost(p - h * e, *rest)[0]) / (2 * h)
+        for e in np.eye(2)
+    ]
+    np.testing.assert_allclose(grad, numeric, rtol=1e-6)
+
+
+def test_a_repeated_landmark_keeps_the_first_of_equal_sigmas():
+    first = RangeMeasurement("A", (0.0, 0.0), 10.0, 0.5)
+    again = RangeMeasurement("A", (0.0, 0.0), 12.0, 0.5)
+    assert trilateration.one_per_landmark([first, again]) == [first]
+    with pytest.raises(ValueError) as err:
+        trilateration.one_per_landmark([first, RangeMeasurement("A", (1.0, 0.0), 10.0, 0.5)])
+    assert str(err.value) == (
+        "landmark A given at two positions, (0.0, 0.0) and (1.0, 0.0): the landmark database is inconsistent"
+    )
+
+
+def test_argument_errors_name_the_argument():
+    ms = _exact((60.0, 30.0))
+    cases = {
+        "collinearity_tol must be in [0, 1), got -0.1": {"collinearity_tol": -0.1},
+        "max_residual_m must be > 0 or None, got 0.0": {"max_residual_m": 0.0},
+        "bounds must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax, got (0.0, 5.0, 10.0, 5.0)": {
+            "bounds": (0.0, 5.0, 10.0, 5.0)
+        },
+    }
+    for message, kwargs in cases.items():
+        with pytest.raises(ValueError) as err:
+            trilaterate(ms, **({"bounds": MAP} | kwargs))
+        assert str(err.value) == message
+    assert isinstance(trilaterate(ms, MAP, max_residual_m=0.5, collinearity_tol=0.0), Fix)  # both in range
+    assert trilaterate(ms[:2], MAP).landmarks == ("L0", "L1")  # too few: still the landmarks considered
+
+
+def test_measurement_errors_and_normalised_fields():
+    for field, value, message in (
+        ("position", (0.0, math.inf), "landmark L1: position must be finite, got (0.0, inf)"),
+        ("range_m", -1.0, "landmark L1: range_m must be finite and >= 0, got -1.0"),
+        ("sigma_m", 0.0, "landmark L1: sigma_m must be finite and > 0, got 0.0"),
+    ):
+        kwargs = {"landmark_id": "L1", "position": (0.0, 0.0), "range_m": 5.0, "sigma_m": 0.5} | {field: value}
+        with pytest.raises(ValueError) as err:
+            RangeMeasurement(**kwargs)
+        assert str(err.value) == message
+    m = RangeMeasurement("L1", (1, 2), np.float32(5.0), 1)  # numpy and integer values stored as floats
+    assert type(m.range_m) is float and type(m.sigma_m) is float
+    assert repr(m) == repr(RangeMeasurement("L1", (1.0, 2.0), 5.0, 1.0))
+
+
+def test_fix_equality_hashing_and_shape():
+    def fix(cov, x=1.0):
+        return Fix(x, 2.0, cov, 0.1, ("L1", "L2", "L3"), 3, "lbfgsb", (1.0, 2.0), 0.5)
+
+    integer, real = fix([[1, 0], [0, 1]]), fix(np.eye(2))
+    assert integer == real and hash(integer) == hash(real)  # equal fixes hash alike, however the array was given
+    assert hash(fix(np.eye(2), x=1.5)) != hash(real)
+    assert hash(fix(2 * np.eye(2))) != hash(real)
+    with pytest.raises(ValueError) as err:
+        fix(np.eye(3))
+    assert str(err.value) == "covariance must be 2x2, got shape (3, 3)"
