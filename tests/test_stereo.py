@@ -503,3 +503,215 @@ def test_union_box_and_match_scale():
 def test_position_in_the_camera_plane():
     rb = RangeBearing(10.0, math.radians(30.0), 9.0, 100, 0.1)
     assert rb.position_cam() == pytest.approx((-5.0, 10.0 * math.cos(math.radians(30.0))))
+
+
+# --------------------------------------------------------------------------------------------- the depth gate
+# (docs/mutation.md, fourth round) Maps built pixel by pixel so that each pixel's horizontal range is chosen: a
+# disparity d at column c is a range f B sqrt(1 + xn^2) / d. The box (300, 200, 340, 300) keeps, shrunk by 10 %,
+# columns 304 .. 335 and rows 210 .. 289 (32 x 80 = 2560 pixels).
+
+BOX = (300, 200, 340, 300)
+ROWS, COLS = slice(210, 290), slice(304, 336)
+
+
+def _range_map(rows_m, background_m=240.0, k=K, fb=FB):
+    """A disparity map whose pixels in rows r0, r0 + 1, ... of the shrunk box have the ranges ``rows_m`` (one
+    value or one per column each), every other pixel of the image ``background_m`` (NaN: invalid)."""
+    xn = (np.arange(W) + 0.5 - k[0, 2]) / k[0, 0]
+    stretch = np.sqrt(1.0 + xn * xn)
+    disp = np.broadcast_to(fb * stretch / background_m, (H, W)).astype(np.float32)
+    for i, r in enumerate(rows_m):
+        disp[ROWS.start + i, COLS] = (fb * stretch[COLS] / np.asarray(r, dtype=float)).astype(np.float32)
+    return disp
+
+
+def _cfg(**kw):
+    return dataclasses.replace(StereoConfig(), **({"occluder_margin": None, "size_tolerance": None} | kw))
+
+
+@pytest.mark.parametrize(("size", "far_m"), [(LandmarkSize(5.0, 1.2), 20.0 + 2.4 + 1.5), (None, 20.0 + 5.0 + 1.5)])
+def test_the_depth_gate_keeps_the_pixels_between_its_limits(size, far_m):
+    # Front at 20 m: per-pixel sigma 20^2 x 0.15 / 120 = 0.5 m, so the gate is [20 - 0.5 - 1.5, 20 + far + 1.5] with
+    # far = 2 x the footprint radius (1.2 m), or without a size a quarter of the front range.
+    rows = [18.0 + 0.02, 18.0 - 0.02, far_m - 0.02, far_m + 0.02] + [20.0] * 76
+    rb = landmark_range(_range_map(rows), BOX, K, BASELINE, size, _cfg(edge_erode_px=0))
+    assert rb.valid_px == 2560 - 2 * 32  # the row just nearer than the gate and the one just beyond it
+    assert rb.surface_range_m == pytest.approx(20.0, rel=1e-6)
+
+
+def test_a_gate_of_zero_width_keeps_the_pixels_at_the_front():
+    # No tolerance at all: the gate is the closed interval [front, front], which still holds the front's pixels
+    # (the two columns nearest the optical axis after the nearest two: the 10th percentile of 2560 pixels).
+    cfg = _cfg(edge_erode_px=0, gate_near_m=0.0, pixel_disparity_sigma_px=0.0, gate_far_factor=0.0)
+    rb = landmark_range(_patch_map(BOX), BOX, K, BASELINE, LandmarkSize(5.0, 1.2), cfg)
+    assert isinstance(rb, RangeBearing), rb
+    assert rb.valid_px == 2 * 80
+
+
+@pytest.mark.parametrize(
+    ("erode", "min_valid", "kept"),
+    [(0, 20, 24 * 60), (1, 20, 22 * 58), (2, 20, 20 * 56), (2, 20 * 56, 20 * 56), (2, 20 * 56 + 1, 24 * 60)],
+)
+def test_the_gated_mask_is_eroded_when_enough_of_it_remains(erode, min_valid, kept):
+    # A 24 x 60 patch at 20 m inside the shrunk box, the rest of the box at 240 m (beyond the gate): eroding by e
+    # pixels leaves (24 - 2e) x (60 - 2e), used when at least min_valid_px pixels remain.
+    disp = _range_map([[240.0] * 4 + [20.0] * 24 + [240.0] * 4 if 10 <= i < 70 else 240.0 for i in range(80)])
+    rb = landmark_range(disp, BOX, K, BASELINE, None, _cfg(edge_erode_px=erode, min_valid_px=min_valid))
+    assert rb.valid_px == kept
+    assert rb.surface_range_m == pytest.approx(20.0, rel=1e-6)
+
+
+def test_an_occluder_does_not_anchor_the_gate():
+    # A 5 m tall landmark 100 px tall: f H / h = 20 m, and a pixel belongs behind the occluders from
+    # 20 / 1.1 - 1.5 x 3 = 13.68 m on. Rows: 30 of an occluder at 10 m, 15 at 12 m, 10 at 15 m, 25 at 20 m. The
+    # anchor (15 and 20 m) puts the front at 15 m, whose gate [13.66, 21.84] keeps the 15 and 20 m pixels.
+    rows = [10.0] * 30 + [12.0] * 15 + [15.0] * 10 + [20.0] * 25
+    cfg = _cfg(edge_erode_px=0, occluder_margin=0.1)
+    size = LandmarkSize(5.0, 3.0)
+    rb = landmark_range(_range_map(rows), BOX, K, BASELINE, size, cfg)
+    assert rb.valid_px == 35 * 32
+    assert rb.surface_range_m == pytest.approx(20.0, rel=1e-6)
+    # Without the anchor (no margin given) the occluder is the front: its gate keeps 10 to 16.4 m, mostly occluder.
+    plain = landmark_range(_range_map(rows), BOX, K, BASELINE, size, _cfg(edge_erode_px=0))
+    assert plain.valid_px == 55 * 32 and plain.surface_range_m == pytest.approx(10.0, rel=1e-6)
+
+
+def test_the_anchor_takes_the_pixels_exactly_at_its_limit_when_there_are_enough():
+    # Exact numbers: f B = 100, the optical axis through column 320's centre, a 5 m landmark of no footprint 100 px
+    # tall with no margin: the anchor's limit is exactly 20 m. The landmark's three columns 319 .. 321 at d = 5
+    # (column 320 exactly 20 m, its neighbours a little farther), the rest of the box an occluder at 10 m.
+    k = np.array([[F, 0.0, 320.5], [0.0, F, CY], [0.0, 0.0, 1.0]])
+    disp = np.full((H, W), 100.0 / 240.0, dtype=np.float32)
+    disp[ROWS, COLS] = 10.0
+    disp[ROWS, 319:322] = 5.0
+    cfg = _cfg(edge_erode_px=0, occluder_margin=0.0, min_valid_px=240)
+    rb = landmark_range(disp, BOX, k, 0.25, LandmarkSize(5.0, 0.0), cfg)
+    assert rb.valid_px == 240 and rb.bearing_rad == 0.0
+    assert rb.surface_range_m == pytest.approx(20.0, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("box", "checked"),
+    [
+        ((300, 200, 340, 300), True),
+        ((300, 0.5, 340, 100.5), False),  # touches the top border: the landmark may go on above
+        ((300, 1.0, 340, 101.0), True),
+        ((300, 379.5, 340, 479.5), False),  # the bottom border
+        ((300, 379.7, 340, 479.7), False),
+        ((300, 379.0, 340, 479.0), True),
+        ((0.5, 200, 40.5, 300), False),  # the left border
+        ((1.0, 200, 41.0, 300), True),
+        ((599.5, 200, 639.5, 300), False),  # the right border
+        ((599.7, 200, 639.7, 300), False),
+        ((599.0, 200, 639.0, 300), True),
+    ],
+)
+def test_the_height_is_checked_only_for_a_box_clear_of_the_borders(box, checked):
+    # A 12 m landmark at 20 m would be 240 px tall, not 100: a mismatch, but only where the whole box is seen.
+    disp = np.full((H, W), 6.0, dtype=np.float32)
+    rb = landmark_range(disp, box, K, BASELINE, LandmarkSize(12.0, 1.2), StereoConfig(occluder_margin=None))
+    assert isinstance(rb, NoRange) if checked else isinstance(rb, RangeBearing), rb
+    if checked:
+        assert rb.code == "size_mismatch"
+
+
+def test_a_height_exactly_at_the_size_tolerance_passes():
+    # f B = 100 and d = 5: z = 20 m exactly; a 4 m landmark is then 80 px tall, and the box's 100 px is 25 % more.
+    disp = np.full((H, W), 5.0, dtype=np.float32)
+    size = LandmarkSize(4.0, 1.0)
+    assert isinstance(landmark_range(disp, BOX, K, 0.25, size, StereoConfig(size_tolerance=0.25)), RangeBearing)
+    assert landmark_range(disp, BOX, K, 0.25, size, StereoConfig(size_tolerance=0.2499)).code == "size_mismatch"
+
+
+def test_boxes_without_height_or_without_a_pixel_centre_say_why():
+    disp = _patch_map(BOX)
+    assert landmark_range(disp, (300, 200, 340, 200), K, BASELINE).code == "empty_box"
+    # Boxes of positive area between two pixel centres: no pixel in them.
+    for box in ((300.1, 200, 300.2, 300), (300, 200.1, 340, 200.2)):
+        r = landmark_range(disp, box, K, BASELINE, None, StereoConfig(box_shrink=0.0))
+        assert (r.code, r.reason) == ("outside_image", f"box {box} has no pixel inside the 640x480 image")
+
+
+def test_every_invalid_disparity_marker_means_no_disparity():
+    # NaN, +inf, 0 and negative disparities all mark a pixel without a match: the same range as with NaN alone.
+    disp = _patch_map(BOX)
+    marked = disp.copy()
+    for value, rows in ((np.inf, slice(210, 222)), (0.0, slice(222, 234)), (-3.0, slice(234, 246))):
+        marked[rows, COLS] = value
+    nan = disp.copy()
+    nan[210:246, COLS] = np.nan
+    want = landmark_range(nan, BOX, K, BASELINE)
+    assert isinstance(want, RangeBearing) and want.valid_px < 2560 - 36 * 32  # eroded off the invalid rows
+    assert landmark_range(marked, BOX, K, BASELINE) == want
+    # A disparity below one pixel is still one (150 m).
+    far = landmark_range(_patch_map(BOX, d=0.8), BOX, K, BASELINE)
+    assert far.z_depth_m == pytest.approx(FB / 0.8, rel=1e-6)
+
+
+def test_the_valid_pixel_count_and_its_minimum():
+    # Exactly min_valid_px (20) valid pixels, all kept: a range.
+    disp = np.full((H, W), np.nan, dtype=np.float32)
+    disp[240:245, 310:314] = 6.0
+    rb = landmark_range(disp, BOX, K, BASELINE)
+    assert isinstance(rb, RangeBearing) and rb.valid_px == 20
+    # 15 valid and 10 zero (not valid) disparities: too few, counted before the gate.
+    disp = np.full((H, W), np.nan, dtype=np.float32)
+    disp[240:243, 310:315] = 6.0
+    disp[243:245, 310:315] = 0.0
+    few = landmark_range(disp, BOX, K, BASELINE)
+    assert (few.code, few.reason) == ("too_few_valid", f"15 valid disparities in box {BOX}, need 20")
+    # 30 valid, 25 of them far behind the other 5: too few left by the gate.
+    disp = np.full((H, W), np.nan, dtype=np.float32)
+    disp[240:270, 310] = FB / 100.0
+    disp[240:245, 310] = 6.0
+    gated = landmark_range(disp, BOX, K, BASELINE)
+    assert (gated.code, gated.reason) == ("too_few_valid", f"5 gated valid disparities in box {BOX}, need 20")
+
+
+def test_a_box_on_the_image_edge_keeps_its_first_column():
+    rb = landmark_range(np.full((H, W), 6.0, np.float32), (0, 200, 40, 300), K, BASELINE, None, _cfg(box_shrink=0.0))
+    assert rb.valid_px == 40 * 100
+    assert rb.bearing_rad == pytest.approx(math.atan2(-(20.0 - CX), F), abs=1e-12)
+
+
+def test_the_axis_offset_reaches_the_range_with_the_view_and_the_scale():
+    size = LandmarkSize(
+        5.0,
+        1.2,
+        axis_offset_m=1.0,
+        axis_offset_inv_range_m2=2.0,
+        axis_offset_azimuth=(0.4, 0.2),
+        axis_offset_sigma_m=0.25,
+        axis_offset_sigma_azimuth_m=0.1,
+        axis_offset_coarse_m=0.3,
+    )
+    disp = _patch_map(BOX)
+    cfg = _cfg()
+    plain = landmark_range(disp, BOX, K, BASELINE, size, cfg)
+    r = plain.surface_range_m
+    stereo_sigma = r * r * cfg.disparity_sigma_px / FB
+    assert plain.range_m - r == pytest.approx(1.0 + 2.0 / r, abs=1e-12)
+    assert plain.sigma_m == pytest.approx(math.hypot(stereo_sigma, 0.25), rel=1e-12)
+    seen = landmark_range(disp, BOX, K, BASELINE, size, cfg, view_azimuth_rad=math.pi / 6, scale=2)
+    assert seen.surface_range_m == r
+    want = 1.0 + 2.0 / r + 0.3 + 0.4 * math.sqrt(3.0) / 2.0 + 0.2 * 0.5
+    assert seen.range_m - r == pytest.approx(want, abs=1e-12)
+    assert seen.sigma_m == pytest.approx(math.hypot(stereo_sigma, 0.1), rel=1e-12)
+
+
+def test_the_axis_offset_model_term_by_term():
+    assert LandmarkSize(10.0, 3.0).axis_offset(10.0) == (1.5, 1.5)  # half the radius by default
+    s = LandmarkSize(10.0, 3.0, axis_offset_m=1.0, axis_offset_inv_range_m2=3.0, axis_offset_coarse_m=0.25)
+    assert s.axis_offset(10.0) == pytest.approx((1.3, 0.0))  # full resolution: no coarse term
+    assert s.axis_offset(10.0, scale=2) == pytest.approx((1.55, 0.0))
+    assert s.axis_offset(1.5) == pytest.approx((3.0, 0.0))  # 1 / R for R >= 1 m
+    assert s.axis_offset(0.5) == pytest.approx((4.0, 0.0))  # and 1 / 1 m nearer
+    # Two harmonics at 30 degrees: cos 30 = sin 60 = sqrt(3)/2, sin 30 = cos 60 = 1/2.
+    h = LandmarkSize(10.0, 3.0, axis_offset_m=1.0, axis_offset_azimuth=(0.4, 0.2, 0.1, 0.05))
+    r3 = math.sqrt(3.0) / 2.0
+    assert h.axis_offset(10.0, math.pi / 6)[0] == pytest.approx(1.0 + 0.4 * r3 + 0.2 * 0.5 + 0.1 * 0.5 + 0.05 * r3)
+    assert h.axis_offset(10.0, -math.pi / 6)[0] == pytest.approx(1.0 + 0.4 * r3 - 0.2 * 0.5 + 0.1 * 0.5 - 0.05 * r3)
+
+
+def test_union_box_leaves_out_boxes_without_height():
+    assert stereo.union_box([(0, 0, 100, 0), (10, 10, 20, 30)]) == (10.0, 10.0, 20.0, 30.0)

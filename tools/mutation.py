@@ -84,8 +84,8 @@ MODULES: dict[str, list[str]] = {
 }
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
-# run is (docs/mutation.md). hull, safe_path and stereo are not there yet, nor the kinematic world's batched maths
-# (no selected test).
+# run is (docs/mutation.md). hull and safe_path are not there yet, nor the kinematic world's batched maths (no
+# selected test).
 SAMPLE_MODULES = (
     "metrics.py",
     "estimation/motion.py",
@@ -97,6 +97,7 @@ SAMPLE_MODULES = (
     "perception/raim.py",
     "perception/resection.py",
     "perception/trilateration.py",
+    "perception/stereo.py",
     "guidance/corners.py",
     "guidance/controller.py",
 )
