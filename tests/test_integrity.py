@@ -431,3 +431,13 @@ def test_fault_bias_is_the_latest_refused_innovation_and_the_separation_after_a_
     off = FaultBias(gate_streak=3, reinit_separation=False)
     off.update(False, 2.0, reinitialised=True, prior_xy=np.array([3.0, 4.0]))
     assert off.bias_m(origin) == 0.0
+
+
+def test_fault_bias_reads_the_position_of_a_whole_state():
+    # (docs/mutation.md, fourth round) Like update's prior_xy, move and bias_m take the first two entries of what
+    # they are given, so a full state (x, y, theta, v) means its position.
+    fb = FaultBias(gate_streak=3)
+    fb.update(True, 0.5, reinitialised=True, prior_xy=np.array([3.0, 4.0, 0.1, 1.2]))
+    fb.move(np.array([1.0, -1.0, 0.3, 0.0]))  # a state's change: the heading and speed parts are not a motion
+    assert fb.bias_m(np.array([0.0, 0.0, 2.0, 1.0])) == pytest.approx(5.0)  # abandoned at (4, 3)
+    assert fb.bias_m(np.array([4.0, 0.0, 2.0, 1.0])) == pytest.approx(3.0)

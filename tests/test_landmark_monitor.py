@@ -454,3 +454,81 @@ def test_suspects_skip_short_windows_and_declared_landmarks():
         if mon.update(0.2 * k, pose, big):
             break
     assert mon.excluded == frozenset({"L2"}) and mon.suspect_offset_m() == 0.0
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# mutation-found gaps (docs/mutation.md, fourth round): the consistent-subset blame, the window rules at their bounds
+
+
+def test_of_two_moved_landmarks_the_blame_skips_a_good_one_with_a_larger_nis():
+    # Two landmarks moved (L1 by 1.4 m, L3 by 1.9 m), noise-free ranges and bearings from a pose that does not
+    # move. Both pull the pose fit, so the good L2's NIS is the frame's largest: blaming the largest windowed sum
+    # would declare it. The rule declares the landmark whose removal leaves the most consistent fit: L3.
+    layout = {
+        "L0": (21.832689, -5.836883),
+        "L1": (53.514608, -3.610299),
+        "L2": (41.7785, 2.783266),
+        "L3": (26.15041, 27.419814),
+        "L4": (19.493731, 8.364962),
+    }
+    moved = {"L1": (0.340657, -1.365311), "L3": (1.783461, -0.714099)}
+    pose = (0.0, 0.0, 0.3, 1.0)
+    frame = []
+    for i, (lx, ly) in layout.items():
+        dx, dy = moved.get(i, (0.0, 0.0))
+        tx, ty = lx + dx - pose[0], ly + dy - pose[1]
+        frame.append(MonitoredLandmark(i, (lx, ly), math.hypot(tx, ty), math.atan2(ty, tx) - pose[2], 0.4))
+    mon = LandmarkMonitor(MonitorConfig(sigma_scale=1.0))
+    for k in range(12):
+        declared = mon.update(k / RATE_HZ, pose, frame)
+        if declared:
+            break
+    assert [d.id for d in declared] == ["L3"]
+    assert max(mon.last_nis, key=mon.last_nis.get) == "L2"  # the case this test is about
+
+
+def test_a_tie_of_consistent_fits_goes_to_the_larger_windowed_sum():
+    # X is excluded by RAIM every frame (evidence raim_nis, and no fit of its own: as consistent as can be); L2's
+    # range is 1.8 m off and its others fit exactly (also fully consistent). Both windows fail at the fourth frame,
+    # L2's sum (4 x 14.7) above X's (4 x 14.5): L2 is declared.
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = _truth_measurements(pose, list(LANDMARKS.values()), sigma=0.4)
+    ms[2] = MonitoredLandmark("L2", ms[2].position, ms[2].range_m + 1.8, ms[2].bearing_rad, 0.4)
+    mon = LandmarkMonitor(config(raim_nis=14.5))
+    for k in range(3):
+        assert mon.update(0.2 * k, pose, ms, raim_excluded=("X",)) == ()
+    assert 14.5 < mon.last_nis["L2"] < 15.0  # the case this test is about
+    assert [d.id for d in mon.update(0.6, pose, ms, raim_excluded=("X",))] == ["L2"]
+
+
+def test_a_short_window_ahead_of_a_failing_one_does_not_stop_the_test():
+    # X (excluded by RAIM, 1e3 a frame) fails as soon as its window holds min_observations (2) frames, not before,
+    # and L0, new in the second frame (a window of 1) and tested before it, does not stop the search.
+    pose = (0.0, 0.0, 0.1, 1.0)
+    ms = _truth_measurements(pose, list(LANDMARKS.values()))
+    mon = LandmarkMonitor(config(raim_nis=1e3, min_observations=2))
+    assert mon.update(0.0, pose, ms[1:], raim_excluded=("X",)) == ()  # 1e3 > chi2.ppf(1 - 1e-7, 2), one frame
+    assert next(iter(mon.last_nis)) == "L1"
+    assert [d.id for d in mon.update(0.2, pose, ms, raim_excluded=("X",))] == ["X"]
+    assert next(iter(mon.last_nis)) == "L0"
+
+
+def test_a_windowed_sum_exactly_at_its_threshold_is_declared():
+    cfg = config(min_observations=1)
+    threshold = LandmarkMonitor(cfg).threshold(1)
+    mon = LandmarkMonitor(config(min_observations=1, raim_nis=threshold))
+    pose = (0.0, 0.0, 0.1, 1.0)
+    (d,) = mon.update(0.0, pose, _truth_measurements(pose, list(LANDMARKS.values())), raim_excluded=("X",))
+    assert (d.id, d.statistic, d.threshold) == ("X", threshold, threshold)
+
+
+def test_the_suspect_offset_is_the_mean_over_the_window_only():
+    # L2 0.9 m off for ten frames, then 1.17 m off for ten: the window (10 frames) holds only the later offset.
+    pose = (0.0, 0.0, 0.1, 1.0)
+    mon = LandmarkMonitor(config(window=10))
+    for k in range(20):
+        ms = _truth_measurements(pose, list(LANDMARKS.values()), sigma=0.4)
+        off = 0.9 if k < 10 else 1.17
+        ms[2] = MonitoredLandmark("L2", ms[2].position, ms[2].range_m + off, ms[2].bearing_rad, 0.4)
+        assert mon.update(0.2 * k, pose, ms) == ()
+    assert mon.suspect_offset_m() == pytest.approx(1.17, abs=1e-6)
