@@ -81,6 +81,9 @@ MODULES: dict[str, list[str]] = {
     "estimation/batch.py": ["secnav.estimation.batch.*"],
     "guidance/batch.py": ["secnav.guidance.batch.*"],
     "perception/batch_trilateration.py": ["secnav.perception.batch_trilateration.*"],
+    # The range-scale defence (new after the fourth round): its tests, tests/test_range_scale.py, wait for the same
+    # full run to join the selection, so its mutants read "no test" until then.
+    "estimation/range_scale.py": ["secnav.estimation.range_scale.*"],
 }
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
