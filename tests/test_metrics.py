@@ -572,6 +572,12 @@ def test_path_metrics_packed_is_path_metrics_many_of_the_runs_one_by_one():
         path_metrics_packed(two, two[:2], [3], geo, (), 1.0)
     with pytest.raises(ValueError, match=r"^estimate_xy must be finite"):
         path_metrics_packed(two, np.where(two > 1.5, np.nan, two), [3], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^truth_xy must be finite"):
+        path_metrics_packed(np.where(two > 1.5, np.nan, two), two, [3], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^truth_xy must have shape \(n, 2\), got \(3, 3\)$"):
+        path_metrics_packed(np.zeros((3, 3)), two, [3], geo, (), 1.0)
+    with pytest.raises(ValueError, match=r"^estimate_xy must have shape \(n, 2\), got \(3,\)$"):
+        path_metrics_packed(two, np.zeros(3), [3], geo, (), 1.0)
     with pytest.raises(ValueError, match=r"^corridor must be 'polygon' or 'buffer', got 'round'$"):
         path_metrics_packed(two, two, [3], geo, (), 1.0, corridor="round")
 
