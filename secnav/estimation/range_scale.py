@@ -284,8 +284,8 @@ class RangeScaleMonitor:
         if self.declared is not None:
             return None
         # A common scale error shows whichever landmark is left out; one that goes away without a landmark is
-        # that landmark's fault (moved, misidentified), not the rig's: a landmark moved 3 m among 4 in view gave a
-        # scale error of several per cent in the all-landmark fits.
+        # that landmark's fault (moved, misidentified), not the rig's: with a landmark moved 3 m among 4 in view
+        # (tests/test_defences.py) the all-landmark fits alone declared a scale error.
         lam, se, m = self.estimate()
         if m >= c.min_frames:
             self.max_abs_log_scale = max(self.max_abs_log_scale, abs(lam))
