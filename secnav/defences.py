@@ -254,19 +254,20 @@ class DefenceState:
         from >= ``release_landmarks`` landmarks that RAIM found consistent (a single faulty landmark would show),
         the range scale monitored since (a common-mode scale error would show), no landmark suspected, and the
         filter consistent with them: their summed NIS below ``chi2.ppf(0.999, 2 n)`` and their mean whitened
-        innovation unbiased, ``n |w̄|² < chi2.ppf(0.999, 2)``. On a slip patch the odometry lies: the fixes are
-        accepted one by one while the innovations stay on one side, and releases there left the error above the
-        protection level (the summed NIS alone let 2 of 10 trials through)."""
+        innovation unbiased, ``n |w̄|² < chi2.ppf(0.999, 2)`` (odometry that lies while the rover drives keeps the
+        innovations on one side). Odometry that lies only while the wheels turn is not seen by fixes taken standing
+        still: on a slip patch releases there let the error above the protection level (docs/integrity.md,
+        section 3)."""
         ic = self.config.integrity_config
         if ic.release_fixes == 0 or not (self.config.raim and self.config.scale):
             return
-        outcome, n = self._fix_check
+        outcome, n_landmarks = self._fix_check
         scale = self.scale
         lam, _, m = scale.estimate()
         scale_clear = scale.declared is not None or not (m and abs(lam) >= scale.config.min_error)
         watched = scale.frames_used - self._scale_frames_at_reinit >= scale.config.min_frames
         suspect = self.monitor is not None and self.monitor.suspect_offset_m() > 0.0
-        good = accepted and outcome is not None and not outcome.detected and n >= ic.release_landmarks
+        good = accepted and outcome is not None and not outcome.detected and n_landmarks >= ic.release_landmarks
         if good and not suspect and whitened is not None and bool(np.all(np.isfinite(whitened))):
             self._confirming.append(np.asarray(whitened, dtype=float))
         else:
