@@ -337,23 +337,25 @@ class Navigator:
 
     def _ranged(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:
         """Every landmark identified and ranged this frame, whether the fix used it or not."""
-        if log.result is not None:
-            return [
-                (self._by_id[o.landmark_id], m)
-                for o in log.result.observations
-                if o.landmark_id in self._by_id and isinstance(m := o.measurement, RangeBearing)
-            ]
-        return self._entries(observation, int(observation["lm_ranged"]))
+        return self._measured(observation, log, used_only=False)
 
     def _pairs(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:
         """The landmarks this frame's fix used, with their measurements."""
+        return self._measured(observation, log, used_only=True)
+
+    def _measured(
+        self, observation: Mapping[str, Any], log: TickLog, used_only: bool
+    ) -> list[tuple[LandmarkRef, RangeBearing]]:
+        """The identified and ranged landmarks of this frame (only those the fix used, with ``used_only``)."""
         if log.result is not None:
             return [
                 (self._by_id[o.landmark_id], m)
                 for o in log.result.observations
-                if o.used and o.landmark_id in self._by_id and isinstance(m := o.measurement, RangeBearing)
+                if (o.used or not used_only)
+                and o.landmark_id in self._by_id
+                and isinstance(m := o.measurement, RangeBearing)
             ]
-        return self._entries(observation, int(observation["lm_count"]))
+        return self._entries(observation, int(observation["lm_count" if used_only else "lm_ranged"]))
 
     def _entries(self, observation: Mapping[str, Any], n: int) -> list[tuple[LandmarkRef, RangeBearing]]:
         """The model sensor's first ``n`` per-landmark entries."""
