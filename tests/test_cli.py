@@ -28,3 +28,19 @@ def test_bad_arguments_exit_non_zero_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no path with id 'nope'" in err[0]
     assert main(["check", str(tmp_path / "missing.yaml")]) == 1
+
+
+def test_python_m_secnav_battlefield_is_the_battlefield_command():
+    # `python -m secnav.battlefield` (the module the docs name) runs `secnav battlefield`, arguments and all.
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "secnav.battlefield", "--help"], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("usage: secnav battlefield") and "--seed SEED" in out.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "secnav.battlefield", "--seed", "x"], capture_output=True, text=True, timeout=120
+    )
+    assert bad.returncode == 2 and "--seed" in bad.stderr
