@@ -113,7 +113,7 @@ def test_the_kinematic_world_needs_no_simulator():
 
 
 def test_nothing_imports_the_cli():
-    entry_points = ("secnav.cli", "secnav.__main__")
+    entry_points = ("secnav.cli", "secnav.__main__", "secnav.battlefield.__main__")  # `python -m` entry points
     bad = [
         f"{name} imports {t}"
         for name, targets in GRAPH.items()
