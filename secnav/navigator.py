@@ -55,7 +55,7 @@ from secnav.perception.identification import FIX_METHODS, LandmarkIdentifier, La
 from secnav.perception.lanbloc import LanBLoc
 from secnav.perception.raim import RaimOutcome
 from secnav.perception.results import LanBLocResult
-from secnav.perception.stereo import RangeBearing
+from secnav.perception.stereo import RangeBearing, cut_by_side_border
 from secnav.perception.trilateration import Fix
 
 Status = str  # "running" | "goal" | "no_fix" | "safe_stop"
@@ -328,11 +328,7 @@ class Navigator:
         if log.result is None:
             return pairs  # the sensor model's boxes are never cut
         width = np.asarray(observation["left"]).shape[1]
-        cut = {
-            o.landmark_id
-            for o in log.result.observations
-            if not (o.detection.box[0] > 1.0 and o.detection.box[2] < width - 1.0)
-        }
+        cut = {o.landmark_id for o in log.result.observations if cut_by_side_border(o.detection.box, width)}
         return [p for p in pairs if p[0].id not in cut]
 
     def _ranged(self, observation: Mapping[str, Any], log: TickLog) -> list[tuple[LandmarkRef, RangeBearing]]:

@@ -175,7 +175,8 @@ def test_heading_leaves_out_boxes_cut_by_the_side_border():
     ident = LandmarkIdentifier(DATABASE, BOUNDS)
     near = DATABASE[:4]
     bias = 0.02
-    dets = [detect(lm, x1) for lm, x1 in zip(near, (0.0, 150.0, 300.0, 450.0), strict=True)]  # t1 at the border
+    # t1's box 3 px from the border: within the margin (4 px at 640), where the detector puts boxes the border cuts
+    dets = [detect(lm, x1) for lm, x1 in zip(near, (3.0, 150.0, 300.0, 450.0), strict=True)]
     measured = [seen_from(POSE, lm, bias if k == 0 else 0.0) for k, lm in enumerate(near)]
     candidates = [ident.candidates(d.cls, POSE) for d in dets]
     with_border = ident.locate(dets, measured, candidates, image_width=640)
@@ -191,11 +192,13 @@ def test_heading_leaves_out_boxes_cut_by_the_side_border():
 def test_resection_uses_the_ranges_only_of_boxes_cut_by_the_side_border():
     ident = LandmarkIdentifier(DATABASE, BOUNDS, LanBLocConfig(fix_method="resection"))
     near = DATABASE[:4]
-    dets = [detect(lm, x1) for lm, x1 in zip(near, (0.0, 150.0, 300.0, 450.0), strict=True)]  # t1 at the border
+    # t1's box 3 px from the border: within the margin (4 px at 640), where the detector puts boxes the border cuts
+    dets = [detect(lm, x1) for lm, x1 in zip(near, (3.0, 150.0, 300.0, 450.0), strict=True)]
     measured = [seen_from(POSE, lm, 0.06 if k == 0 else 0.0) for k, lm in enumerate(near)]
     candidates = [ident.candidates(d.cls, POSE) for d in dets]
     with_border = ident.locate(dets, measured, candidates, image_width=640)
     assert with_border.fix.method == "resection" and with_border.fix.chi2 == pytest.approx(0.0, abs=1e-9)
+    assert with_border.fix.excluded is None  # its range is used, not set aside as an outlier
     assert math.dist(with_border.fix.position, POSE[:2]) < 1e-6
     assert math.remainder(with_border.heading - POSE[2], math.tau) == pytest.approx(0.0, abs=1e-9)
     assert with_border.heading_sigma == pytest.approx(math.sqrt(with_border.fix.pose_covariance[2, 2]))

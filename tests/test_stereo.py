@@ -24,6 +24,8 @@ from secnav.perception.stereo import (
     RangeBearing,
     SGBMConfig,
     StereoConfig,
+    cut_by_side_border,
+    cut_by_top_or_bottom,
     depth_from_disparity,
     disparity,
     landmark_range,
@@ -590,20 +592,19 @@ def test_the_anchor_takes_the_pixels_exactly_at_its_limit_when_there_are_enough(
     assert rb.surface_range_m == pytest.approx(20.0, abs=1e-3)
 
 
+# The border margin at 640 px: 4 px (BORDER_MARGIN_FRACTION = 1/160), on every side.
 @pytest.mark.parametrize(
     ("box", "checked"),
     [
         ((300, 200, 340, 300), True),
-        ((300, 0.5, 340, 100.5), False),  # touches the top border: the landmark may go on above
-        ((300, 1.0, 340, 101.0), True),
-        ((300, 379.5, 340, 479.5), False),  # the bottom border
-        ((300, 379.7, 340, 479.7), False),
-        ((300, 379.0, 340, 479.0), True),
-        ((0.5, 200, 40.5, 300), False),  # the left border
-        ((1.0, 200, 41.0, 300), True),
-        ((599.5, 200, 639.5, 300), False),  # the right border
-        ((599.7, 200, 639.7, 300), False),
-        ((599.0, 200, 639.0, 300), True),
+        ((300, 4.0, 340, 104.0), False),  # touches the top border: the landmark may go on above
+        ((300, 4.01, 340, 104.01), True),
+        ((300, 380.0, 340, 476.0), False),  # the bottom border
+        ((300, 379.99, 340, 475.99), True),
+        ((4.0, 200, 44.0, 300), False),  # the left border
+        ((4.01, 200, 44.01, 300), True),
+        ((596.0, 200, 636.0, 300), False),  # the right border
+        ((595.99, 200, 635.99, 300), True),
     ],
 )
 def test_the_height_is_checked_only_for_a_box_clear_of_the_borders(box, checked):
@@ -613,6 +614,41 @@ def test_the_height_is_checked_only_for_a_box_clear_of_the_borders(box, checked)
     assert isinstance(rb, NoRange) if checked else isinstance(rb, RangeBearing), rb
     if checked:
         assert rb.code == "size_mismatch"
+
+
+@pytest.mark.parametrize(
+    ("box", "width", "height", "side", "top_bottom"),
+    [
+        ((100, 100, 200, 200), 640, 480, False, False),
+        ((4.0, 100, 200, 200), 640, 480, True, False),  # 4 px = 640 / 160: still cut
+        ((4.01, 100, 200, 200), 640, 480, False, False),
+        ((100, 100, 636.0, 200), 640, 480, True, False),
+        ((100, 100, 635.99, 200), 640, 480, False, False),
+        ((100, 4.0, 200, 200), 640, 480, False, True),
+        ((100, 4.01, 200, 200), 640, 480, False, False),
+        ((100, 100, 200, 476.0), 640, 480, False, True),
+        ((100, 100, 200, 475.99), 640, 480, False, False),
+        ((2.0, 100, 100, 238.0), 320, 240, True, True),  # the margin scales with the image: 2 px at 320
+        ((2.01, 2.01, 100, 237.99), 320, 240, False, False),
+        ((-5.0, -5.0, 700.0, 500.0), 640, 480, True, True),
+    ],
+)
+def test_a_box_within_the_margin_of_a_border_is_cut_by_it(box, width, height, side, top_bottom):
+    assert cut_by_side_border(box, width) is side
+    assert cut_by_top_or_bottom(box, width, height) is top_bottom
+
+
+def test_a_box_cut_by_the_side_border_has_its_range_sigma_widened_by_the_footprint():
+    # The same flat patch at 20 m, clear of the border and cut by it: the cut one shows an unknown part of the
+    # shape, so its axis is known only to a footprint radius (a tank cut by the border ranged 2 m long).
+    size = LandmarkSize(2.0, 1.5, axis_offset_m=0.7, axis_offset_sigma_m=0.1)
+    cfg = StereoConfig(occluder_margin=None, size_tolerance=None)
+    inner = landmark_range(_patch_map((100, 200, 160, 260)), (100, 200, 160, 260), K, BASELINE, size, cfg)
+    cut = landmark_range(_patch_map((0, 200, 60, 260)), (0.0, 200, 60, 260), K, BASELINE, size, cfg)
+    for rb, parts in ((inner, (0.1,)), (cut, (0.1, 1.5))):
+        stereo = rb.surface_range_m**2 * cfg.disparity_sigma_px / FB  # the disparity part, at the surface range
+        assert rb.sigma_m == pytest.approx(math.hypot(stereo, *parts), rel=1e-9)
+        assert rb.range_m == pytest.approx(rb.surface_range_m + 0.7, rel=1e-9)  # the offset itself is not moved
 
 
 def test_a_height_exactly_at_the_size_tolerance_passes():

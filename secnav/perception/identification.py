@@ -39,7 +39,7 @@ from secnav.perception.resection import (
     resect,
 )
 from secnav.perception.results import LandmarkObservation
-from secnav.perception.stereo import NoRange, RangeBearing
+from secnav.perception.stereo import NoRange, RangeBearing, cut_by_side_border
 from secnav.perception.trilateration import Bounds, Fix, NoFix, RangeMeasurement, trilaterate
 
 if TYPE_CHECKING:
@@ -416,7 +416,7 @@ class LandmarkIdentifier:
         meas = []
         for i in ranged:
             box = detections[i].box
-            cut = image_width is not None and not (box[0] > 1.0 and box[2] < image_width - 1.0)
+            cut = image_width is not None and cut_by_side_border(box, image_width)
             sigma = max(measured[i].sigma_m, cfg.min_range_sigma_m)
             rng = RangeMeasurement(ids[i].id, ids[i].position, measured[i].range_m, sigma)
             meas.append(RangeBearingMeasurement(rng, measured[i].bearing_rad, None if cut else cfg.bearing_sigma_rad))
@@ -453,7 +453,7 @@ class LandmarkIdentifier:
             inner = [
                 (ids[i], measured[i])
                 for i in ranged
-                if ids[i].id in used and detections[i].box[0] > 1.0 and detections[i].box[2] < image_width - 1.0
+                if ids[i].id in used and not cut_by_side_border(detections[i].box, image_width)
             ]
             pairs = inner or pairs
         return IdentifiedFix(fix, observations, *heading_from_bearings(fix, pairs))

@@ -64,7 +64,27 @@ from secnav.description.resources import STEREO_PARAMS
 Box = tuple[float, float, float, float]  # x1, y1, x2, y2 in pixels (continuous coordinates)
 NoRangeCode = Literal["empty_box", "outside_image", "too_few_valid", "size_mismatch"]
 
+# A box edge this close to the image's border (a share of the image width: 4 px at 640) counts as cut by it. The
+# detector's box regression leaves the edge of a silhouette that the border cuts up to ~4 px inside the image
+# (rendered battlefield views at 640x480: median 0.3 px, largest 3.9 px over 173 cut boxes; docs/perception.md),
+# so a 1 px rule missed one cut box in five, whose bearing, pulled towards the image, was then trusted.
+BORDER_MARGIN_FRACTION = 1.0 / 160.0
+
 """Committed fitted parameters (disparity correction, per-class axis offsets); see :func:`load_stereo_params`."""
+
+
+def cut_by_side_border(box: Box, width: int) -> bool:
+    """Whether ``box`` reaches the left or right border of an image ``width`` px wide (within
+    :data:`BORDER_MARGIN_FRACTION`): the box then shows part of its landmark, so its centre is no bearing."""
+    m = BORDER_MARGIN_FRACTION * width
+    return not (box[0] > m and box[2] < width - m)
+
+
+def cut_by_top_or_bottom(box: Box, width: int, height: int) -> bool:
+    """Whether ``box`` reaches the top or bottom border of a ``width`` x ``height`` image (the same margin in
+    pixels as :func:`cut_by_side_border`): its height is then not the landmark's."""
+    m = BORDER_MARGIN_FRACTION * width
+    return not (box[1] > m and box[3] < height - m)
 
 
 def set_opencv_threads(n: int) -> None:
@@ -735,14 +755,14 @@ def landmark_range(
         z = np.where(valid, fb / patch, np.nan)
     xn = (np.arange(c0, c1) + 0.5 - cx) / f  # normalised image x of each column's pixel centres
     ranges = z * np.sqrt(1.0 + xn * xn)[None, :]  # horizontal distance of each surface point (level camera)
-    full_height = y1 > 0.5 and y2 < h - 0.5  # the landmark's whole height is in the image
+    full_height = not cut_by_top_or_bottom((x1, y1, x2, y2), w, h)  # the landmark's whole height is in the image
     keep = _gated_pixels(ranges, valid, y2 - y1, full_height, size, config, f, fb)
     n = int(keep.sum())
     if n < config.min_valid_px:
         return NoRange("too_few_valid", f"{n} gated valid disparities in box {box}, need {config.min_valid_px}")
     surface = float(np.percentile(ranges[keep], config.range_percentile))
     z_depth = float(np.median(z[keep]))
-    checkable = full_height and x1 > 0.5 and x2 < w - 0.5  # the box shows the landmark's whole height
+    checkable = full_height and not cut_by_side_border((x1, y1, x2, y2), w)  # the box shows the whole landmark
     if size is not None and config.size_tolerance is not None and checkable:
         expected = f * size.height_m / z_depth
         if abs((y2 - y1) / expected - 1.0) > config.size_tolerance:
@@ -759,6 +779,10 @@ def landmark_range(
         offset, offset_sigma = 0.0, 0.0
     else:
         offset, offset_sigma = size.axis_offset(surface, view_azimuth_rad, config.default_offset_fraction, scale)
+        if cut_by_side_border((x1, y1, x2, y2), w):
+            # The box shows some part of the shape, not the silhouette the offset was fitted on: the axis may be
+            # anywhere within a footprint radius of it (a tank cut by the border ranged 2 m long, docs/perception.md).
+            offset_sigma = math.hypot(offset_sigma, size.footprint_radius_m)
     stereo_sigma = surface * surface * config.disparity_sigma_px / fb
     return RangeBearing(surface + offset, bearing, z_depth, n, math.hypot(stereo_sigma, offset_sigma), surface)
 
