@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import subprocess
 import sys
 
@@ -638,17 +639,24 @@ def test_a_box_within_the_margin_of_a_border_is_cut_by_it(box, width, height, si
     assert cut_by_top_or_bottom(box, width, height) is top_bottom
 
 
-def test_a_box_cut_by_the_side_border_has_its_range_sigma_widened_by_the_footprint():
+@pytest.mark.parametrize("fraction", [0.25, 1.0, 0.0])
+def test_a_box_cut_by_the_side_border_has_its_range_sigma_widened_by_the_footprint(fraction):
     # The same flat patch at 20 m, clear of the border and cut by it: the cut one shows an unknown part of the
-    # shape, so its axis is known only to a footprint radius (a tank cut by the border ranged 2 m long).
+    # shape, so its axis is known only to a share of its footprint radius (1.5 m here).
     size = LandmarkSize(2.0, 1.5, axis_offset_m=0.7, axis_offset_sigma_m=0.1)
-    cfg = StereoConfig(occluder_margin=None, size_tolerance=None)
+    cfg = StereoConfig(occluder_margin=None, size_tolerance=None, cut_offset_sigma_fraction=fraction)
     inner = landmark_range(_patch_map((100, 200, 160, 260)), (100, 200, 160, 260), K, BASELINE, size, cfg)
     cut = landmark_range(_patch_map((0, 200, 60, 260)), (0.0, 200, 60, 260), K, BASELINE, size, cfg)
-    for rb, parts in ((inner, (0.1,)), (cut, (0.1, 1.5))):
+    for rb, parts in ((inner, (0.1,)), (cut, (0.1, fraction * 1.5))):
         stereo = rb.surface_range_m**2 * cfg.disparity_sigma_px / FB  # the disparity part, at the surface range
         assert rb.sigma_m == pytest.approx(math.hypot(stereo, *parts), rel=1e-9)
         assert rb.range_m == pytest.approx(rb.surface_range_m + 0.7, rel=1e-9)  # the offset itself is not moved
+
+
+def test_the_default_cut_box_share_of_the_footprint_is_a_quarter_and_negative_shares_are_refused():
+    assert StereoConfig().cut_offset_sigma_fraction == 0.25
+    with pytest.raises(ValueError, match=re.escape("cut_offset_sigma_fraction must be >= 0, got -0.1")):
+        StereoConfig(cut_offset_sigma_fraction=-0.1)
 
 
 def test_a_height_exactly_at_the_size_tolerance_passes():

@@ -213,6 +213,12 @@ class StereoConfig:
         With the landmark's height known and its box clear of the top and bottom borders, the depth gate is
         anchored on pixels farther than ``f H / box_height / (1 + margin) - 1.5 footprint_radius`` (nearer ones
         are an occluder in front of the landmark). None: anchor on all pixels.
+    cut_offset_sigma_fraction
+        A box cut by the image's side border shows some part of the shape, not the whole silhouette the
+        surface-to-axis offset was fitted on: its range sigma gains this fraction of the footprint radius (in
+        quadrature). Chosen by measurement (docs/perception.md, "Boxes cut by the image border"): 0.25 gave the
+        most accurate fixes of both methods with consistent trilateration covariances (0: mean NEES 19.5; 0.1:
+        2.95; 0.25: 2.14; 1: 2.21, with less accurate fixes).
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -237,6 +243,7 @@ class StereoConfig:
     default_offset_fraction: float = 0.5
     size_tolerance: float | None = 0.5
     occluder_margin: float | None = 0.1
+    cut_offset_sigma_fraction: float = 0.25
 
     def __post_init__(self) -> None:
         if self.refine_iterations < 0:
@@ -249,6 +256,8 @@ class StereoConfig:
             raise ValueError(f"min_valid_px must be >= 1, got {self.min_valid_px}")
         if not 0.0 <= self.front_percentile <= 50.0:
             raise ValueError(f"front_percentile must be in [0, 50], got {self.front_percentile}")
+        if not self.cut_offset_sigma_fraction >= 0.0:
+            raise ValueError(f"cut_offset_sigma_fraction must be >= 0, got {self.cut_offset_sigma_fraction}")
 
 
 @dataclass(frozen=True)
@@ -780,9 +789,9 @@ def landmark_range(
     else:
         offset, offset_sigma = size.axis_offset(surface, view_azimuth_rad, config.default_offset_fraction, scale)
         if cut_by_side_border((x1, y1, x2, y2), w):
-            # The box shows some part of the shape, not the silhouette the offset was fitted on: the axis may be
-            # anywhere within a footprint radius of it (a tank cut by the border ranged 2 m long, docs/perception.md).
-            offset_sigma = math.hypot(offset_sigma, size.footprint_radius_m)
+            # Some part of the shape, not the silhouette the offset was fitted on (a tank cut by the border ranged
+            # 2 m long and dragged fixes 3 m): the axis is known only to a share of the footprint.
+            offset_sigma = math.hypot(offset_sigma, config.cut_offset_sigma_fraction * size.footprint_radius_m)
     stereo_sigma = surface * surface * config.disparity_sigma_px / fb
     return RangeBearing(surface + offset, bearing, z_depth, n, math.hypot(stereo_sigma, offset_sigma), surface)
 
