@@ -44,6 +44,8 @@ EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
 TIMINGS = "mutation-timings.json"
 
 _STEREO_PURE = [
+    "x_cut_by_side_border",
+    "x_cut_by_top_or_bottom",
     "x_depth_from_disparity",
     "x__shrunk_box",
     "x__pixel_span",
