@@ -225,6 +225,20 @@ def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dic
             "p95_rel_pct": round(100 * float(np.percentile(np.abs(rel), 95)), 3),
             "median_signed_rel_pct": round(100 * float(np.median(rel)), 3),
         }
+    # Whether the range sigma the pipeline reports is honest, per class: the error in units of that sigma has RMS 1
+    # where it is (the trilateration weights, RAIM, the EKF's gate and the landmark monitor all read it).
+    z_by_cls: dict[str, list[float]] = {}
+    for r in records:
+        if r["detected"] and "cls" in r and r.get("reported_sigma_m", 0.0) > 0.0:
+            z_by_cls.setdefault(r["cls"], []).append(r["range_error_m"] / r["reported_sigma_m"])
+    sigma_check = {
+        c: {
+            "n": len(z),
+            "mean_z": round(float(np.mean(z)), 3),
+            "rms_z": round(float(np.sqrt(np.mean(np.square(z)))), 3),
+        }
+        for c, z in sorted(z_by_cls.items())
+    }
     fixed = [o for o in outcomes if o.fix_xy is not None]
     ex = np.array([o.fix_xy[0] - o.pose[0] for o in fixed])
     ey = np.array([o.fix_xy[1] - o.pose[1] for o in fixed])
@@ -239,6 +253,7 @@ def summarize(records: list[dict[str, Any]], outcomes: list[ViewOutcome]) -> dic
     err = np.hypot(ex, ey) if len(fixed) else np.array([])
     return {
         "range_error": bins,
+        "range_sigma_by_class": sigma_check,
         "localization_rmse_x_m": round(float(np.sqrt(np.mean(ex**2))), 4) if len(fixed) else None,
         "localization_rmse_y_m": round(float(np.sqrt(np.mean(ey**2))), 4) if len(fixed) else None,
         "localization_median_m": round(float(np.median(err)), 4) if len(fixed) else None,

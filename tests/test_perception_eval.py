@@ -116,6 +116,24 @@ def test_summary_against_hand_computed_figures():
     assert s["fix_rate"] == 0.5 and s["landmarks_per_fix"] == 3.0 and s["views"] == 2
     assert s["no_fix_reasons"] == {"landmarks are collinear": 1}
     assert s["latency_median_ms"] == {"detect": 20.0, "total": 20.0}
+    assert s["range_sigma_by_class"] == {}  # no class or sigma in these records
+
+
+def test_the_range_sigma_check_is_the_error_in_sigmas_per_class():
+    nan = math.nan
+    records = [
+        {"range_m": 15.0, "cls": "mast", "detected": True, "range_error_m": 0.6, "reported_sigma_m": 0.2},
+        {"range_m": 25.0, "cls": "mast", "detected": True, "range_error_m": -0.4, "reported_sigma_m": 0.1},
+        {"range_m": 35.0, "cls": "silo", "detected": True, "range_error_m": 0.05, "reported_sigma_m": 0.1},
+        {"range_m": 45.0, "cls": "silo", "detected": False, "range_error_m": nan, "reported_sigma_m": nan},
+        {"range_m": 45.0, "cls": "tank", "detected": True, "range_error_m": 0.3, "reported_sigma_m": 0.0},
+    ]
+    got = summarize(records, [])["range_sigma_by_class"]
+    # mast: z = 3 and -4, mean -0.5, RMS sqrt(12.5); silo: one z of 0.5; the tank's zero sigma says nothing
+    assert got == {
+        "mast": {"n": 2, "mean_z": -0.5, "rms_z": round(math.sqrt(12.5), 3)},
+        "silo": {"n": 1, "mean_z": 0.5, "rms_z": 0.5},
+    }
 
 
 def test_cli_eval_and_calibrate(tmp_path):

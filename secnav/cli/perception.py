@@ -87,6 +87,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                 f"  range {key:>5} m: n {b['n']:4d}  median {b['median_rel_pct']:.2f} %  p95 {b['p95_rel_pct']:.2f} %  "
                 f"detected {b['detected_share']:.2f}"
             )
+    z = result["range_sigma_by_class"]
+    if z:
+        worst = sorted(z, key=lambda c: -z[c]["rms_z"])[:3]
+        print(
+            "  range error / reported sigma, RMS (1: honest): "
+            + ", ".join(f"{c} {z[c]['rms_z']:.2f}" for c in worst)
+            + f" (largest of {len(z)} classes; every class in perception.json)"
+        )
     print(f"  latency (median ms): {result['latency_median_ms']}")
     for method, f in result["fix_methods"].items():
         print(
