@@ -64,13 +64,14 @@ from secnav.description.resources import STEREO_PARAMS
 Box = tuple[float, float, float, float]  # x1, y1, x2, y2 in pixels (continuous coordinates)
 NoRangeCode = Literal["empty_box", "outside_image", "too_few_valid", "size_mismatch"]
 
+"""Committed fitted parameters (disparity correction, per-class axis offsets); see :func:`load_stereo_params`."""
+
 # A box edge this close to the image's border (a share of the image width: 4 px at 640) counts as cut by it. The
 # detector's box regression leaves the edge of a silhouette that the border cuts up to ~4 px inside the image
-# (rendered battlefield views at 640x480: median 0.3 px, largest 3.9 px over 173 cut boxes; docs/perception.md),
-# so a 1 px rule missed one cut box in five, whose bearing, pulled towards the image, was then trusted.
+# (rendered battlefield views at 640x480: median 0.3 px, largest 3.9 px over 173 cut boxes, measured by
+# benchmarks/border_margin.py), so a 1 px rule missed one cut box in five, whose bearing, pulled towards the image,
+# was then trusted.
 BORDER_MARGIN_FRACTION = 1.0 / 160.0
-
-"""Committed fitted parameters (disparity correction, per-class axis offsets); see :func:`load_stereo_params`."""
 
 
 def cut_by_side_border(box: Box, width: int) -> bool:
