@@ -16,6 +16,11 @@ leaves to its user:
     the documented equivalent ones left out, mutated and tested in a throwaway copy of the checkout; it fails
     unless the suite kills every one.
 
+The modules fall into groups (GROUPS), each with its own test selection and its own cache: mutmut clears every
+cached verdict when its test selection changes, so modules whose tests are elsewhere (the kinematic world's
+batched maths and the range-scale defence) are measured in a group of their own, in a copy of the checkout kept
+under build/ whose pyproject.toml has that group's selection, and the report merges the groups' rows.
+
 An equivalent mutant is identified by its function and the line it changes, not by mutmut's number, so the list
 survives edits elsewhere in the file. A new module is one row of MODULES (and its files in pyproject.toml).
 """
@@ -38,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-MUTANTS = Path("build/mutants")
+MUTANTS = Path("build/mutants")  # the unit group's cache, and where the wall times of every group are kept
 REPORT = ROOT / "docs" / "mutation.md"
 EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
 TIMINGS = "mutation-timings.json"
@@ -75,16 +80,58 @@ MODULES: dict[str, list[str]] = {
     "perception/stereo.py": [  # the range/bearing maths only
         f"secnav.perception.stereo.{f}__mutmut_*" for f in _STEREO_PURE
     ],
-    # The kinematic world's batched maths: generated, but only tests/test_kinematic.py calls it, which is not in
-    # pytest_add_cli_args_test_selection (adding it changes mutmut's test-selection fingerprint, which clears every
-    # cached verdict: it waits for a full `make mutation`), so their mutants read "no test" (docs/mutation.md).
+    # The kinematic group (GROUPS): tested by files outside pyproject.toml's selection.
+    "estimation/range_scale.py": ["secnav.estimation.range_scale.*"],
+    "perception/batch_trilateration.py": ["secnav.perception.batch_trilateration.*"],
     "estimation/batch.py": ["secnav.estimation.batch.*"],
     "guidance/batch.py": ["secnav.guidance.batch.*"],
-    "perception/batch_trilateration.py": ["secnav.perception.batch_trilateration.*"],
-    # The range-scale defence (new after the fourth round): its tests, tests/test_range_scale.py, wait for the same
-    # full run to join the selection, so its mutants read "no test" until then.
-    "estimation/range_scale.py": ["secnav.estimation.range_scale.*"],
 }
+
+
+@dataclass(frozen=True)
+class Group:
+    """Modules that mutmut measures with one test selection and one cache.
+
+    ``folder`` None: the checkout itself, with pyproject.toml's ``[tool.mutmut]`` as it stands (its cache
+    build/mutants). Otherwise a copy of the checkout kept in ``folder`` (refreshed before each run, its cache
+    ``folder/mutants`` left in place) whose pyproject.toml has ``[tool.mutmut]`` with ``only_mutate`` and
+    ``pytest_add_cli_args_test_selection`` replaced by this group's: a selection, and so a fingerprint, of its own.
+    """
+
+    name: str
+    modules: tuple[str, ...]  # rows of MODULES
+    folder: Path | None = None
+    test_selection: tuple[str, ...] = ()
+
+    @property
+    def cwd(self) -> Path:
+        return ROOT if self.folder is None else ROOT / self.folder
+
+    @property
+    def mutants(self) -> Path:
+        """The group's cache, relative to its working folder."""
+        return MUTANTS if self.folder is None else Path("mutants")
+
+
+# The kinematic world's batched maths and the range-scale defence: only tests/test_kinematic.py,
+# tests/test_batch.py and tests/test_range_scale.py call them, which are not in pyproject.toml's selection (adding
+# them there would change its fingerprint and clear every cached verdict of the other modules). pyproject.toml's
+# do_not_mutate leaves their files to this group.
+_KINEMATIC = (
+    "estimation/range_scale.py",
+    "perception/batch_trilateration.py",
+    "estimation/batch.py",
+    "guidance/batch.py",
+)
+GROUPS: tuple[Group, ...] = (
+    Group("unit", tuple(m for m in MODULES if m not in _KINEMATIC)),
+    Group(
+        "kinematic",
+        _KINEMATIC,
+        Path("build/mutants-kinematic"),
+        ("tests/test_range_scale.py", "tests/test_batch.py", "tests/test_kinematic.py"),
+    ),
+)
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
 # run is (docs/mutation.md). hull and safe_path are not there yet, nor the kinematic world's batched maths (no
@@ -139,16 +186,30 @@ def module_of(mutant: str) -> str | None:
 # --------------------------------------------------------------------------------------------- mutmut's files
 
 
-def read_results(root: Path) -> dict[str, tuple[int | None, str]]:
-    """Every mutant of the listed modules -> (exit code or None if not run yet, the source file it is in)."""
+def group_of(module: str) -> Group:
+    return next(g for g in GROUPS if module in g.modules)
+
+
+def read_results(group: Group, cwd: Path | None = None) -> dict[str, tuple[int | None, str]]:
+    """Every mutant of the group's modules -> (exit code or None if not run yet, the source file it is in), from
+    the group's cache in ``cwd`` (default: the group's working folder)."""
+    base = (group.cwd if cwd is None else cwd) / group.mutants
     out: dict[str, tuple[int | None, str]] = {}
-    for meta in sorted((root / MUTANTS).rglob("*.py.meta")):
-        source = str(meta.relative_to(root / MUTANTS))[: -len(".meta")]
+    for meta in sorted(base.rglob("*.py.meta")):
+        source = str(meta.relative_to(base))[: -len(".meta")]
         codes = json.loads(meta.read_text(encoding="utf-8"))["exit_code_by_key"]
         for name, code in codes.items():
-            if module_of(name) is not None:
+            if module_of(name) in group.modules:  # a file another group measures may have an old cache here
                 out[name] = (code, source)
     return out
+
+
+def _read_from(cwd: Path) -> None:
+    """Point mutmut's helpers (a mutant's diff) at the configuration and cache of ``cwd``, where they look."""
+    from mutmut.configuration import reset_config  # mutmut: the dev extra only
+
+    os.chdir(cwd)
+    reset_config()
 
 
 def changed_lines(mutant: str, source: str) -> tuple[str, str]:
@@ -177,6 +238,59 @@ def mutmut(args: Sequence[str], cwd: Path, log: Path | None = None) -> int:
         return subprocess.run(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, check=False).returncode
 
 
+def _copy_checkout(dest: Path) -> None:
+    """The tracked and untracked-but-not-ignored files of the checkout (what a clean clone would hold)."""
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout.split(b"\0")
+    for rel in filter(None, (f.decode() for f in files)):
+        src = ROOT / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+
+
+def _toml_value(value: object) -> str:
+    # [tool.mutmut] holds strings, booleans and lists of strings: JSON's spelling of those is TOML's.
+    return json.dumps(value, ensure_ascii=False)
+
+
+def _group_pyproject(text: str, group: Group) -> str:
+    """pyproject.toml's text with its ``[tool.mutmut]`` table replaced by the group's: the same settings, but
+    only the group's files mutated, its tests selected and its cache in ``mutants``."""
+    settings = dict(tomllib.loads(text)["tool"]["mutmut"])
+    settings.pop("do_not_mutate", None)  # the checkout leaves the group's files to it
+    settings["only_mutate"] = [f"secnav/{m}" for m in group.modules]
+    settings["pytest_add_cli_args_test_selection"] = list(group.test_selection)
+    settings["mutants_dir"] = str(group.mutants)
+    table = ["[tool.mutmut]", *(f"{k} = {_toml_value(v)}" for k, v in settings.items())]
+    lines = text.splitlines()
+    begin = lines.index("[tool.mutmut]")
+    end = next((i for i in range(begin + 1, len(lines)) if lines[i].startswith("[")), len(lines))
+    return "\n".join([*lines[:begin], *table, "", *lines[end:]]) + "\n"
+
+
+def prepare(group: Group, folder: Path | None = None) -> Path:
+    """The group's working folder, up to date with the checkout: for a group with a folder of its own (or
+    ``folder``), the checkout's files copied there (what was there before removed, its cache kept) and its
+    pyproject.toml rewritten for the group."""
+    if group.folder is None and folder is None:
+        return ROOT
+    dest = folder or group.cwd
+    dest.mkdir(parents=True, exist_ok=True)
+    for child in dest.iterdir():
+        if child.name == str(group.mutants):
+            continue
+        shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+    _copy_checkout(dest)
+    if group.folder is not None:
+        (dest / "pyproject.toml").write_text(_group_pyproject((ROOT / "pyproject.toml").read_text("utf-8"), group))
+    return dest
+
+
 # --------------------------------------------------------------------------------------------- run, report
 
 
@@ -189,18 +303,25 @@ def run(modules: Sequence[str], children: int, retry: bool) -> None:
     timings_path = ROOT / MUTANTS / TIMINGS
     (ROOT / MUTANTS).mkdir(parents=True, exist_ok=True)
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
+    prepared: set[str] = set()
     for module in modules:
         start = time.monotonic()
-        log = ROOT / MUTANTS / f"{module.replace('/', '_')}{'-retry' if retry else ''}.log"
+        group = group_of(module)
+        if group.name not in prepared:  # the copy refreshed once a run (its time counts for its first module)
+            prepare(group)
+            prepared.add(group.name)
+        cwd = group.cwd
+        log = cwd / group.mutants / f"{module.replace('/', '_')}{'-retry' if retry else ''}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
         names = _unkilled(module) if retry else MODULES[module]
         if retry and not names:
             continue
-        rc = mutmut(["run", "--max-children", str(children), *names], ROOT, log)
+        rc = mutmut(["run", "--max-children", str(children), *names], cwd, log)
         # mutmut clears the verdicts of functions whose test files changed since its last run (an edited test may
         # be weaker); a retry runs those too, once the clearing is done.
-        cleared = [m for m, (code, _) in sorted(read_results(ROOT).items()) if module_of(m) == module and code is None]
+        cleared = [m for m, (code, _) in sorted(read_results(group).items()) if module_of(m) == module and code is None]
         if retry and cleared:
-            rc = mutmut(["run", "--max-children", str(children), *cleared], ROOT, log.with_suffix(".cleared.log"))
+            rc = mutmut(["run", "--max-children", str(children), *cleared], cwd, log.with_suffix(".cleared.log"))
         timings[f"{module} retry" if retry else module] = round(time.monotonic() - start)
         timings_path.write_text(json.dumps(timings, indent=1))
         print(f"{module}: mutmut exit {rc}, {timings[f'{module} retry' if retry else module]} s", flush=True)
@@ -210,7 +331,7 @@ def run(modules: Sequence[str], children: int, retry: bool) -> None:
 def _unkilled(module: str) -> list[str]:
     return [
         m
-        for m, (code, _) in sorted(read_results(ROOT).items())
+        for m, (code, _) in sorted(read_results(group_of(module)).items())
         if module_of(m) == module and _STATUS.get(code) != KILLED
     ]
 
@@ -226,20 +347,26 @@ class ModuleRow:
         return None if live <= 0 else self.counts.get(KILLED, 0) / live
 
 
-def tally(root: Path) -> dict[str, ModuleRow]:
+def tally() -> dict[str, ModuleRow]:
+    """Every group's results, row by row in MODULES' order (a group never run has empty rows)."""
     equivalents = load_equivalents()
     rows = {m: ModuleRow({}, [], []) for m in MODULES}
-    for name, (code, source) in sorted(read_results(root).items()):
-        row = rows[module_of(name)]  # type: ignore[index]
-        status = "not run" if code is None else _STATUS.get(code, OTHER)
-        row.counts[status] = row.counts.get(status, 0) + 1
-        if status in (SURVIVED, NO_TESTS, OTHER):
-            lines = changed_lines(name, source)
-            eq = is_equivalent(name, lines, equivalents)
-            if eq is not None and status == SURVIVED:
-                row.equivalent.append((name, eq))
-            else:
-                row.survivors.append((name, lines))
+    for group in GROUPS:
+        if not (group.cwd / group.mutants).is_dir():
+            continue
+        _read_from(group.cwd)
+        for name, (code, source) in sorted(read_results(group).items()):
+            row = rows[module_of(name)]  # type: ignore[index]
+            status = "not run" if code is None else _STATUS.get(code, OTHER)
+            row.counts[status] = row.counts.get(status, 0) + 1
+            if status in (SURVIVED, NO_TESTS, OTHER):
+                lines = changed_lines(name, source)
+                eq = is_equivalent(name, lines, equivalents)
+                if eq is not None and status == SURVIVED:
+                    row.equivalent.append((name, eq))
+                else:
+                    row.survivors.append((name, lines))
+    _read_from(ROOT)
     return rows
 
 
@@ -279,10 +406,9 @@ def _details(rows: dict[str, ModuleRow]) -> list[str]:
 
 
 def report() -> None:
-    """docs/mutation.md from build/mutants: the table, then each module's equivalent and surviving mutants."""
+    """docs/mutation.md from every group's cache: the table, then each module's equivalent and surviving mutants."""
     sys.path.insert(0, str(ROOT))
-    os.chdir(ROOT)  # mutmut reads its configuration and build/mutants from the working folder
-    rows = tally(ROOT)
+    rows = tally()
     timings_path = ROOT / MUTANTS / TIMINGS
     timings = json.loads(timings_path.read_text()) if timings_path.exists() else {}
     head = REPORT.read_text(encoding="utf-8").split("<!-- generated -->")[0] if REPORT.exists() else "# Mutation\n\n"
@@ -294,21 +420,6 @@ def report() -> None:
 
 
 # --------------------------------------------------------------------------------------------- sample
-
-
-def _copy_checkout(dest: Path) -> None:
-    """The tracked and untracked-but-not-ignored files of the checkout (what a clean clone would hold)."""
-    files = subprocess.run(
-        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-        cwd=ROOT,
-        capture_output=True,
-        check=True,
-    ).stdout.split(b"\0")
-    for rel in filter(None, (f.decode() for f in files)):
-        src = ROOT / rel
-        if src.is_file():
-            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dest / rel)
 
 
 def _generate(copy: Path) -> None:
@@ -323,30 +434,45 @@ def _generate(copy: Path) -> None:
 
 
 def sample(n: int, seed: int) -> int:
-    """Mutate and test a seeded sample of ``n`` non-equivalent mutants in a copy; 1 unless all are killed."""
+    """Mutate and test a seeded sample of ``n`` non-equivalent mutants in copies (one a group); 1 unless all are
+    killed."""
+    equivalents = load_equivalents()
+    suspects = {eq.function for eq in equivalents}  # only these need their diff read
     with tempfile.TemporaryDirectory(prefix="secnav-mutation-") as tmp:
-        copy = Path(tmp)
-        _copy_checkout(copy)
-        _generate(copy)
-        os.chdir(copy)
-        generated = read_results(copy)
-        equivalents = load_equivalents()
-        suspects = {eq.function for eq in equivalents}  # only these need their diff read
-        pool = [
-            m
-            for m, (_, source) in sorted(generated.items())
-            if module_of(m) in SAMPLE_MODULES
-            and (function_key(m) not in suspects or is_equivalent(m, changed_lines(m, source), equivalents) is None)
-        ]
-        chosen = sorted(random.Random(seed).sample(pool, min(n, len(pool))))
+        pool: list[tuple[str, Group]] = []
+        copies: dict[str, Path] = {}
+        for group in GROUPS:
+            if not set(group.modules) & set(SAMPLE_MODULES):
+                continue
+            copy = prepare(group, Path(tmp) / group.name)
+            copies[group.name] = copy
+            _generate(copy)
+            _read_from(copy)
+            pool += [
+                (m, group)
+                for m, (_, source) in sorted(read_results(group, copy).items())
+                if module_of(m) in SAMPLE_MODULES
+                and (function_key(m) not in suspects or is_equivalent(m, changed_lines(m, source), equivalents) is None)
+            ]
+        pool.sort(key=lambda mg: mg[0])
+        chosen = sorted(random.Random(seed).sample(pool, min(n, len(pool))), key=lambda mg: mg[0])
         print(f"mutation sample: {len(chosen)} of {len(pool)} non-equivalent mutants (seed {seed})", flush=True)
-        mutmut(["run", "--max-children", "2", *chosen], copy, copy / "sample.log")
-        results = read_results(copy)
-        missed = [m for m in chosen if _STATUS.get(results[m][0], OTHER) != KILLED]  # type: ignore[arg-type]
-        for m in missed:
-            before, after = changed_lines(m, results[m][1])
-            print(f"  not killed ({_STATUS.get(results[m][0], OTHER)}): {m}: `{before}` -> `{after}`")
-        os.chdir(ROOT)
+        missed: list[str] = []
+        for group in GROUPS:
+            names = [m for m, g in chosen if g is group]
+            if not names:
+                continue
+            copy = copies[group.name]
+            mutmut(["run", "--max-children", "2", *names], copy, copy / "sample.log")
+            _read_from(copy)
+            results = read_results(group, copy)
+            for m in names:
+                status = _STATUS.get(results[m][0], OTHER)  # type: ignore[arg-type]
+                if status != KILLED:
+                    missed.append(m)
+                    before, after = changed_lines(m, results[m][1])
+                    print(f"  not killed ({status}): {m}: `{before}` -> `{after}`")
+        _read_from(ROOT)
     print(f"mutation sample: {len(chosen) - len(missed)}/{len(chosen)} killed")
     return 1 if missed else 0
 

@@ -1,0 +1,220 @@
+"""The batched estimators and motion step (secnav.estimation.batch) against their scalar originals, row by row.
+
+Fast unit tests (a few hundred small steps, no world): each batched class runs beside one scalar object per row,
+fed the same commands, fixes and headings, and must give the same states, covariances, verdicts and counters;
+the motion step's by-products against the scalar model's Jacobian. tests/test_kinematic.py compares whole trials.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from secnav.description.geometry import wrap_angle
+from secnav.estimation import batch as eb
+from secnav.estimation import motion
+from secnav.estimation.estimators import EkfEstimator, EstimatorConfig, FixEstimator
+
+LIM = motion.MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.6)
+START = (3.0, -2.0, 3.1)  # a heading near pi: the wraps matter
+
+
+def _opt(a: float) -> float | None:
+    """A batched NaN is the scalar API's None (no heading, no sigma)."""
+    return None if not math.isfinite(a) else float(a)
+
+
+def _fixes(rng, x: np.ndarray, k: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One frame's fixes for n rows around the estimates x, in five kinds of rows (by row index mod 5): no fix,
+    a good fix, a fix 15 m off that agrees from frame to frame (the gate refuses it until the run of agreeing
+    refusals re-initialises), one 15 m off that scatters (refused, never re-initialised), a good fix with a far
+    heading (the heading gate refuses it)."""
+    kind = np.arange(n) % 5
+    z = x[:, :2] + rng.normal(0.0, 0.3, (n, 2))
+    z[kind == 2] += np.array([15.0, 0.0]) if k >= 4 else 0.0
+    z[kind == 3] += (np.array([0.0, 15.0]) + rng.normal(0.0, 3.0, (n, 2)))[kind == 3] if k >= 4 else 0.0
+    z[kind == 0] = np.nan
+    a = rng.uniform(0.05, 0.4, n)
+    b = rng.uniform(0.05, 0.4, n)
+    rho = rng.uniform(-0.6, 0.6, n)
+    R = np.stack([np.stack([a * a, rho * a * b], -1), np.stack([rho * a * b, b * b], -1)], 1)
+    heading = np.asarray(wrap_angle(x[:, 2] + rng.normal(0.0, 0.02, n)), dtype=float)
+    heading[kind == 4] = np.asarray(wrap_angle(x[kind == 4, 2] + 2.5), dtype=float)
+    heading[rng.random(n) < 0.2] = np.nan
+    sigma = rng.choice([np.nan, 0.001, 0.01, 0.05], n)  # NaN and below the floor: the floor
+    return z, R, heading, sigma
+
+
+def _commands(rng, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    v_des = rng.choice([0.0, 0.4, 1.5, 2.0, -0.3], n) + rng.uniform(0.0, 0.1, n)
+    dtheta = rng.uniform(-0.1, 0.1, n)
+    odo = rng.uniform(0.0, 1.6, n)
+    return v_des, dtheta, odo
+
+
+def _check_ekf(batch: eb.BatchEkf, scalar: list[EkfEstimator]) -> None:
+    for i, s in enumerate(scalar):
+        np.testing.assert_allclose(batch.x[i], s.state, rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(batch.P[i], s.covariance, rtol=1e-8, atol=1e-13)
+        assert batch.rejected_in_a_row[i] == s.rejected_in_a_row
+        assert batch.reinitialisations[i] == s.reinitialisations
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        EstimatorConfig(),
+        EstimatorConfig(fuse_heading=False, max_consecutive_rejections=3, reinit_spread_m=2.0),
+        EstimatorConfig(gate_probability=None, init_sigma_xy_m=0.2, process_sigma_v=0.1),
+    ],
+    ids=["default", "no-heading", "ungated"],
+)
+def test_the_batched_ekf_is_the_scalar_ekf_row_by_row(config):
+    n = 20
+    rng = np.random.default_rng(1)
+    batch = eb.make_batch_estimator("ekf", START, n, LIM, config)
+    assert isinstance(batch, eb.BatchEkf) and batch.name == "ekf"
+    scalar = [EkfEstimator(START, LIM, config) for _ in range(n)]
+    _check_ekf(batch, scalar)
+    accepted_kinds, reinit = set(), 0
+    for k in range(40):
+        dt = 0.1 if k % 7 else 0.2  # two step lengths: two process noises
+        v_des, dtheta, odo = _commands(rng, len(scalar))
+        batch.predict(v_des, dtheta, dt, odo)
+        for i, s in enumerate(scalar):
+            s.predict(float(v_des[i]), float(dtheta[i]), dt, float(odo[i]))
+        _check_ekf(batch, scalar)
+        if k % 2:
+            continue
+        z, R, heading, sigma = _fixes(rng, batch.x, k, len(scalar))
+        acc = batch.correct(z, R, heading, sigma)
+        assert acc.dtype == bool and acc.shape == (len(scalar),)
+        for i, s in enumerate(scalar):
+            if not np.isfinite(z[i]).all():
+                assert not acc[i]
+                continue
+            res = s.correct((float(z[i, 0]), float(z[i, 1])), R[i], _opt(heading[i]), _opt(sigma[i]))
+            assert bool(acc[i]) == res.accepted, (k, i)
+            if res.accepted:
+                accepted_kinds.add(i % 5)
+        _check_ekf(batch, scalar)
+        reinit = int(batch.reinitialisations.sum())
+        if k == 20:  # the trials that finished are dropped: the rows kept, in the order given
+            keep = np.array([7, 0, 3, 12, 8, 2, 13, 17, 5, 18])
+            batch.take(keep)
+            scalar = [scalar[i] for i in keep]
+            _check_ekf(batch, scalar)
+    assert {1, 4} <= accepted_kinds  # fixes were fused
+    if config.gate_probability is not None:
+        assert reinit > 0 and max(s.rejected_in_a_row for s in scalar) > 0  # both branches of the gate
+
+
+def test_the_batched_ekf_starts_where_the_scalar_one_does():
+    c = EstimatorConfig(init_sigma_xy_m=0.3, init_sigma_theta_rad=0.02, init_sigma_v=0.4)
+    batch = eb.BatchEkf((1.0, 2.0, 4.0), 3, LIM, c)  # a start heading beyond pi is wrapped
+    np.testing.assert_array_equal(batch.state, np.tile([1.0, 2.0, 4.0 - 2 * math.pi, 0.0], (3, 1)))
+    np.testing.assert_array_equal(batch.P, np.tile(np.diag([0.3**2, 0.3**2, 0.02**2, 0.4**2]), (3, 1, 1)))
+    # The chi-square quantiles at 0.997 in closed form: -2 ln(1 - p) for 2 dof, the normal's two-sided one squared
+    # for 1.
+    assert batch.gate2 == pytest.approx(-2.0 * math.log(0.003), rel=1e-12)
+    assert batch.gate1 == pytest.approx(norm.isf(0.0015) ** 2, rel=1e-12)
+    ungated = eb.BatchEkf((1.0, 2.0, 0.0), 1, LIM, EstimatorConfig(gate_probability=None))
+    assert ungated.gate1 == ungated.gate2 == math.inf
+    assert (
+        not eb.BatchEkf((1.0, 2.0, 0.0), 2, LIM, c)
+        .correct(np.full((2, 2), np.nan), np.tile(np.eye(2), (2, 1, 1)), np.zeros(2), np.zeros(2))
+        .any()
+    )
+
+
+@pytest.mark.parametrize("fuse_heading", [True, False])
+def test_the_batched_fix_estimator_is_the_scalar_one(fuse_heading):
+    n = 15
+    config = EstimatorConfig(fuse_heading=fuse_heading)
+    rng = np.random.default_rng(2)
+    batch = eb.make_batch_estimator("lanbloc", START, n, LIM, config)
+    assert type(batch) is eb.BatchFixEstimator and batch.name == "lanbloc"
+    scalar = [FixEstimator(START, LIM, config) for _ in range(n)]
+    for k in range(30):
+        v_des, dtheta, odo = _commands(rng, n)
+        batch.predict(v_des, dtheta, 0.1, odo)
+        for i, s in enumerate(scalar):
+            s.predict(float(v_des[i]), float(dtheta[i]), 0.1, float(odo[i]))
+        z, R, heading, sigma = _fixes(rng, batch.state, k, n)
+        heading[::4] += 7.0  # a heading beyond pi: wrapped where it replaces the estimate's
+        acc = batch.correct(z, R, heading, sigma)
+        for i, s in enumerate(scalar):
+            if np.isfinite(z[i]).all():
+                assert s.correct((float(z[i, 0]), float(z[i, 1])), R[i], _opt(heading[i]), _opt(sigma[i])).accepted
+        np.testing.assert_array_equal(acc, np.isfinite(z).all(axis=1))
+        np.testing.assert_allclose(batch.state, [s.state for s in scalar], rtol=0, atol=1e-12)
+        if k == 10:
+            keep = np.array([4, 1, 9, 0])
+            batch.take(keep)
+            scalar = [scalar[i] for i in keep]
+            n = len(keep)
+
+
+def test_dead_reckoning_and_the_oracle_ignore_every_fix():
+    config = EstimatorConfig()
+    rng = np.random.default_rng(3)
+    dr = eb.make_batch_estimator("dead-reckoning", START, 6, LIM, config)
+    ref = eb.make_batch_estimator("lanbloc", START, 6, LIM, EstimatorConfig())
+    oracle = eb.make_batch_estimator("oracle", START, 6, LIM, config)
+    assert (type(dr), type(oracle)) == (eb.BatchDeadReckoning, eb.BatchOracle)
+    assert (dr.name, oracle.name) == ("dead-reckoning", "oracle")
+    truth = rng.normal(0.0, 5.0, (6, 4))
+    for _ in range(20):
+        v_des, dtheta, odo = _commands(rng, 6)
+        dr.predict(v_des, dtheta, 0.1, odo)
+        ref.predict(v_des, dtheta, 0.1, odo)  # approach 1's prediction, never corrected
+        oracle.predict(v_des, dtheta, 0.1, odo)
+        oracle.observe_truth(truth)
+        z = rng.normal(0.0, 50.0, (6, 2))
+        z[::3] = np.nan
+        R = np.tile(np.eye(2), (6, 1, 1))
+        h = rng.uniform(-3.0, 3.0, 6)
+        for est in (dr, oracle):
+            np.testing.assert_array_equal(est.correct(z, R, h, h), np.isfinite(z).all(axis=1))
+        np.testing.assert_array_equal(dr.state, ref.state)
+        np.testing.assert_array_equal(oracle.state, truth)
+        truth[:, :2] += 1.0  # the oracle holds a copy, not the world's array
+    assert not np.array_equal(oracle.state, truth)
+    assert oracle.state is not truth
+
+
+def test_an_unknown_approach_is_named_with_the_choices():
+    with pytest.raises(
+        ValueError,
+        match=r"^approach must be one of lanbloc, ekf, dead-reckoning, oracle in the kinematic world, got 'ekf2'$",
+    ):
+        eb.make_batch_estimator("ekf2", START, 2, LIM, EstimatorConfig())
+    assert eb.BATCH_APPROACHES == ("lanbloc", "ekf", "dead-reckoning", "oracle")
+
+
+def test_the_batched_step_by_products_are_the_scalar_models_jacobian():
+    """step_batch's v_{t+1}, dv_{t+1}/dv and applied turn, and the Jacobian built from them, per row against
+    motion.step and motion.jacobian_state (every branch of the speed and heading rules, ties included)."""
+    rng = np.random.default_rng(4)
+    n = 500
+    state = np.column_stack(
+        [rng.normal(0, 10, n), rng.normal(0, 10, n), rng.uniform(-4, 4, n), rng.choice([0.0, 0.3, 1.5, 1.6], n)]
+    )
+    v_des = rng.choice([0.0, 0.3, 0.35, 0.3 + 0.05, 1.5, 3.0, -0.2], n)
+    dtheta = rng.choice([0.0, 0.06, -0.06, 0.02, -0.5, 0.5], n)
+    for tau in (1.0, 0.6):
+        out, v1, dv_dv, turn = eb.step_batch(state, v_des, dtheta, LIM, 0.1, tau)
+        _, _, _, _, c, s = eb._step(state, v_des, dtheta, LIM, 0.1, tau)
+        F = eb._jacobian_cs(v1, dv_dv, c, s, 0.1)
+        for i in range(n):
+            want = motion.step(state[i], (v_des[i], dtheta[i]), LIM, 0.1, terrain_factor=tau)
+            np.testing.assert_allclose(out[i], want, atol=1e-12)
+            assert v1[i] == want[3]
+            Fi = motion.jacobian_state(state[i], (v_des[i], dtheta[i]), LIM, 0.1, terrain_factor=tau)
+            np.testing.assert_allclose(F[i], Fi, atol=1e-12)
+            assert dv_dv[i] == Fi[3, 3]
+            assert math.remainder(state[i, 2] + turn[i] - want[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+            assert abs(turn[i]) <= LIM.m * 0.1 + 1e-15
