@@ -237,3 +237,268 @@ def test_correct_gives_the_true_range_and_bearing_from_the_reference_point():
 def test_bad_settings_name_the_field(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RangeScaleConfig(**kwargs)
+
+
+# --------------------------------------------------------------------------------------------- mutation-found gaps
+# (docs/mutation.md) The settings' bounds and whole messages, the fit's sigmas against the documented rule and
+# finite differences, its heading and bearing wraps, one Gauss-Newton step against one computed here, the window's
+# statistics and the declaration rule by hand.
+
+
+def _model_residual(q, landmarks, cam, config):
+    """The weighted residual of the module docstring's model, written from it: the camera-frame point, its
+    distance times e^λ and bearing, against the camera distance and bearing of each reported range and bearing;
+    sigmas by the documented rule (the range's floored, the bearing's by range, both times sigma_scale)."""
+    x, y, th, lam = q
+    c, s = math.cos(th), math.sin(th)
+    res_r, res_b = [], []
+    for lm in landmarks:
+        dx, dy = lm.position[0] - x, lm.position[1] - y
+        qx, qy = c * dx + s * dy - cam[0], -s * dx + c * dy - cam[1]
+        mx, my = lm.range_m * math.cos(lm.bearing_rad) - cam[0], lm.range_m * math.sin(lm.bearing_rad) - cam[1]
+        s_r = config.sigma_scale * max(lm.sigma_m, config.range_sigma_floor_m)
+        near = lm.range_m < config.far_range_m
+        s_b = config.sigma_scale * (config.bearing_sigma_rad if near else config.far_bearing_sigma_rad)
+        res_r.append((math.hypot(mx, my) - math.exp(lam) * math.hypot(qx, qy)) / s_r)
+        res_b.append(math.remainder(math.atan2(my, mx) - math.atan2(qy, qx), 2 * math.pi) / s_b)
+    return np.array(res_r + res_b)
+
+
+def _fd_jacobian(q, landmarks, cam, config, h=1e-6):
+    q = np.asarray(q, dtype=float)
+    J = np.zeros((2 * len(landmarks), 4))
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = h
+        J[:, j] = (_model_residual(q + e, landmarks, cam, config) - _model_residual(q - e, landmarks, cam, config)) / (
+            2 * h
+        )
+    return J
+
+
+def _at(range_m, bearing, sigma, name):
+    """A landmark seen from the pose (0, 0, 0) at exactly this reference-point range and bearing."""
+    return MonitoredLandmark(name, (range_m * math.cos(bearing), range_m * math.sin(bearing)), range_m, bearing, sigma)
+
+
+def test_settings_at_their_bounds_are_accepted_and_every_message_is_whole():
+    RangeScaleConfig(min_landmarks=3, window=2, min_frames=2)
+    RangeScaleConfig(window=7, min_frames=7, probability=1e-300, agree_probability=1 - 1e-16)
+    tiny = dict.fromkeys(
+        ("min_error", "sigma_scale", "bearing_sigma_rad", "far_bearing_sigma_rad", "range_sigma_floor_m"), 1e-300
+    )
+    RangeScaleConfig(**tiny)
+    cases = [
+        ({"min_landmarks": 2}, r"RangeScaleConfig\.min_landmarks must be >= 3 \(2n - 4 >= 2\), got 2"),
+        ({"min_frames": 1}, r"RangeScaleConfig: need 2 <= min_frames <= window, got 1, 25"),
+        ({"min_frames": 26}, r"RangeScaleConfig: need 2 <= min_frames <= window, got 26, 25"),
+        ({"window": 0, "min_frames": 2}, r"RangeScaleConfig: need 2 <= min_frames <= window, got 2, 0"),
+        ({"probability": 0.0}, r"RangeScaleConfig\.probability must be in \(0, 1\), got 0\.0"),
+        ({"probability": 1.0}, r"RangeScaleConfig\.probability must be in \(0, 1\), got 1\.0"),
+        ({"agree_probability": 1.0}, r"RangeScaleConfig\.agree_probability must be in \(0, 1\), got 1\.0"),
+    ]
+    for name in tiny:
+        cases += [({name: 0.0}, rf"RangeScaleConfig\.{name} must be > 0, got 0\.0")]
+        cases += [({name: -2.5}, rf"RangeScaleConfig\.{name} must be > 0, got -2\.5")]
+    for kwargs, message in cases:
+        with pytest.raises(ValueError, match=rf"^{message}$"):
+            RangeScaleConfig(**kwargs)
+
+
+def test_the_fits_sigma_and_chi2_follow_the_documented_sigmas():
+    # Landmarks exactly at far_range_m (the far bearing sigma), just inside it, beyond it and near, with reported
+    # range sigmas below the floor and above it; a rig at k = 0.9. The fit's sigma of ln k is the information
+    # matrix's of the documented model (its Jacobian by central differences), its chi2 that model's.
+    cam = (0.12, 0.15)
+    truth = [
+        _at(20.0, 0.3, 0.01, "A"),
+        _at(19.999, -0.4, 0.2, "B"),
+        _at(35.0, 0.1, 0.5, "C"),
+        _at(8.0, -0.9, 0.02, "D"),
+        _at(12.0, 1.1, 0.3, "E"),
+    ]
+    for config in (RangeScaleConfig(), RangeScaleConfig(sigma_scale=0.7, range_sigma_floor_m=0.1, far_range_m=15.0)):
+        fit = scale_fit(truth, (0.3, -0.2, 0.05), cam, config)
+        q = [*fit.pose, fit.log_scale]
+        np.testing.assert_allclose(q, [0.0, 0.0, 0.0, 0.0], atol=1e-9)
+        J = _fd_jacobian(q, truth, cam, config)
+        sigma = math.sqrt(np.linalg.inv(J.T @ J)[3, 3])
+        assert fit.log_scale_sigma == pytest.approx(sigma, rel=1e-6)
+    # With a scale error and noise: the chi2 at the fit's optimum is the model's there.
+    rng = np.random.default_rng(3)
+    seen = _seen(POSE, LANDMARKS, 0.9, 0.01, 0.004, rng)
+    for config in (RangeScaleConfig(), RangeScaleConfig(far_range_m=31.0, bearing_sigma_rad=0.01)):
+        fit = scale_fit(seen, POSE, CAM, config)
+        q = [*fit.pose, fit.log_scale]
+        r = _model_residual(q, seen, CAM, config)
+        assert fit.chi2 == pytest.approx(float(r @ r), rel=1e-9)
+        J = _fd_jacobian(q, seen, CAM, config)
+        assert np.abs(J.T @ r).max() < 1e-6 * np.abs(J).max()  # the optimum: the gradient vanishes
+        assert fit.log_scale_sigma == pytest.approx(math.sqrt(np.linalg.inv(J.T @ J)[3, 3]), rel=1e-6)
+
+
+def _gauss_newton_step(q, landmarks, config):
+    """q + (JᵀJ)⁻¹ Jᵀ r, J the prediction's Jacobian (the residual is measurement minus prediction)."""
+    J = -_fd_jacobian(q, landmarks, CAM, config)
+    r = _model_residual(q, landmarks, CAM, config)
+    return q + np.linalg.solve(J.T @ J, J.T @ r)
+
+
+def test_one_gauss_newton_step_is_the_documented_one():
+    # iterations=0: one step from the start pose and ln k = 0, J from central differences of the model.
+    config = RangeScaleConfig()
+    seen = _seen(POSE, LANDMARKS, 0.93)
+    start = (POSE[0] + 1.5, POSE[1] - 1.0, POSE[2] + 0.05)
+    q0 = np.array([*start, 0.0])
+    q1 = _gauss_newton_step(q0, seen, config)
+    fit = scale_fit(seen, start, CAM, config, iterations=0)
+    np.testing.assert_allclose([*fit.pose, fit.log_scale], q1, rtol=0, atol=1e-7)
+    assert abs(fit.log_scale - math.log(0.93)) > 1e-4  # one step is not yet the answer
+    fit = scale_fit(seen, start, CAM, config, iterations=1)
+    np.testing.assert_allclose([*fit.pose, fit.log_scale], _gauss_newton_step(q1, seen, config), rtol=0, atol=1e-7)
+    # The default converges: to the truth, exactly.
+    fit = scale_fit(seen, start, CAM, config)
+    assert fit.log_scale == pytest.approx(math.log(0.93), abs=1e-12)
+
+
+def test_the_fitted_heading_is_wrapped_and_a_bearing_across_pi_is_one_residual():
+    # A start heading a turn away converges a turn away: the fit reports it in (-pi, pi].
+    for th in (-3.0, 0.4, 3.0):
+        pose = (1.0, -2.0, th)
+        seen = _seen(pose, LANDMARKS + np.array([[1.0, -2.0]]), 0.95)
+        for turn in (-2 * math.pi, 2 * math.pi):
+            fit = scale_fit(seen, (pose[0] + 0.3, pose[1], th + turn + 0.01), CAM)
+            assert fit.pose[2] == pytest.approx(th, abs=1e-9) and -math.pi < fit.pose[2] <= math.pi
+            assert fit.log_scale == pytest.approx(math.log(0.95), abs=1e-9)
+    # A landmark right behind the camera (bearing pi - 0.001): a start heading 0.02 off in either direction puts
+    # its predicted bearing on the other side of +-pi from the measured one; the residual is the small angle.
+    pose = (0.0, 0.0, 0.1)
+    c, s = math.cos(0.1), math.sin(0.1)
+    cam_w = np.array([c * CAM[0] - s * CAM[1], s * CAM[0] + c * CAM[1]])
+    behind = cam_w + 10.0 * np.array([math.cos(0.1 + math.pi - 0.001), math.sin(0.1 + math.pi - 0.001)])
+    positions = np.vstack([LANDMARKS[:3], behind])
+    seen = _seen(pose, positions, 1.04)
+    for off in (-0.02, 0.02):
+        fit = scale_fit(seen, (0.0, 0.0, 0.1 + off), CAM)
+        np.testing.assert_allclose(fit.pose, pose, atol=1e-9)
+        assert fit.log_scale == pytest.approx(math.log(1.04), abs=1e-9) and fit.chi2 < 1e-12
+
+
+def test_predict_at_a_landmark_near_and_on_the_camera():
+    q = np.array([1.0, 2.0, 0.3, 0.05])
+    c, s = math.cos(0.3), math.sin(0.3)
+    cam_w = np.array([1.0 + c * CAM[0] - s * CAM[1], 2.0 + s * CAM[0] + c * CAM[1]])
+    near = cam_w + 0.5 * np.array([math.cos(0.3 + 0.2), math.sin(0.3 + 0.2)])  # 0.5 m away, 0.2 rad left
+    rho, beta, J = predict(q, np.vstack([near, cam_w]), CAM)
+    assert rho[0] == pytest.approx(math.exp(0.05) * 0.5, rel=1e-12) and beta[0] == pytest.approx(0.2, abs=1e-12)
+    # On the camera: the distance floored at 1e-9 m (times k), no NaN anywhere.
+    assert rho[1] == pytest.approx(math.exp(0.05) * 1e-9, rel=1e-6) and np.isfinite(J).all()
+
+
+def test_a_frame_with_too_few_landmarks_is_not_counted():
+    m = RangeScaleMonitor(CAM, RangeScaleConfig(min_landmarks=4))
+    assert scale_fit(_seen(POSE, LANDMARKS[:3], 0.9), POSE, CAM, m.config) is None
+    assert scale_fit(_seen(POSE, LANDMARKS[:4], 0.9), POSE, CAM, m.config) is not None
+    for i in range(10):
+        assert m.update(0.2 * i, POSE, _seen(POSE, LANDMARKS[:3], 0.9)) is None
+    assert (m.frames_used, m.frames_rejected, m.estimate()[2]) == (0, 0, 0)
+    lam, se, n = m.estimate()
+    assert math.isnan(lam) and math.isnan(se) and n == 0
+
+
+def test_three_landmark_frames_have_their_two_landmark_fits_and_a_state_with_its_speed_starts_them():
+    # Without one of three landmarks the fit is exact (4 measurements, 4 unknowns): each counts. The prior state
+    # the navigator passes has a fourth entry, the speed, which the fit does not use.
+    k = 1 / 1.08
+    m = RangeScaleMonitor(CAM)
+    for i in range(8):
+        m.update(0.2 * i, (*POSE, 1.3), _seen(POSE, LANDMARKS[:3], k))
+    assert m.frames_used == 8
+    for without in (None, "L0", "L1", "L2", "L9"):  # L9 is in no frame: every frame's all-landmark fit
+        lam, _, n = m.estimate(without)
+        assert n == 8 and lam == pytest.approx(math.log(k), abs=1e-9)
+    assert m.declared is not None and m.declared.frames == RangeScaleConfig().min_frames
+
+
+def _frames(monitor, rows):
+    from secnav.estimation.range_scale import _Frame
+
+    for ids, fits in rows:
+        monitor._frames.append(_Frame(frozenset(ids), fits))
+
+
+def test_the_window_statistics_by_hand():
+    m = RangeScaleMonitor(CAM)
+    # Three frames, the information-weighted mean (weights 1e4, 2500, 1e4) and the modelled SE 22500^-1/2
+    # (their weighted scatter, 1/22500 * 3/2 over sqrt(3)... smaller).
+    _frames(
+        m,
+        [
+            ({"A", "B"}, {None: (0.01, 0.01), "A": (0.11, 0.01)}),
+            ({"A", "B"}, {None: (0.03, 0.02), "A": (0.13, 0.02)}),
+            ({"A", "B"}, {None: (0.02, 0.01)}),  # the fit without A was singular: left out of A's estimate
+        ],
+    )
+    lam, se, n = m.estimate()
+    assert n == 3 and lam == pytest.approx(375.0 / 22500.0, rel=1e-12) and se == pytest.approx(1 / 150.0, rel=1e-12)
+    lam, se, n = m.estimate("A")
+    assert n == 2 and lam == pytest.approx((1e4 * 0.11 + 2500 * 0.13) / 12500, rel=1e-12)
+    assert se == pytest.approx(12500**-0.5, rel=1e-12)
+    assert m.estimate("C") == m.estimate()  # C is in no frame: the all-landmark fits
+    lam, se, n = m.estimate("B")  # every frame has B and none a fit without it: none counts
+    assert n == 0 and math.isnan(lam) and math.isnan(se)
+    # Two frames far apart: the scatter (weighted variance 0.0025, times m/(m-1) = 2, over m = 2) wins over the
+    # modelled 2e4^-1/2.
+    m = RangeScaleMonitor(CAM)
+    _frames(m, [({"A"}, {None: (0.0, 0.01)}), ({"A"}, {None: (0.1, 0.01)})])
+    lam, se, n = m.estimate()
+    assert n == 2 and lam == pytest.approx(0.05, rel=1e-12) and se == pytest.approx(0.05, rel=1e-12)
+    # One frame: its own sigma.
+    m = RangeScaleMonitor(CAM)
+    _frames(m, [({"A"}, {None: (0.3, 0.04)})])
+    assert m.estimate() == pytest.approx((0.3, 0.04, 1), rel=1e-12)
+
+
+def test_the_declaration_rule_at_its_bounds():
+    # ln k exactly min_error (both powers of two, so the weighted mean is exact), its SE far below it: declared
+    # at exactly min_frames frames, not one before; just below min_error, never.
+    c = RangeScaleConfig(min_error=2.0**-5, min_frames=4)
+    for lam, fails in ((2.0**-5, True), (-(2.0**-5), True), (2.0**-5 * (1 - 2**-40), False)):
+        m = RangeScaleMonitor(CAM, c)
+        for i in range(1, 6):
+            _frames(m, [({"A"}, {None: (lam, 2.0**-10), "A": (lam, 2.0**-10)})])
+            assert m._fails(None) == (fails and i >= 4) == m._fails("A")
+    # |ln k| above min_error but within z SE: not declared; the SE the declaration reports is the window's.
+    m = RangeScaleMonitor(CAM, c)
+    _frames(m, [({"A"}, {None: (0.1, 0.1 * 2 / c.z)})] * 4)  # SE = sigma / 2 = 0.1 / z
+    assert m._fails(None)  # exactly z SE: declared (>=)
+    m = RangeScaleMonitor(CAM, c)
+    _frames(m, [({"A"}, {None: (0.1, 0.1 * 2 / c.z * (1 + 1e-9))})] * 4)
+    assert not m._fails(None)
+
+
+def test_the_declaration_reports_the_windows_scale_and_standard_error_and_the_largest_error_seen_before_it():
+    c = RangeScaleConfig()
+    k = math.exp(-1.1 * c.min_error)
+    m = RangeScaleMonitor(CAM, c)
+    seen = _seen(POSE, LANDMARKS[:4], k, 0.008, 0.003)  # the same frame each time: no scatter
+    sigma = scale_fit(seen, POSE, CAM, c).log_scale_sigma
+    largest = []
+    for i in range(60):
+        d = m.update(0.2 * i, POSE, seen)
+        lam, _, n = m.estimate()
+        if n < c.min_frames:
+            assert m.max_abs_log_scale == 0.0
+        if d is not None:
+            break
+        if n >= c.min_frames:
+            largest.append(abs(lam))
+            assert m.max_abs_log_scale == max(largest)
+    assert d.frames == n and d.t == pytest.approx(0.2 * i) and d.scale == pytest.approx(math.exp(lam), rel=1e-12)
+    assert d.log_scale_se == pytest.approx(sigma / math.sqrt(n), rel=1e-9)
+    assert m.max_abs_log_scale == pytest.approx(1.1 * c.min_error, rel=1e-6)  # the frames before the declaration
+    held = m.max_abs_log_scale
+    for j in range(10):  # after the declaration: no new declaration, the largest error is no longer tracked
+        assert m.update(20.0 + 0.2 * j, POSE, _seen(POSE, LANDMARKS[:4], 0.7, 0.008, 0.003)) is None
+    assert m.max_abs_log_scale == held and m.declared is d
+    assert m.scale == pytest.approx(math.exp(m.estimate()[0]), rel=1e-12) and m.scale < k  # the window moved on
