@@ -502,3 +502,20 @@ def test_the_declaration_reports_the_windows_scale_and_standard_error_and_the_la
         assert m.update(20.0 + 0.2 * j, POSE, _seen(POSE, LANDMARKS[:4], 0.7, 0.008, 0.003)) is None
     assert m.max_abs_log_scale == held and m.declared is d
     assert m.scale == pytest.approx(math.exp(m.estimate()[0]), rel=1e-12) and m.scale < k  # the window moved on
+
+
+def test_the_window_forgets_frames_older_than_its_length():
+    c = RangeScaleConfig(window=6, min_frames=3)
+    m = RangeScaleMonitor(CAM, c)
+    for i in range(6):
+        m.update(0.2 * i, POSE, _seen(POSE, LANDMARKS[:4], 0.9))
+    for i in range(4):
+        m.update(1.2 + 0.2 * i, POSE, _seen(POSE, LANDMARKS[:4], 0.8))
+    # The last six frames: two at 0.9, four at 0.8, each weighted by its fit's information.
+    w9, w8 = (scale_fit(_seen(POSE, LANDMARKS[:4], k), POSE, CAM, c).log_scale_sigma ** -2 for k in (0.9, 0.8))
+    lam, _, n = m.estimate()
+    assert n == 6 and lam == pytest.approx((2 * w9 * math.log(0.9) + 4 * w8 * math.log(0.8)) / (2 * w9 + 4 * w8))
+    for i in range(2):
+        m.update(2.0 + 0.2 * i, POSE, _seen(POSE, LANDMARKS[:4], 0.8))
+    assert m.estimate()[0] == pytest.approx(math.log(0.8), abs=1e-9) and m.scale == pytest.approx(0.8, rel=1e-9)
+    assert m.frames_used == 12 and m.declared.scale == pytest.approx(0.9, rel=1e-9)

@@ -102,6 +102,7 @@ class Group:
     modules: tuple[str, ...]  # rows of MODULES
     folder: Path | None = None
     test_selection: tuple[str, ...] = ()
+    also_copy: tuple[str, ...] = ()  # what its tests read beyond sim/ (mutmut runs them in its copy of the sources)
 
     @property
     def cwd(self) -> Path:
@@ -130,6 +131,7 @@ GROUPS: tuple[Group, ...] = (
         _KINEMATIC,
         Path("build/mutants-kinematic"),
         ("tests/test_range_scale.py", "tests/test_batch.py", "tests/test_kinematic.py"),
+        ("experiments/results/paper-tables-kinematic",),  # the committed rows test_kinematic.py reproduces
     ),
 )
 
@@ -266,6 +268,7 @@ def _group_pyproject(text: str, group: Group) -> str:
     settings["only_mutate"] = [f"secnav/{m}" for m in group.modules]
     settings["pytest_add_cli_args_test_selection"] = list(group.test_selection)
     settings["mutants_dir"] = str(group.mutants)
+    settings["also_copy"] = [*settings.get("also_copy", []), *group.also_copy]
     table = ["[tool.mutmut]", *(f"{k} = {_toml_value(v)}" for k, v in settings.items())]
     lines = text.splitlines()
     begin = lines.index("[tool.mutmut]")
