@@ -1,4 +1,4 @@
-"""The batched estimators and motion step (secnav.estimation.batch) against their scalar originals, row by row.
+"""The batched estimators, motion step and trilateration against their scalar originals, row by row.
 
 Fast unit tests (a few hundred small steps, no world): each batched class runs beside one scalar object per row,
 fed the same commands, fixes and headings, and must give the same states, covariances, verdicts and counters;
@@ -17,6 +17,8 @@ from secnav.description.geometry import wrap_angle
 from secnav.estimation import batch as eb
 from secnav.estimation import motion
 from secnav.estimation.estimators import EkfEstimator, EstimatorConfig, FixEstimator
+from secnav.perception.batch_trilateration import CODES, trilaterate_batch
+from secnav.perception.trilateration import Fix, RangeMeasurement, trilaterate
 
 LIM = motion.MotionLimits(v_max=1.5, a=0.5, d=1.0, m=0.6)
 START = (3.0, -2.0, 3.1)  # a heading near pi: the wraps matter
@@ -218,3 +220,144 @@ def test_the_batched_step_by_products_are_the_scalar_models_jacobian():
             assert dv_dv[i] == Fi[3, 3]
             assert math.remainder(state[i, 2] + turn[i] - want[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
             assert abs(turn[i]) <= LIM.m * 0.1 + 1e-15
+
+
+# ------------------------------------------------------------------------------------------------- trilateration
+# secnav.perception.batch_trilateration against the scalar solver, fix by fix, on inputs that reach each of its
+# checks and shortcuts (tests/test_kinematic.py has the battlefield-like case).
+
+
+def _scalar_fixes(pos, r, sig, valid, bounds, **kw):
+    hint = kw.pop("hint", None)
+    out = []
+    for b in range(len(r)):
+        p = pos if pos.ndim == 2 else pos[b]
+        ms = [
+            RangeMeasurement(str(i), tuple(p[i]), float(r[b, i]), float(sig[b, i]))
+            for i in range(r.shape[1])
+            if valid[b, i] and math.isfinite(r[b, i]) and sig[b, i] > 0
+        ]
+        h = None if hint is None else (float(hint[b, 0]), float(hint[b, 1]))
+        out.append(trilaterate(ms, bounds, hint=h, **kw))
+    return out
+
+
+def _same_fixes(got, want, atol=2e-5):
+    for b, w in enumerate(want):
+        if isinstance(w, Fix):
+            assert got.ok[b] and got.code[b] == 0, (b, CODES[got.code[b]])
+            np.testing.assert_allclose(got.xy[b], w.position, atol=atol)
+            np.testing.assert_allclose(got.covariance[b], w.covariance, rtol=1e-4, atol=1e-9)
+            assert got.residual_rms_m[b] == pytest.approx(w.residual_rms_m, abs=1e-5)
+            assert got.chi2[b] == pytest.approx(w.chi2, rel=1e-4, abs=1e-8)
+        else:
+            assert not got.ok[b] and CODES[got.code[b]] == w.code, (b, CODES[got.code[b]], w.reason)
+            assert np.isnan(got.xy[b]).all() and np.isnan(got.covariance[b]).all()
+            assert math.isnan(got.residual_rms_m[b]) and math.isnan(got.chi2[b])
+
+
+def BatchFixRows(fix, rows):  # a BatchFix of some rows
+    return type(fix)(
+        *(getattr(fix, f).take(rows, axis=0) for f in ("ok", "xy", "covariance", "residual_rms_m", "chi2", "code"))
+    )
+
+
+def _problems(seed, B=120, n=5, spread=100.0):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0, spread, (B, n, 2))
+    truth = rng.uniform(0.2 * spread, 0.8 * spread, (B, 2))
+    d = np.linalg.norm(pos - truth[:, None], axis=2)
+    sig = 0.01 * d + 0.05
+    r = d + sig * rng.standard_normal((B, n))
+    valid = rng.random((B, n)) < 0.8
+    return rng, pos, truth, r, sig, valid
+
+
+@pytest.mark.parametrize("bounds", [None, (0.0, 0.0, 100.0, 100.0)])
+def test_batched_trilateration_is_the_scalar_solver_with_and_without_bounds(bounds):
+    _, pos, _, r, sig, valid = _problems(21)
+    got = trilaterate_batch(pos, r, sig, valid, bounds)
+    _same_fixes(got, _scalar_fixes(pos, r, sig, valid, bounds))
+    assert set(got.code.tolist()) >= {0, 1}  # fixes and too few landmarks
+
+
+def test_batched_fixes_stay_inside_tight_bounds():
+    # Most optima outside a 20 m box: the fix on its edge, where the two solvers may differ by the projection (the
+    # module docstring), so against the box only; the fixes the scalar solver finds inside it, exactly.
+    _, pos, _, r, sig, valid = _problems(24)
+    lo, hi = np.array([40.0, 40.0]), np.array([60.0, 60.0])
+    got = trilaterate_batch(pos, r, sig, valid, (40.0, 40.0, 60.0, 60.0))
+    assert (got.xy[got.ok] >= lo).all() and (got.xy[got.ok] <= hi).all()
+    want = _scalar_fixes(pos, r, sig, valid, (40.0, 40.0, 60.0, 60.0))
+    inner = [b for b, w in enumerate(want) if isinstance(w, Fix) and (np.abs(np.array(w.position) - 50.0) < 9.0).all()]
+    assert len(inner) > 10
+    for b in inner:
+        np.testing.assert_allclose(got.xy[b], want[b].position, atol=2e-5)
+    assert got.ok.sum() == sum(isinstance(w, Fix) for w in want)
+
+
+def test_batched_trilateration_checks_as_the_scalar_solver():
+    rng, pos, truth, r, sig, valid = _problems(22, B=200, n=6)
+    pos[:15, :, 1] = 50.0 + 0.02 * pos[:15, :, 0]  # collinear layouts
+    pos[15:30, :, 1] = 50.0 + 0.3 * (pos[15:30, :, 0] - 50.0) + rng.normal(0, 1.0, (15, 6))  # nearly: hint decides
+    r[30:45, 0] += 12.0  # a gross error: inconsistent at 3 m, a fix at 20 m
+    sig[45:50, 1] = 0.0  # a landmark with no usable sigma, one with no range: left out
+    r[50:55, 2] = np.nan
+    pos[55:60, 3] = pos[55:60, 4]  # two landmarks at one place
+    for kw in (
+        {"max_residual_m": 3.0},
+        {"max_residual_m": 20.0, "min_landmarks": 4},
+        {"collinearity_tol": 0.2},
+        {"hint": truth + rng.normal(0, 0.5, truth.shape), "max_residual_m": 3.0},
+        {"hint": truth + rng.normal(0, 0.5, truth.shape), "collinearity_tol": 0.001},
+    ):
+        bounds = (0.0, 0.0, 100.0, 100.0)
+        got = trilaterate_batch(pos, r, sig, valid, bounds, **kw)
+        want = _scalar_fixes(pos, r, sig, valid, bounds, **dict(kw))
+        if kw.get("collinearity_tol") == 0.001:  # nearly collinear layouts accepted: two mirrored minima, where
+            got = BatchFixRows(got, np.r_[0:15, 30:200])  # the two solvers may pick either: left out
+            want = [want[b] for b in np.r_[0:15, 30:200]]
+        _same_fixes(got, want)
+        assert {"", "too_few", "collinear"} <= {CODES[c] for c in got.code.tolist()}
+
+
+def test_batched_trilateration_shares_one_layout_and_takes_an_empty_one():
+    rng = np.random.default_rng(23)
+    layout = np.array([[0.0, 0.0], [60.0, 5.0], [20.0, 70.0], [80.0, 80.0]])
+    truth = rng.uniform(10, 70, (40, 2))
+    d = np.linalg.norm(layout[None] - truth[:, None], axis=2)
+    sig = np.full_like(d, 0.2)
+    r = d + rng.normal(0, 0.2, d.shape)
+    valid = np.ones_like(d, dtype=bool)
+    valid[::7, 1] = False
+    got = trilaterate_batch(layout, r, sig, valid, None)  # (n, 2): the same landmarks for every fix
+    _same_fixes(got, _scalar_fixes(layout, r, sig, valid, None))
+    none = trilaterate_batch(np.empty((0, 2)), np.empty((3, 0)), np.empty((3, 0)), np.empty((3, 0), bool), None)
+    assert (none.code == CODES.index("too_few")).all() and not none.ok.any() and none.xy.shape == (3, 2)
+
+
+def test_batched_trilateration_on_a_landmark_and_from_far_starts():
+    # The rover exactly on a landmark (a zero distance, the guarded divisions), and hints far from the fix (the
+    # line search's shorter steps), against the scalar solver.
+    layout = np.array([[10.0, 10.0], [70.0, 15.0], [30.0, 80.0], [85.0, 75.0]])
+    truth = np.array([[10.0, 10.0], [70.0, 15.0], [40.0, 40.0], [50.0, 60.0], [20.0, 30.0], [60.0, 50.0]])
+    d = np.linalg.norm(layout[None] - truth[:, None], axis=2)
+    sig = 0.05 + 0.01 * d
+    r = d.copy()
+    r[2:] += np.array([0.0, 0.05, -0.1, 0.08])
+    valid = np.ones_like(d, dtype=bool)
+    box = (0.0, 0.0, 100.0, 100.0)
+    hint = truth + np.array([[3.0, -2.0], [-2.0, 4.0], [30.0, -25.0], [-35.0, 30.0], [60.0, 50.0], [-45.0, -40.0]])
+    for h in (None, hint):
+        got = trilaterate_batch(layout, r, sig, valid, box, hint=h)
+        _same_fixes(BatchFixRows(got, np.arange(2, 6)), _scalar_fixes(layout, r, sig, valid, box, hint=h)[2:])
+        # On a landmark (exact ranges): the fix is the landmark, its covariance the other landmarks' information
+        # (the one it stands on has no direction); L-BFGS-B stops ~3e-4 m off, at the cost's kink.
+        for b in (0, 1):
+            want = _scalar_fixes(layout[None], r[b : b + 1], sig[b : b + 1], valid[b : b + 1], box, hint=None)[0]
+            np.testing.assert_allclose(got.xy[b], want.position, atol=1e-3)
+            np.testing.assert_allclose(got.xy[b], truth[b], atol=1e-9)
+            others = [i for i in range(4) if i != b]
+            u = (layout[others] - truth[b]) / d[b, others][:, None]
+            info = sum(np.outer(ui, ui) / s**2 for ui, s in zip(u, sig[b, others], strict=True))
+            np.testing.assert_allclose(got.covariance[b], np.linalg.inv(info), rtol=1e-9)

@@ -136,8 +136,8 @@ GROUPS: tuple[Group, ...] = (
 )
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
-# run is (docs/mutation.md). hull and safe_path are not there yet, nor the kinematic world's batched maths (no
-# selected test).
+# run is (docs/mutation.md). hull and safe_path are not there yet (no complete run), nor the kinematic world's
+# batched maths.
 SAMPLE_MODULES = (
     "metrics.py",
     "estimation/motion.py",
@@ -152,6 +152,7 @@ SAMPLE_MODULES = (
     "perception/stereo.py",
     "guidance/corners.py",
     "guidance/controller.py",
+    "estimation/range_scale.py",
 )
 
 KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
