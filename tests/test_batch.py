@@ -199,11 +199,12 @@ def test_an_unknown_approach_is_named_with_the_choices():
 
 def test_the_batched_step_by_products_are_the_scalar_models_jacobian():
     """step_batch's v_{t+1}, dv_{t+1}/dv and applied turn, and the Jacobian built from them, per row against
-    motion.step and motion.jacobian_state (every branch of the speed and heading rules, ties included)."""
+    motion.step and motion.jacobian_state (every branch of the speed and heading rules, ties included; a negative
+    speed, as an estimate may have, at its own negative target)."""
     rng = np.random.default_rng(4)
     n = 500
     state = np.column_stack(
-        [rng.normal(0, 10, n), rng.normal(0, 10, n), rng.uniform(-4, 4, n), rng.choice([0.0, 0.3, 1.5, 1.6], n)]
+        [rng.normal(0, 10, n), rng.normal(0, 10, n), rng.uniform(-4, 4, n), rng.choice([0.0, 0.3, 1.5, 1.6, -0.2], n)]
     )
     v_des = rng.choice([0.0, 0.3, 0.35, 0.3 + 0.05, 1.5, 3.0, -0.2], n)
     dtheta = rng.choice([0.0, 0.06, -0.06, 0.02, -0.5, 0.5], n)
@@ -220,6 +221,50 @@ def test_the_batched_step_by_products_are_the_scalar_models_jacobian():
             assert dv_dv[i] == Fi[3, 3]
             assert math.remainder(state[i, 2] + turn[i] - want[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
             assert abs(turn[i]) <= LIM.m * 0.1 + 1e-15
+
+
+def test_a_fix_with_one_coordinate_missing_is_no_fix():
+    # Rows without a fix have NaN in z: one NaN coordinate is as much no fix as two, for every estimator.
+    z = np.array([[np.nan, 1.0], [1.0, np.nan], [np.nan, np.nan], [3.0, -2.5]])
+    R = np.tile(np.diag([0.04, 0.09]), (4, 1, 1))
+    heading = np.full(4, 3.0)
+    for approach in eb.BATCH_APPROACHES:
+        est = eb.make_batch_estimator(approach, START, 4, LIM, EstimatorConfig())
+        before = est.state.copy()
+        acc = est.correct(z, R, heading, np.full(4, 0.01))
+        np.testing.assert_array_equal(acc, [False, False, False, True])
+        np.testing.assert_array_equal(est.state[:3], before[:3])  # untouched, no NaN fused
+        if approach == "ekf":
+            c = EstimatorConfig()
+            P0 = np.diag([c.init_sigma_xy_m**2, c.init_sigma_xy_m**2, c.init_sigma_theta_rad**2, c.init_sigma_v**2])
+            np.testing.assert_array_equal(est.P[:3], np.tile(P0, (3, 1, 1)))
+
+
+def test_the_batched_ekfs_counters_are_counts_like_the_scalar_ones():
+    batch = eb.BatchEkf(START, 2, LIM, EstimatorConfig(max_consecutive_rejections=2))
+    scalar = EkfEstimator(START, LIM, EstimatorConfig(max_consecutive_rejections=2))
+    far = np.array([[START[0] + 20.0, START[1]], [np.nan, np.nan]])
+    R = np.tile(np.eye(2) * 0.01, (2, 1, 1))
+    for _ in range(4):  # refused twice, then the third agreeing refusal re-initialises
+        batch.correct(far, R, np.full(2, np.nan), np.full(2, np.nan))
+        scalar.correct(tuple(far[0]), R[0], None, None)
+    for counter in ("reinitialisations", "rejected_in_a_row"):
+        got, want = getattr(batch, counter)[0].item(), getattr(scalar, counter)
+        assert got == want and type(got) is type(want)
+    assert scalar.reinitialisations == 1
+
+
+def test_a_fix_exactly_at_the_gate_is_accepted_and_one_beyond_it_is_not():
+    # chi2.ppf(p, 2) = -2 ln(1 - p): 4 exactly at p = 1 - e^-2 (in floats too, asserted). P's position block and R
+    # are 0.25 I, so S = 0.5 I and the innovation (1, 1) has NIS 4 exactly; (1, 1 + 2^-20) is just beyond.
+    c = EstimatorConfig(gate_probability=1 - math.exp(-2), init_sigma_xy_m=0.5)
+    batch = eb.BatchEkf((3.0, -2.0, 0.0), 2, LIM, c)
+    assert batch.gate2 == 4.0
+    z = np.array([[4.0, -1.0], [4.0, -1.0 + 2**-20]])
+    R = np.tile(np.eye(2) * 0.25, (2, 1, 1))
+    np.testing.assert_array_equal(batch.correct(z, R, np.full(2, np.nan), np.full(2, np.nan)), [True, False])
+    for zi, want in zip(z, (True, False), strict=True):  # as the scalar filter's gate
+        assert EkfEstimator((3.0, -2.0, 0.0), LIM, c).correct(tuple(zi), R[0], None, None).accepted == want
 
 
 # ------------------------------------------------------------------------------------------------- trilateration
