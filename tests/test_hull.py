@@ -280,3 +280,76 @@ def test_bad_input_is_named_with_what_was_expected():
     for m0 in (0, 1.5):
         with pytest.raises(ValueError, match=rf"^m0 must be a positive integer, got {m0!r}$"):
             chan([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)], m0=m0)
+
+
+# ------------------------------------------------------------------------------------------ mutation-found gaps (5)
+# (docs/mutation.md, fifth round) The half-plane test's exact boundary (rtol=0), hulls with a repeated vertex (a
+# zero-length edge) and integer hulls too large for integer arithmetic, and the empty answer used as a mask.
+
+
+def test_the_half_plane_and_ray_tests_count_the_exact_boundary_with_no_band():
+    square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    on = np.array([[1.0, 0.0], [2.0, 1.0], [1.0, 2.0], [0.0, 1.0], [0.0, 0.0], [2.0, 2.0]])
+    out = on + np.array([[0.0, -1e-12], [1e-12, 0.0], [0.0, 1e-12], [-1e-12, 0.0], [-1e-12, 0.0], [0.0, 1e-12]])
+    for poly in (square, square[::-1]):
+        np.testing.assert_array_equal(points_in_convex_polygon(on, poly, rtol=0.0), np.ones(len(on), dtype=bool))
+        np.testing.assert_array_equal(points_in_convex_polygon(out, poly, rtol=0.0), np.zeros(len(on), dtype=bool))
+        assert all(point_in_convex_polygon(p, poly, rtol=0.0) for p in on)
+        assert not any(point_in_convex_polygon(p, poly, rtol=0.0) for p in out)
+    # A degenerate hull (a segment, a point) holds exactly its own points.
+    seg = np.array([[0.0, 0.0], [2.0, 2.0]])
+    np.testing.assert_array_equal(
+        points_in_convex_polygon([[1.0, 1.0], [2.0, 2.0], [1.0, 1.0 + 1e-12]], seg, rtol=0.0), [True, True, False]
+    )
+    assert point_in_convex_polygon([1.0, 1.0], seg, rtol=0.0) and point_in_convex_polygon([3.0, 4.0], [[3, 4]], rtol=0)
+
+
+def test_a_repeated_vertex_is_a_zero_length_edge_that_bounds_nothing():
+    # shapely's covers as the reference; the repeated vertex leaves the polygon as it was.
+    poly = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 0.0], [3.0, 2.0], [0.0, 2.0], [0.0, 2.0]])
+    probes = np.array([[1.0, 1.0], [2.9, 0.1], [3.0, 1.0], [2.99, 1.99], [3.1, 1.0], [-0.1, 1.0], [1.0, 2.1]])
+    want = [shapely.Polygon(poly).covers(shapely.Point(p)) for p in probes]
+    assert want == [True, True, True, True, False, False, False]
+    for h in (poly, poly[::-1]):
+        np.testing.assert_array_equal(points_in_convex_polygon(probes, h), want)
+        assert [point_in_convex_polygon(p, h) for p in probes] == want
+
+
+def test_integer_hulls_beyond_int64_products_are_tested_in_floats():
+    # Coordinates of 4e9: the edge products reach 3e19, beyond int64; as floats they are exact enough.
+    r = 4_000_000_000
+    square = [[-r, -r], [r, -r], [r, r], [-r, r]]
+    probes = [[0, 0], [r - 1000, r - 1000], [r + 1000, 0], [0, -r - 1000]]
+    want = [True, True, False, False]
+    np.testing.assert_array_equal(points_in_convex_polygon(probes, square), want)
+    np.testing.assert_array_equal(points_in_convex_polygon(np.array(probes, dtype=float), square), want)
+    assert [point_in_convex_polygon(p, square) for p in probes] == want
+
+
+def test_no_hull_and_no_point_give_an_empty_boolean_mask():
+    pts = np.array([[0.0, 0.0], [1.0, 1.0]])
+    inside = points_in_convex_polygon(pts, np.empty((0, 2)))
+    assert inside.dtype == bool and pts[inside].shape == (0, 2)  # usable as a mask, as every answer is
+    none = points_in_convex_polygon(np.empty((0, 2)), [[0, 0], [1, 0], [0, 1]])
+    assert none.dtype == bool and none.shape == (0,)
+
+
+@pytest.mark.timeout(10)
+def test_chan_ends_and_is_grahams_hull_for_every_group_size():
+    """Chan's rounds end (the group size grows to n at most, where the march walks one Graham hull): sets that
+    take milliseconds get seconds. A round that never closes would otherwise run until mutmut's time limit."""
+    rng = np.random.default_rng(5)
+    t = rng.uniform(0.0, 2 * np.pi, 30)
+    sets = [
+        rng.normal(size=(40, 2)) * 3.0 + 100.0,
+        np.c_[np.cos(t), np.sin(t)],  # every point a vertex
+        rng.integers(0, 4, size=(50, 2)).astype(float),  # points on the edges, duplicates
+        np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+        np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5], [0.0, 0.0]]),
+    ]
+    for pts in sets:
+        u = np.unique(pts, axis=0)
+        want = graham_scan(pts)
+        assert _vertex_indices(want, u) == set(ConvexHull(u).vertices.tolist())
+        for m0 in (1, 2, 3, 4, 7, len(u) - 1, len(u), 10 * len(u)):
+            assert np.array_equal(chan(pts, m0=m0), want), m0
