@@ -136,8 +136,8 @@ GROUPS: tuple[Group, ...] = (
 )
 
 # The CI sample draws from the modules whose last full run is complete and at >= 95 %; a module joins when its
-# run is (docs/mutation.md). hull and safe_path are not there yet (no complete run), nor the kinematic world's
-# batched maths.
+# run is (docs/mutation.md). hull and safe_path are not there yet (no complete run), nor the batched trilateration
+# and guidance.
 SAMPLE_MODULES = (
     "metrics.py",
     "estimation/motion.py",
@@ -153,6 +153,7 @@ SAMPLE_MODULES = (
     "guidance/corners.py",
     "guidance/controller.py",
     "estimation/range_scale.py",
+    "estimation/batch.py",
 )
 
 KILLED, SURVIVED, TIMEOUT, NO_TESTS, OTHER = "killed", "survived", "timeout", "no tests", "other"
