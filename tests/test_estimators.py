@@ -88,6 +88,17 @@ def test_rebase_adopts_the_fix_without_the_gate_and_without_counting_a_reinitial
     assert tight.rebase((1.5, -0.5), np.eye(2) * 0.04).accepted and tight.state[:2] == pytest.approx([1.5, -0.5])
     fix = FixEstimator((0.0, 0.0, 0.3), LIMITS, cfg)
     assert fix.rebase((1.5, -0.5), np.eye(2) * 0.04).accepted and fix.state[:2] == pytest.approx([1.5, -0.5])
+    # (docs/mutation.md, fifth round) Approach 1's covariance is the fix's after a rebase, as after any fix, with
+    # and without the propagated covariance (whose heading and speed parts it keeps).
+    for propagate in (False, True):
+        fix = FixEstimator((0.0, 0.0, 0.3), LIMITS, cfg, propagate_covariance=propagate)
+        fix.predict(1.0, 0.05, 0.1, 0.4)
+        before = fix.covariance
+        fix.rebase((1.5, -0.5), fix_cov)
+        P = fix.covariance
+        np.testing.assert_array_equal(P[:2, :2], fix_cov)
+        assert np.all(P[:2, 2:] == 0.0) and np.all(P[2:, :2] == 0.0)
+        np.testing.assert_array_equal(P[2:, 2:], before[2:, 2:])
 
 
 def test_scattered_outliers_never_reinitialise():
