@@ -34,6 +34,7 @@ from scipy.special import chdtri
 from secnav.estimation.integrity import FaultBias, GuardDecision, IntegrityConfig, IntegrityGuard, protection_level
 from secnav.estimation.landmark_monitor import LandmarkMonitor, MonitorConfig, MonitoredLandmark
 from secnav.estimation.range_scale import RangeScaleConfig, RangeScaleMonitor
+from secnav.guidance.look_around import LookAroundConfig
 from secnav.perception.identification import LanBLocConfig, LandmarkRef
 from secnav.perception.raim import DEFAULT_RAIM_ALPHA, RaimOutcome
 from secnav.perception.stereo import RangeBearing
@@ -57,6 +58,8 @@ class DefenceConfig:
     monitor_config: MonitorConfig = field(default_factory=MonitorConfig)
     integrity_config: IntegrityConfig = field(default_factory=IntegrityConfig)
     scale_config: RangeScaleConfig = field(default_factory=RangeScaleConfig)
+    # With ``integrity``: the stopped rover turns in place once round (secnav.guidance.look_around).
+    look_around: LookAroundConfig = field(default_factory=LookAroundConfig)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.raim_alpha < 1.0:
@@ -88,8 +91,8 @@ class DefenceConfig:
 @dataclass(frozen=True)
 class DefenceEvent:
     """Something a defence did: ``kind`` is ``raim_exclusion``, ``raim_flag``, ``monitor_exclusion``,
-    ``gate_fault``, ``reinit``, ``release``, ``slow_down``, ``stop``, ``resume``, ``safe_stop`` or
-    ``scale_fault``; ``landmark`` the landmark concerned."""
+    ``gate_fault``, ``reinit``, ``release``, ``slow_down``, ``stop``, ``look_around``, ``resume``, ``safe_stop``
+    or ``scale_fault``; ``landmark`` the landmark concerned."""
 
     t: float
     kind: str
@@ -123,6 +126,7 @@ class DefenceState:
             "gate_faults": 0,
             "scale_detections": 0,
             "separation_releases": 0,
+            "look_arounds": 0,
         }
         self.exclusions: list[dict[str, Any]] = []  # monitor declarations: landmark, t_s
         self.events: list[DefenceEvent] = []  # this tick's, cleared by the navigator each tick
@@ -319,6 +323,11 @@ class DefenceState:
         if g.resumes > before[2]:
             self._event(t, "resume", f"integrity: resuming ({what})")
         return d
+
+    def looked_around(self, t: float) -> None:
+        """The stopped rover began to turn in place (:mod:`secnav.guidance.look_around`)."""
+        self.counts["look_arounds"] += 1
+        self._event(t, "look_around", "integrity: still stopped, turning in place to look for other landmarks")
 
     def _event(self, t: float, kind: str, text: str, landmark: str | None = None) -> None:
         pos = self._xy.get(landmark) if landmark is not None else None

@@ -50,6 +50,7 @@ from secnav.estimation.estimators import APPROACHES, EstimatorConfig, make_estim
 from secnav.estimation.landmark_model import LandmarkMeasurement
 from secnav.estimation.motion import MotionLimits
 from secnav.guidance.controller import Guidance, GuidanceCommand, GuidanceConfig, WheelController
+from secnav.guidance.look_around import LookAround
 from secnav.guidance.safe_path import SafePathGeometry
 from secnav.perception.identification import FIX_METHODS, LandmarkIdentifier, LandmarkRef, landmark_refs
 from secnav.perception.lanbloc import LanBLoc
@@ -162,6 +163,7 @@ class Navigator:
             self.config.approach, self.start, self.limits, self.config.estimator, propagate_covariance=d.any
         )
         self.defences = DefenceState(d, self._map, self._camera_xy)
+        self.look = LookAround(d.look_around, self.dt, self.limits.m)
         self.guidance.reset()
         self._prev_angles: np.ndarray | None = None
         self._last_v_des = 0.0
@@ -230,11 +232,10 @@ class Navigator:
             v_des, dtheta = cmd.v_desired, cmd.dtheta
             if decision is not None:
                 v_des *= decision.speed_scale
-                if decision.mode == "stop":
-                    v_des, dtheta = 0.0, 0.0
-                    if self.defences.guard.gave_up(t):
-                        self.status = "safe_stop"
-                        self.defences.events.append(DefenceEvent(t, "safe_stop", "integrity: gave up, stopped safely"))
+                v_des, dtheta = self._look_around(t, decision.mode, v_des, dtheta)
+                if decision.mode == "stop" and self.defences.guard.gave_up(t) and not self.look.busy:
+                    self.status = "safe_stop"
+                    self.defences.events.append(DefenceEvent(t, "safe_stop", "integrity: gave up, stopped safely"))
             if cmd.done:
                 self.status, self.done = "goal", True
         log.events = tuple(self.defences.events)
@@ -244,6 +245,21 @@ class Navigator:
         log.command, log.wheel_speeds, log.applied = cmd, wheels, (float(v_des), float(dtheta))
         self.last = log
         return wheels
+
+    def _look_around(self, t: float, mode: str, v_des: float, dtheta: float) -> tuple[float, float]:
+        """The fail-safe's command: stopped, standing, then turning in place once round; resumed mid-turn,
+        turning back first (:mod:`secnav.guidance.look_around`)."""
+        stopped = mode == "stop"
+        state = self.estimator.state
+        looks = self.look.looks
+        turn = self.look(t, self.defences.guard.stopped_since if stopped else None, float(state[2]))
+        if self.look.looks > looks:
+            self.defences.looked_around(t)
+        if stopped:
+            # Braking first: the turn waits for the rover to stand (LookAroundConfig.after_s covers it).
+            standing = abs(float(state[3])) < self.config.guidance.stopped_speed
+            return 0.0, (turn if turn is not None and standing else 0.0)
+        return (0.0, turn) if turn is not None else (v_des, dtheta)
 
     def _integrity(self, t: float, log: TickLog) -> Any:
         """This tick's protection level and alert limit (always), and the fail-safe's decision (when it is on)."""

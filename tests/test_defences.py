@@ -138,6 +138,7 @@ def test_recording_has_the_protection_level_and_the_defence_log(tmp_path):
         "slowdowns",
         "stops",
         "resumes",
+        "look_arounds",
         "raim_detections",
         "monitor_exclusions",
         "gate_faults",

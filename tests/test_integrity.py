@@ -458,3 +458,67 @@ def test_fault_bias_reads_the_position_of_a_whole_state():
     fb.move(np.array([1.0, -1.0, 0.3, 0.0]))  # a state's change: the heading and speed parts are not a motion
     assert fb.bias_m(np.array([0.0, 0.0, 2.0, 1.0])) == pytest.approx(5.0)  # abandoned at (4, 3)
     assert fb.bias_m(np.array([4.0, 0.0, 2.0, 1.0])) == pytest.approx(3.0)
+
+
+class OneBadViewRover(KinematicRover):
+    """One fix 6 m off at ``t_bad``; then, while the rover stands within 1 m of where that was and looks the way
+    it looked then (within 0.6 rad), no fix at all: a view whose three landmarks RAIM flags, as on pc2-p4
+    rendered. Anywhere else, and facing elsewhere, the usual fixes."""
+
+    def __init__(self, scenario, t_bad: float, seed: int = 0) -> None:
+        super().__init__(scenario, 0.01, 0.001, self._fixes, seed, self._offset)
+        self.t_bad, self.bad_pose = t_bad, None
+
+    def _offset(self, t: float) -> np.ndarray:
+        if self.bad_pose is None and t >= self.t_bad:
+            self.bad_pose = self.x.copy()
+            return np.array([0.0, 6.0])
+        return np.zeros(2)
+
+    def _fixes(self, t: float) -> bool:
+        if self.bad_pose is None:
+            return True
+        near = float(np.hypot(*(self.x[:2] - self.bad_pose[:2]))) < 1.0
+        facing = abs(math.remainder(self.x[2] - self.bad_pose[2], 2.0 * math.pi)) < 0.6
+        return not (near and facing)
+
+
+def _drive_bad_view(look_around: bool, seed: int):
+    from secnav.guidance.look_around import LookAroundConfig
+
+    scenario = load_scenario(BATTLEFIELD)
+    path = scenario.safe_paths[0]
+    geometry = build_safe_path(path)
+    est = dataclasses.replace(EstimatorConfig(), process_sigma_xy=0.01, process_sigma_theta=0.001)
+    defences = DefenceConfig(gate=True, integrity=True, look_around=LookAroundConfig(enabled=look_around))
+    nav = Navigator(scenario, geometry, path.start_pose, None, NavigatorConfig(estimator=est, defences=defences))
+    rover = OneBadViewRover(scenario, t_bad=10.0, seed=seed)
+    truth, turning, every = [], [], scenario.capture_every
+    for tick in range(int(150.0 / rover.dt)):
+        wheels = nav.act(rover.observation(tick % every == 0))
+        truth.append(rover.x[:2].copy())
+        turning.append(nav.last.applied[0] == 0.0 and nav.last.applied[1] != 0.0)
+        if nav.done:
+            break
+        rover.step(wheels)
+    return nav, geometry, np.array(truth), np.array(turning)
+
+
+def test_a_stopped_rover_looks_around_and_drives_on_when_its_one_view_gives_no_fix():
+    # The refused 6 m fix's innovation enters the protection level (above the corridor's alert limit): stop. The
+    # view it stopped with gives no fix, so standing still it never gets the accepted fix that clears it.
+    for seed in (0, 1):
+        stuck, geometry, truth, turning = _drive_bad_view(look_around=False, seed=seed)
+        assert stuck.status == "safe_stop" and stuck.defences.counts["look_arounds"] == 0 and not turning.any()
+        assert bool(np.all(geometry.contains(truth)))
+        # Turning in place brings other views, their fixes are accepted, the protection level recovers.
+        nav, geometry, truth, turning = _drive_bad_view(look_around=True, seed=seed)
+        d = nav.defences
+        assert nav.status == "goal", seed
+        assert d.counts["look_arounds"] == 1 and d.guard.stops == 1 and d.guard.resumes == 1
+        assert bool(np.all(geometry.contains(truth)))
+        # Out and back, in place: beyond the 0.6 rad of the bad view (15 ticks at 0.04 rad), and the
+        # rover did not drive while it turned.
+        assert turning.sum() > 0.6 / 0.04
+        spot = truth[turning]
+        assert float(np.max(np.hypot(*(spot - spot.mean(axis=0)).T))) < 0.05  # the 0.01 m/sqrt(s) random walk

@@ -1,0 +1,106 @@
+"""The stopped rover's look-around (secnav.guidance.look_around): a pure state machine, driven here by a heading
+that integrates its own commands."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from secnav.guidance.look_around import LookAround, LookAroundConfig
+
+DT = 0.1
+
+
+def _run(look: LookAround, ticks: int, stopped_since: float | None, t0: float, heading: float, turns: bool = True):
+    """Feed ``ticks`` control ticks from ``t0``; the heading follows the commanded turn when ``turns``. Returns the
+    commands, the final time and heading."""
+    out, t = [], t0
+    for _ in range(ticks):
+        cmd = look(t, stopped_since, heading)
+        out.append(cmd)
+        if cmd is not None and turns:
+            heading = math.remainder(heading + cmd, 2.0 * math.pi)
+        t += DT
+    return out, t, heading
+
+
+def test_it_stands_for_after_s_then_turns_once_round_at_its_rate():
+    cfg = LookAroundConfig(after_s=2.0, rate_rad_s=0.4)
+    look = LookAround(cfg, DT, max_rate_rad_s=0.8)
+    cmds, t, heading = _run(look, 20, stopped_since=0.0, t0=0.0, heading=1.0)
+    assert cmds == [None] * 20 and look.looks == 0 and look.busy  # the first 2 s: standing, not yet given up
+    cmds, t, heading = _run(look, 200, stopped_since=0.0, t0=t, heading=heading)
+    turning = [c for c in cmds if c is not None]
+    assert look.looks == 1 and not look.busy and look.finished
+    assert all(c == pytest.approx(0.04) for c in turning)  # 0.4 rad/s x 0.1 s, one way
+    assert sum(turning) == pytest.approx(2.0 * math.pi, abs=0.04)  # once round, not more
+    assert heading == pytest.approx(1.0, abs=0.04)  # and so back where it began
+    assert cmds[len(turning) :] == [None] * (200 - len(turning))  # then it stands
+
+
+def test_the_rate_is_held_to_the_rovers_maneuverability():
+    look = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=2.0), DT, max_rate_rad_s=0.5)
+    assert look(0.0, 0.0, 0.0) == pytest.approx(0.05)
+
+
+def test_resumed_mid_turn_it_turns_back_the_short_way_then_hands_back():
+    cfg = LookAroundConfig(after_s=0.0, rate_rad_s=0.4, align_rad=0.05)
+    look = LookAround(cfg, DT, max_rate_rad_s=0.8)
+    _, t, heading = _run(look, 60, stopped_since=0.0, t0=0.0, heading=0.3)  # 2.4 rad turned, positive
+    assert heading == pytest.approx(0.3 + 2.4, abs=1e-9)  # 60 ticks of 0.04 rad
+    cmds, t, heading = _run(look, 100, stopped_since=None, t0=t, heading=heading)
+    back = [c for c in cmds if c is not None]
+    # 2.4 rad ahead of the start: the short way back is negative, within the align tolerance of 0.3 rad.
+    assert back and all(c < 0 for c in back)
+    assert abs(math.remainder(heading - 0.3, 2.0 * math.pi)) <= 0.05
+    assert cmds[len(back) :] == [None] * (100 - len(back))
+    # Handed back: the next stop looks around again, from its own heading.
+    _run(look, 5, stopped_since=t, t0=t, heading=heading)
+    assert look.looks == 2
+
+
+def test_the_way_back_wraps_across_pi():
+    look = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=0.4), DT, max_rate_rad_s=0.8)
+    _run(look, 1, stopped_since=0.0, t0=0.0, heading=3.0)  # start heading 3.0 rad
+    assert look(0.1, None, -3.0) == pytest.approx(-0.04)  # 3.0 is 0.28 rad below -3.0 + 2 pi: turn negative
+    assert look(0.2, None, 3.04) is None  # within align_rad: handed back
+
+
+def test_a_rover_that_cannot_turn_ends_its_look_around_on_the_timeout():
+    cfg = LookAroundConfig(after_s=1.0, rate_rad_s=0.5, timeout_factor=2.0)
+    look = LookAround(cfg, DT, max_rate_rad_s=0.8)
+    cmds, _, _ = _run(look, 400, stopped_since=0.0, t0=0.0, heading=0.0, turns=False)
+    n = sum(c is not None for c in cmds)
+    assert look.finished and n == pytest.approx(2.0 * 2.0 * math.pi / 0.5 / DT, abs=1.5)  # 25.1 s of asking
+    assert cfg.duration_s == pytest.approx(1.0 + 2.0 * 2.0 * math.pi / 0.5)
+
+
+def test_disabled_it_never_commands_and_never_holds_the_give_up():
+    look = LookAround(LookAroundConfig(enabled=False), DT, max_rate_rad_s=0.8)
+    cmds, _, _ = _run(look, 100, stopped_since=0.0, t0=0.0, heading=0.0)
+    assert cmds == [None] * 100 and not look.busy and look.looks == 0
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("after_s", -0.1, r"^LookAroundConfig.after_s must be >= 0, got -0.1$"),
+        ("rate_rad_s", 0.0, r"^LookAroundConfig.rate_rad_s must be > 0, got 0.0$"),
+        ("align_rad", -1.0, r"^LookAroundConfig.align_rad must be > 0, got -1.0$"),
+        ("timeout_factor", 0.5, r"^LookAroundConfig.timeout_factor must be >= 1, got 0.5$"),
+        ("after_s", math.nan, r"^LookAroundConfig.after_s must be >= 0, got nan$"),
+    ],
+)
+def test_bad_settings_are_named(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        LookAroundConfig(**{field: value})
+
+
+def test_bounds_are_accepted():
+    cfg = LookAroundConfig(after_s=0.0, timeout_factor=1.0)
+    assert (cfg.after_s, cfg.timeout_factor) == (0.0, 1.0)
+    with pytest.raises(ValueError, match="dt > 0"):
+        LookAround(cfg, 0.0, 1.0)
+    with pytest.raises(ValueError, match="max_rate_rad_s > 0"):
+        LookAround(cfg, DT, 0.0)
