@@ -245,7 +245,9 @@ def test_the_batched_ekfs_counters_are_counts_like_the_scalar_ones():
     scalar = EkfEstimator(START, LIM, EstimatorConfig(max_consecutive_rejections=2))
     far = np.array([[START[0] + 20.0, START[1]], [np.nan, np.nan]])
     R = np.tile(np.eye(2) * 0.01, (2, 1, 1))
-    for _ in range(4):  # refused twice, then the third agreeing refusal re-initialises
+    for _ in range(4):  # refused twice, then the third agreeing refusal re-initialises (each from a new view)
+        batch.predict(np.zeros(2), np.full(2, 0.06), 0.1, np.zeros(2))
+        scalar.predict(0.0, 0.06, 0.1, 0.0)
         batch.correct(far, R, np.full(2, np.nan), np.full(2, np.nan))
         scalar.correct(tuple(far[0]), R[0], None, None)
     for counter in ("reinitialisations", "rejected_in_a_row"):
@@ -406,3 +408,26 @@ def test_batched_trilateration_on_a_landmark_and_from_far_starts():
             u = (layout[others] - truth[b]) / d[b, others][:, None]
             info = sum(np.outer(ui, ui) / s**2 for ui, s in zip(u, sig[b, others], strict=True))
             np.testing.assert_allclose(got.covariance[b], np.linalg.inv(info), rtol=1e-9)
+
+
+def test_the_batched_ekf_counts_a_standing_rovers_view_once_as_the_scalar_one():
+    # Rows: standing; turning 0.06 rad a tick; turning 0.04 rad (not a new view each tick, every other one is);
+    # driving. The same agreeing far fix every frame: the rows re-initialise (or not) as their scalar twins do.
+    cfg = EstimatorConfig(max_consecutive_rejections=3, init_sigma_xy_m=0.05)
+    n = 4
+    batch = eb.BatchEkf(START, n, LIM, cfg)
+    scalar = [EkfEstimator(START, LIM, cfg) for _ in range(n)]
+    v = np.array([0.0, 0.0, 0.0, 1.0])
+    turn = np.array([0.0, 0.06, 0.04, 0.0])
+    R = np.tile(np.eye(2) * 0.01, (n, 1, 1))
+    far = np.tile(np.array([START[0] + 20.0, START[1]]), (n, 1))  # where the rows re-initialise to, and stay
+    for _ in range(12):
+        batch.predict(v, turn, 0.1, v)
+        for i, s in enumerate(scalar):
+            s.predict(float(v[i]), float(turn[i]), 0.1, float(v[i]))
+        batch.correct(far, R, np.full(n, np.nan), np.full(n, np.nan))
+        for i, s in enumerate(scalar):
+            s.correct(tuple(far[i]), R[i], None, None)
+        _check_ekf(batch, scalar)
+    assert batch.reinitialisations.tolist() == [0, 1, 1, 1]  # standing never; turning slowly, later
+    assert [s.reinitialisations for s in scalar] == [0, 1, 1, 1]

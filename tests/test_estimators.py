@@ -49,6 +49,19 @@ def test_ekf_averages_noisy_fixes_better_than_taking_the_latest():
     assert fix.state[:2] == pytest.approx(z)
 
 
+def turn_on_the_spot(est, rad: float = 0.06) -> None:
+    """One tick turning in place: a new view (EstimatorConfig.reinit_new_view_rad 0.05) at the same position."""
+    est.predict(0.0, rad, 0.1, 0.0)
+
+
+def refuse_from_new_views(est, z, cov, times: int) -> list:
+    out = []
+    for _ in range(times):
+        turn_on_the_spot(est)
+        out.append(est.correct(z, cov, None, None))
+    return out
+
+
 def test_ekf_reinitialises_after_consecutive_rejected_fixes():
     cfg = EstimatorConfig(max_consecutive_rejections=3)
     ekf = EkfEstimator((0.0, 0.0, 0.0), LIMITS, cfg)
@@ -56,7 +69,7 @@ def test_ekf_reinitialises_after_consecutive_rejected_fixes():
     for _ in range(20):  # converge tightly at the origin
         ekf.correct((0.0, 0.0), cov, None, None)
     far = (8.0, -3.0)  # the rover was really somewhere else (a slip the model did not know)
-    results = [ekf.correct(far, cov, None, None) for _ in range(4)]
+    results = refuse_from_new_views(ekf, far, cov, 4)
     assert [r.accepted for r in results] == [False, False, False, True]
     assert ekf.reinitialisations == 1
     assert ekf.state[:2] == pytest.approx(far)
@@ -231,25 +244,27 @@ def _converged_at_origin(cfg):
 def test_reinitialisation_keeps_heading_and_speed_and_reports_the_gated_nis():
     cfg = EstimatorConfig(max_consecutive_rejections=2)
     ekf = _converged_at_origin(cfg)
-    before = ekf.covariance
     cov = np.array([[0.04, 0.01], [0.01, 0.09]])
-    results = [ekf.correct((8.0, -3.0), cov, None, None) for _ in range(3)]
+    results = refuse_from_new_views(ekf, (8.0, -3.0), cov, 2)
+    turn_on_the_spot(ekf)
+    before = ekf.covariance
+    results.append(ekf.correct((8.0, -3.0), cov, None, None))
     assert [r.accepted for r in results] == [False, False, True]
     expected = np.zeros((4, 4))
     expected[:2, :2], expected[2:, 2:] = cov, before[2:, 2:]
     np.testing.assert_array_equal(ekf.covariance, expected)
-    assert results[2].nis == pytest.approx(results[0].nis) and results[2].nis > results[2].gate
+    # The NIS the gate refused it with (the turns in between grow P a little: not the first one exactly).
+    assert results[2].nis == pytest.approx(results[0].nis, rel=0.01) and results[2].nis > results[2].gate
     assert results[2].gate == pytest.approx(stats.chi2.ppf(0.997, 2))
     for _ in range(5):  # the filter is tight again at (8, -3): a second drift, a second re-initialisation
         ekf.correct((8.0, -3.0), cov * 0.01, None, None)
-    for _ in range(3):
-        ekf.correct((-5.0, 4.0), cov, None, None)
+    refuse_from_new_views(ekf, (-5.0, 4.0), cov, 3)
     assert ekf.reinitialisations == 2
 
 
 def test_a_fresh_filter_counts_rejections_from_zero():
     ekf = EkfEstimator((0.0, 0.0, 0.0), LIMITS, EstimatorConfig(init_sigma_xy_m=0.05, max_consecutive_rejections=3))
-    results = [ekf.correct((8.0, -3.0), np.eye(2) * 0.01, None, None) for _ in range(4)]
+    results = refuse_from_new_views(ekf, (8.0, -3.0), np.eye(2) * 0.01, 4)
     assert [r.accepted for r in results] == [False, False, False, True]
 
 
@@ -257,8 +272,39 @@ def test_a_spread_of_exactly_the_bound_does_not_reinitialise():
     # Innovations (10, 0) then (12, 0): variance 1 per axis, spread exactly reinit_spread_m = 1 ("below" is strict).
     ekf = _converged_at_origin(EstimatorConfig(max_consecutive_rejections=2, reinit_spread_m=1.0))
     for z in ((10.0, 0.0), (12.0, 0.0), (10.0, 0.0), (12.0, 0.0)):
+        turn_on_the_spot(ekf)
         assert not ekf.correct(z, np.eye(2) * 0.01, None, None).accepted
-    assert ekf.reinitialisations == 0
+    assert ekf.reinitialisations == 0 and ekf.rejected_in_a_row == 4  # every one counted, none agreed enough
+
+
+def test_a_standing_rovers_repeated_view_counts_once_towards_a_reinitialisation():
+    # Stopped, the rover sees one view frame after frame: fifty refusals of it agree only because they repeat one
+    # error, and re-initialise nothing. From new views (turned 0.05 rad, or moved 0.05 m, each) they count.
+    cfg = EstimatorConfig(max_consecutive_rejections=3)
+    cov = np.eye(2) * 0.05**2
+    standing = _converged_at_origin(cfg)
+    for _ in range(50):
+        assert not standing.correct((8.0, -3.0), cov, None, None).accepted
+    assert standing.reinitialisations == 0 and standing.rejected_in_a_row == 1
+    for rad, counts in ((0.049, False), (0.05, True)):  # the bound: a turn of exactly reinit_new_view_rad counts
+        ekf = _converged_at_origin(cfg)
+        ekf.correct((8.0, -3.0), cov, None, None)
+        turn_on_the_spot(ekf, -rad)
+        ekf.correct((8.0, -3.0), cov, None, None)
+        assert ekf.rejected_in_a_row == (2 if counts else 1), rad
+    # Moved: the estimate's position 0.05 m on (its heading unchanged) is a new view, 0.04 m is not.
+    for dx, counts in ((0.04, False), (0.05, True)):
+        ekf = _converged_at_origin(cfg)
+        ekf.correct((8.0, -3.0), cov, None, None)
+        ekf.filter.x[0] += dx
+        ekf.correct((8.0, -3.0), cov, None, None)
+        assert ekf.rejected_in_a_row == (2 if counts else 1), dx
+    # And an accepted fix starts the run afresh: the view of the next refusal is the run's first, counted.
+    ekf = _converged_at_origin(cfg)
+    ekf.correct((8.0, -3.0), cov, None, None)
+    assert ekf.correct((0.0, 0.0), cov, None, None).accepted
+    ekf.correct((8.0, -3.0), cov, None, None)
+    assert ekf.rejected_in_a_row == 1
 
 
 # ---- ekf-landmarks

@@ -157,6 +157,7 @@ class BatchEkf:
         self.gate1 = math.inf if p is None else float(stats.chi2.ppf(p, 1))
         self.rejected_in_a_row = np.zeros(n, dtype=np.int64)
         self._ring = np.zeros((n, c.max_consecutive_rejections, 2))  # the latest rejected innovations
+        self._rejected_at = np.full((n, 3), np.nan)  # the pose at the last refusal counted (NaN: none in the run)
         self.reinitialisations = np.zeros(n, dtype=np.int64)
         self._Q: dict[float, np.ndarray] = {}  # Q(dt) per dt (the same matrix every step)
 
@@ -166,7 +167,7 @@ class BatchEkf:
 
     def take(self, keep: np.ndarray) -> None:
         """Keep the rows ``keep`` (indices or a mask), in that order."""
-        for name in ("x", "P", "rejected_in_a_row", "_ring", "reinitialisations"):
+        for name in ("x", "P", "rejected_in_a_row", "_ring", "_rejected_at", "reinitialisations"):
             setattr(self, name, getattr(self, name)[keep])
 
     def predict(self, v_des: np.ndarray, dtheta: np.ndarray, dt: float, odometry_speed: np.ndarray) -> None:
@@ -210,7 +211,7 @@ class BatchEkf:
         P_new = _joseph_axes(P, K, _POS, Rr)
         x = np.where(ok[:, None], x_new, x)
         P = np.where(ok[:, None, None], P_new, P)
-        reinit = self._rejections(rows, ok, y)
+        reinit = self._rejections(rows, ok, y, x[:, :3])
         if reinit.any():  # position := the fix, covariance := the fix's; the position's correlations dropped
             x[reinit, :2] = zr[reinit]
             Pi = P[reinit].copy()
@@ -226,19 +227,28 @@ class BatchEkf:
         accepted[rows] = ok
         return accepted
 
-    def _rejections(self, rows: np.ndarray, ok: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Count the rejected fixes of ``rows``; True where a run of agreeing rejections re-initialises."""
+    def _rejections(self, rows: np.ndarray, ok: np.ndarray, y: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Count the rejected fixes of ``rows`` (``pose``: their estimates' x, y, theta), each only from a new view
+        (``EstimatorConfig.reinit_new_view_m`` / ``_rad``); True where a run of agreeing rejections re-initialises."""
         c = self.config
         n_keep = c.max_consecutive_rejections
-        rej = rows[~ok]
+        last = self._rejected_at[rows]
+        first = np.isnan(last[:, 0])
+        moved = np.hypot(pose[:, 0] - last[:, 0], pose[:, 1] - last[:, 1]) >= c.reinit_new_view_m
+        turned = np.abs(_wrap(pose[:, 2] - last[:, 2])) >= c.reinit_new_view_rad
+        counted = ~ok & (first | moved | turned)
+        rej = rows[counted]
+        self._rejected_at[rej] = pose[counted]
         self.rejected_in_a_row[rej] += 1
-        self._ring[rej, (self.rejected_in_a_row[rej] - 1) % n_keep] = y[~ok]
-        reinit = ~ok & (self.rejected_in_a_row[rows] > n_keep)
+        self._ring[rej, (self.rejected_in_a_row[rej] - 1) % n_keep] = y[counted]
+        reinit = counted & (self.rejected_in_a_row[rows] > n_keep)
         if reinit.any():  # the spread of the ring only where a run is long enough
             cand = np.nonzero(reinit)[0]
             spread = np.sqrt(self._ring[rows[cand]].var(axis=1).sum(axis=1))
             reinit[cand] = spread < c.reinit_spread_m
-        self.rejected_in_a_row[rows[ok | reinit]] = 0
+        done = rows[ok | reinit]
+        self.rejected_in_a_row[done] = 0
+        self._rejected_at[done] = np.nan
         return reinit
 
     def _heading(

@@ -58,6 +58,13 @@ class EstimatorConfig:
     # any kind took APE rmse from 0.24 m to 1.11 m (it jumped to a streak of bad fixes).
     max_consecutive_rejections: int = 10
     reinit_spread_m: float = 1.0
+    # A refusal counts towards that run only from a new view: the estimate moved this far or turned this much
+    # since the last refusal counted. A standing rover sees one view frame after frame, and its refusals agree
+    # because they repeat one error: on rendered pc2-p4, stopped by the fail-safe, ten refusals of one
+    # three-landmark view 4.5 m off re-initialised the filter onto it. Moving at the fail-safe's slowest speed
+    # (0.36 m/s) a frame is 0.07 m on; the look-around (secnav.guidance.look_around) turns 0.08 rad a frame.
+    reinit_new_view_m: float = 0.05
+    reinit_new_view_rad: float = 0.05
     # ekf-landmarks: the bearing's sigma. The fitted sensor model (sim/assets/sensor_model.json) has 0.021 rad
     # below 20 m, 0.005 at 20-40 m and 0.003 at 40-60 m (near landmarks: the axis is estimated from the visible
     # surface, whose centre wanders with the view): the largest, so no landmark is over-trusted; far ones then
@@ -93,6 +100,7 @@ class EkfEstimator:
         self.rejected_in_a_row = 0
         self.reinitialisations = 0
         self._rejected_innovations: list[np.ndarray] = []
+        self._rejected_at: np.ndarray | None = None  # the estimate's pose at the last refusal counted
 
     @property
     def state(self) -> np.ndarray:
@@ -132,8 +140,12 @@ class EkfEstimator:
     def _rejected(self, innovation: np.ndarray, z: np.ndarray, R: np.ndarray) -> bool:
         """Count a frame the gate refused. When more than ``max_consecutive_rejections`` in a row have innovations
         that agree (spread below ``reinit_spread_m``), the filter is off, not the fixes: re-initialise to the fix
-        ``z, R`` and return True."""
+        ``z, R`` and return True. A refusal from the view of the last one counted is not counted (config)."""
         c = self.config
+        pose = self.filter.x[:3].copy()
+        if self._rejected_at is not None and not _new_view(pose, self._rejected_at, c):
+            return False
+        self._rejected_at = pose
         self.rejected_in_a_row += 1
         self._rejected_innovations.append(innovation)
         recent = np.array(self._rejected_innovations[-c.max_consecutive_rejections :])
@@ -147,6 +159,7 @@ class EkfEstimator:
     def _clear_rejections(self) -> None:
         self.rejected_in_a_row = 0
         self._rejected_innovations.clear()
+        self._rejected_at = None
 
     def rebase(self, xy: tuple[float, float], cov: np.ndarray) -> UpdateResult:
         """Position := the fix, ungated and not counted as a re-initialisation: the fixes fused so far carried a
@@ -169,6 +182,12 @@ class EkfEstimator:
         P[:, :2] = 0.0
         P[:2, :2] = R
         f.P = P
+
+
+def _new_view(pose: np.ndarray, last: np.ndarray, config: EstimatorConfig) -> bool:
+    """The estimate ``pose`` (x, y, theta) is a new view from ``last``: moved or turned enough (config)."""
+    moved = math.hypot(pose[0] - last[0], pose[1] - last[1]) >= config.reinit_new_view_m
+    return moved or abs(float(wrap_angle(pose[2] - last[2]))) >= config.reinit_new_view_rad
 
 
 def _heading_jacobian(x: np.ndarray) -> np.ndarray:
