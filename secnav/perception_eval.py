@@ -35,6 +35,7 @@ import numpy as np
 from secnav.description.camera import range_bins
 from secnav.description.geometry import wrap_angle
 from secnav.description.scenario import Scenario
+from secnav.perception.stereo import cut_by_side_border
 
 if TYPE_CHECKING:
     from secnav.perception.detector import Detector
@@ -75,16 +76,18 @@ def sample_poses(scenario: Scenario, n: int, rng: np.random.Generator) -> list[t
     return poses
 
 
-def score_view(pose: tuple[float, float, float], result: LanBLocResult, visibility: Visibility) -> list[dict[str, Any]]:
-    """One record per landmark visible from ``pose``: ranged or not, its range and bearing errors, its sigma."""
+def score_view(
+    pose: tuple[float, float, float], result: LanBLocResult, visibility: Visibility, image_width: int | None = None
+) -> list[dict[str, Any]]:
+    """One record per landmark visible from ``pose``: ranged or not, its range and bearing errors, its sigma, its
+    surface range, and (with ``image_width``) whether the image's side border cuts its box."""
     by_id = {
-        o.landmark_id: o.measurement
-        for o in result.observations
-        if o.landmark_id is not None and hasattr(o.measurement, "range_m")
+        o.landmark_id: o for o in result.observations if o.landmark_id is not None and hasattr(o.measurement, "range_m")
     }
     records = []
     for lm, true_range, true_bearing in visibility(pose):
-        m = by_id.get(lm.id)
+        o = by_id.get(lm.id)
+        m = o.measurement if o is not None else None
         ranged = m is not None and m.range_m <= visibility.max_range_m
         records.append(
             {
@@ -95,6 +98,10 @@ def score_view(pose: tuple[float, float, float], result: LanBLocResult, visibili
                 "range_error_m": float(m.range_m - true_range) if ranged else math.nan,
                 "bearing_error_rad": float(wrap_angle(m.bearing_rad - true_bearing)) if ranged else math.nan,
                 "reported_sigma_m": float(m.sigma_m) if ranged else math.nan,
+                "surface_m": float(m.surface_range_m) if ranged else math.nan,  # before the axis offset
+                "cut_by_border": bool(
+                    ranged and image_width is not None and cut_by_side_border(o.detection.box, image_width)
+                ),
                 "confused": False,
             }
         )
@@ -198,7 +205,7 @@ def survey_by_method(
             for k, (method, ident) in enumerate(identifiers.items()):
                 result = lanbloc.locate(measured, ident)
                 if k == 0:
-                    records += score_view(pose, result, visibility)
+                    records += score_view(pose, result, visibility, left.shape[1])
                 outcomes[method].append(_outcome(pose, result, render_s))
             bar.update(info=" ".join(f"{m} {sum(o.fix_xy is not None for o in v)}" for m, v in outcomes.items()))
     return records, outcomes

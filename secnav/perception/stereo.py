@@ -59,7 +59,8 @@ import cv2
 import numpy as np
 
 from secnav.description.catalog import LandmarkAsset, load_manifest
-from secnav.description.resources import STEREO_PARAMS
+from secnav.description.resources import RANGE_SIGMA, STEREO_PARAMS
+from secnav.perception.range_sigma import load_range_sigma
 
 Box = tuple[float, float, float, float]  # x1, y1, x2, y2 in pixels (continuous coordinates)
 NoRangeCode = Literal["empty_box", "outside_image", "too_few_valid", "size_mismatch"]
@@ -287,6 +288,8 @@ class LandmarkSize:
     axis_offset_sigma_m: float = 0.0
     axis_offset_sigma_azimuth_m: float = 0.0
     axis_offset_coarse_m: float = 0.0
+    # The class's factor on the stereo part of the range sigma (secnav.perception.range_sigma; >= 1).
+    range_sigma_factor: float = 1.0
 
     def axis_offset(
         self,
@@ -384,24 +387,35 @@ def load_stereo_params(
     path: str | Path = STEREO_PARAMS,
     resolution: tuple[int, int] | None = None,
     manifest: Mapping[str, LandmarkAsset] | None = None,
+    range_sigma_path: str | Path | None = RANGE_SIGMA,
 ) -> StereoParams:
     """Read the fitted stereo parameters (written by ``benchmarks/stereo.py --calibrate``).
 
     The file holds one calibration per image resolution (the offsets include a pixel-scale part). ``resolution``
     (width, height) picks the one fitted at that size, else the one with the closest height (the focal length
     in pixels scales with it); None picks the first (640x480). Each class's height and footprint come from the
-    asset ``manifest`` (default: :func:`secnav.description.catalog.load_manifest`), not from the file.
+    asset ``manifest`` (default: :func:`secnav.description.catalog.load_manifest`), not from the file. Each
+    class's range-sigma factor comes from ``range_sigma_path`` (``benchmarks/range_sigma.py``; picked by
+    resolution the same way; None or a missing file: 1).
     """
-    return stereo_params_from_dict(json.loads(Path(path).read_text(encoding="utf-8")), resolution, manifest)
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    manifest = load_manifest() if manifest is None else manifest
+    factors = {} if range_sigma_path is None else load_range_sigma(range_sigma_path, resolution, manifest)
+    return stereo_params_from_dict(data, resolution, manifest, factors)
 
 
 def stereo_params_from_dict(
-    data: Mapping, resolution: tuple[int, int] | None = None, manifest: Mapping[str, LandmarkAsset] | None = None
+    data: Mapping,
+    resolution: tuple[int, int] | None = None,
+    manifest: Mapping[str, LandmarkAsset] | None = None,
+    range_sigma_factors: Mapping[str, float] | None = None,
 ) -> StereoParams:
     """:class:`StereoParams` from the parsed JSON of ``stereo_params.json`` (see :func:`load_stereo_params`).
 
     ``landmark_sizes`` lists the classes in the file's order (the sensor model numbers classes by it).
+    ``range_sigma_factors``: each class's :attr:`LandmarkSize.range_sigma_factor` (default 1).
     """
+    factors = range_sigma_factors or {}
     manifest = load_manifest() if manifest is None else manifest
     cals = data["calibrations"]
     if not cals:
@@ -421,6 +435,7 @@ def stereo_params_from_dict(
             axis_offset_sigma_m=float(v.get("axis_offset_sigma_m", 0.0)),
             axis_offset_sigma_azimuth_m=float(v.get("axis_offset_sigma_azimuth_m", 0.0)),
             axis_offset_coarse_m=float(v.get("axis_offset_coarse_m", 0.0)),
+            range_sigma_factor=float(factors.get(name, 1.0)),
         )
         for name, v in cal["landmarks"].items()
     }
@@ -794,6 +809,8 @@ def landmark_range(
             # 2 m long and dragged fixes 3 m): the axis is known only to a share of the footprint.
             offset_sigma = math.hypot(offset_sigma, config.cut_offset_sigma_fraction * size.footprint_radius_m)
     stereo_sigma = surface * surface * config.disparity_sigma_px / fb
+    if size is not None:
+        stereo_sigma *= size.range_sigma_factor
     return RangeBearing(surface + offset, bearing, z_depth, n, math.hypot(stereo_sigma, offset_sigma), surface)
 
 
