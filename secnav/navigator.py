@@ -232,7 +232,7 @@ class Navigator:
             v_des, dtheta = cmd.v_desired, cmd.dtheta
             if decision is not None:
                 v_des *= decision.speed_scale
-                v_des, dtheta = self._look_around(t, decision.mode, v_des, dtheta)
+                v_des, dtheta = self._look_around(t, decision.mode, v_des, dtheta, bool(log.fix_accepted))
                 if decision.mode == "stop" and self.defences.guard.gave_up(t) and not self.look.busy:
                     self.status = "safe_stop"
                     self.defences.events.append(DefenceEvent(t, "safe_stop", "integrity: gave up, stopped safely"))
@@ -246,13 +246,13 @@ class Navigator:
         self.last = log
         return wheels
 
-    def _look_around(self, t: float, mode: str, v_des: float, dtheta: float) -> tuple[float, float]:
-        """The fail-safe's command: stopped, standing, then turning in place once round; resumed mid-turn,
-        turning back first (:mod:`secnav.guidance.look_around`)."""
+    def _look_around(self, t: float, mode: str, v_des: float, dtheta: float, accepted: bool) -> tuple[float, float]:
+        """The fail-safe's command: stopped, standing, then turning in place once round until a fix is
+        accepted; resumed or found mid-turn, turning back first (:mod:`secnav.guidance.look_around`)."""
         stopped = mode == "stop"
         state = self.estimator.state
         looks = self.look.looks
-        turn = self.look(t, self.defences.guard.stopped_since if stopped else None, float(state[2]))
+        turn = self.look(t, self.defences.guard.stopped_since if stopped else None, float(state[2]), accepted)
         if self.look.looks > looks:
             self.defences.looked_around(t)
         if stopped:

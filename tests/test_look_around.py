@@ -104,3 +104,36 @@ def test_bounds_are_accepted():
         LookAround(cfg, 0.0, 1.0)
     with pytest.raises(ValueError, match="max_rate_rad_s > 0"):
         LookAround(cfg, DT, 0.0)
+
+
+def test_a_fix_accepted_mid_turn_ends_the_turn_back_at_the_stop_heading():
+    # Found what it looked for: back to where the path goes, the short way, and stand there; the fail-safe decides.
+    look = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=0.4, align_rad=0.05), DT, max_rate_rad_s=0.8)
+    _, t, heading = _run(look, 30, stopped_since=0.0, t0=0.0, heading=-0.5)  # 1.2 rad round
+    assert look(t, 0.0, heading, accepted=True) == pytest.approx(-0.04)  # at once: turning back
+    cmds, t, heading = _run(look, 60, stopped_since=0.0, t0=t + DT, heading=heading - 0.04)
+    back = [c for c in cmds if c is not None]
+    assert back and all(c < 0 for c in back) and abs(heading + 0.5) <= 0.05
+    assert look.finished and not look.busy and look.looks == 1  # this stop's look-around is over: it may give up
+    assert cmds[len(back) :] == [None] * (60 - len(back))
+    # Resumed, the next stop looks around again.
+    assert look(t, None, heading) is None and not look.finished
+    _run(look, 3, stopped_since=t + DT, t0=t + DT, heading=heading)
+    assert look.looks == 2
+
+
+def test_an_accepted_fix_before_the_turn_changes_nothing():
+    # Standing, not yet turning: an accepted fix is the fail-safe's business (it resumes when the bound recovers).
+    look = LookAround(LookAroundConfig(after_s=1.0), DT, max_rate_rad_s=0.8)
+    assert look(0.5, 0.0, 0.2, accepted=True) is None
+    assert look(1.0, 0.0, 0.2) == pytest.approx(0.04) and look.looks == 1
+
+
+def test_the_timeout_counts_turning_time_only():
+    cfg = LookAroundConfig(after_s=0.0, rate_rad_s=0.5, timeout_factor=1.0)  # 12.6 s of turning
+    look = LookAround(cfg, DT, max_rate_rad_s=0.8)
+    cmds, _, _ = _run(look, 100, stopped_since=0.0, t0=50.0, heading=0.0, turns=False)  # a late start
+    assert all(c is not None for c in cmds) and not look.finished  # 10 s of asking, 100 s after the stop
+    cmds, _, _ = _run(look, 40, stopped_since=0.0, t0=60.0, heading=0.0, turns=False)
+    assert sum(c is not None for c in cmds) == pytest.approx(2.0 * math.pi / 0.5 / DT - 100, abs=1.5)
+    assert look.finished

@@ -10,9 +10,13 @@ decide: accepted, the refusal is cleared and the fail-safe resumes; refused whil
 the estimator re-initialises and the separation keeps the rover stopped (section 3 of docs/integrity.md), so
 the look-around never vouches for the estimate itself.
 
-When the fail-safe resumes mid-turn, the rover first turns back to the heading it stopped with (the path's
-direction there), so that guidance does not start with a heading error of up to half a turn. Pure state
-machine: heading and time in, a heading change per tick out.
+The turn ends early where it found what it looked for: once a fix is accepted mid-turn (the refusal cleared,
+or a re-initialisation taken), the rover turns back to the heading it stopped with, the path's direction there,
+and stands; the fail-safe decides from there. Turning on would take the view away from the landmarks whose fixes
+a re-initialisation needs to be released: under ``kidnap=5`` the full turn ended 3 of 10 trials ``safe_stop``
+that had reached the goal. When the fail-safe resumes mid-turn, the rover turns back first as well, so that
+guidance does not start with a heading error of up to half a turn. Pure state machine: time, heading and the
+estimator's verdict in, a heading change per tick out.
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ class LookAroundConfig:
     after_s: float = 2.0  # stopped this long first: ten frames of the standing view (capture at 5 Hz)
     rate_rad_s: float = 0.4  # half the battlefield rover's 0.8 rad/s: 0.08 rad (5 % of the hfov) per frame
     align_rad: float = 0.05  # the turn back ends within this of the heading the rover stopped with
-    # A rover that cannot turn (stuck, a wheel blocked) ends its look-around after this many revolutions' time.
+    # A rover that cannot turn (stuck, a wheel blocked) ends its look-around after this many revolutions' time
+    # of turning.
     timeout_factor: float = 2.0
 
     def __post_init__(self) -> None:
@@ -45,7 +50,7 @@ class LookAroundConfig:
 
     @property
     def duration_s(self) -> float:
-        """The longest a look-around lasts once stopped: the wait, then the turn (with its timeout)."""
+        """The longest a look-around turns once stopped: the wait, then the turn (with its timeout)."""
         return self.after_s + self.timeout_factor * 2.0 * math.pi / self.rate_rad_s
 
 
@@ -63,37 +68,43 @@ class LookAround:
 
     def _reset(self) -> None:
         self._start_heading: float | None = None  # set while a look-around is under way or being undone
-        self._started_t = 0.0
         self._prev = 0.0
         self._turned = 0.0
-        self.finished = False  # the current stop's revolution is done (or timed out)
+        self._turning_s = 0.0
+        self._returning = False  # a fix was accepted mid-turn, or the fail-safe resumed: turning back
+        self.finished = False  # the current stop's look-around is over
 
-    def __call__(self, t: float, stopped_since: float | None, heading: float) -> float | None:
+    def __call__(self, t: float, stopped_since: float | None, heading: float, accepted: bool = False) -> float | None:
         """``stopped_since``: when the fail-safe stopped the rover (None: it is not stopped); ``heading``: the
-        estimated heading (rad)."""
+        estimated heading (rad); ``accepted``: the estimator accepted a fix this tick."""
         c = self.config
         if not c.enabled:
             return None
-        if stopped_since is None:
+        if self._start_heading is not None and accepted:
+            # Found: a view that gives accepted fixes (the refusal is cleared, or a re-initialisation taken).
+            # Back to the stop heading, where the path goes: the fail-safe decides from there.
+            self._returning = True
+        if stopped_since is None or self._returning:
             if self._start_heading is None:
-                self.finished = False
+                self.finished = self.finished and stopped_since is not None
                 return None
             err = float(wrap_angle(self._start_heading - heading))
             if abs(err) <= c.align_rad:
                 self._reset()
+                self.finished = stopped_since is not None
                 return None
             return math.copysign(min(self._step, abs(err)), err)
         if self.finished or t - stopped_since < c.after_s:
             return None
         if self._start_heading is None:
-            self._start_heading, self._started_t, self._prev = float(heading), t, float(heading)
+            self._start_heading, self._prev = float(heading), float(heading)
             self.looks += 1
         self._turned += abs(float(wrap_angle(heading - self._prev)))
         self._prev = float(heading)
-        timeout = c.timeout_factor * 2.0 * math.pi / c.rate_rad_s
-        if self._turned >= 2.0 * math.pi or t - self._started_t >= timeout:
+        if self._turned >= 2.0 * math.pi or self._turning_s >= c.timeout_factor * 2.0 * math.pi / c.rate_rad_s:
             self.finished = True
             return None
+        self._turning_s += self.dt
         return self._step
 
     @property
