@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import platform
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -200,6 +204,18 @@ def test_regeneration_is_byte_identical(regenerated: Path) -> None:
             )
             pytest.fail(f"{rel} differs from a regeneration (pixels equal: {same_pixels}); run secnav assets")
         assert new == old, f"{rel} differs from a regeneration; run secnav assets"
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="OpenBLAS x86 kernel names")
+def test_the_meshes_do_not_depend_on_the_blas_kernel(tmp_path: Path, manifest: dict) -> None:
+    # OpenBLAS picks its kernels by CPU, and their last bits differ: the committed meshes came from a SkylakeX
+    # kernel and an AMD (Zen) machine broke the windmill's 45-degree ties the other way. Prescott is the
+    # oldest x86-64 kernel, so this runs everywhere; the meshes must not change.
+    script = "import sys; from secnav.world import assets; assets.generate_assets(sys.argv[1], seed=int(sys.argv[2]))"
+    env = {**os.environ, "OPENBLAS_CORETYPE": "Prescott"}
+    subprocess.run([sys.executable, "-c", script, str(tmp_path), str(manifest["seed"])], check=True, env=env)
+    for mesh in sorted((ASSETS_DIR / "landmarks").glob("*.obj")):
+        assert (tmp_path / "landmarks" / mesh.name).read_bytes() == mesh.read_bytes(), mesh.name
 
 
 def test_generate_returns_assets_in_out_dir(regenerated: Path) -> None:

@@ -583,7 +583,11 @@ def unmerged_triplanar_uv(mesh: trimesh.Trimesh, metres_per_repeat: float) -> tu
     """
     tri = np.asarray(mesh.triangles, dtype=float)  # (F, 3, 3)
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    axis = np.argmax(np.abs(normal), axis=1)
+    length = np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    # Faces at 45 degrees between two axes (the windmill's sails) tie; numpy's SIMD paths (AVX-512 or not,
+    # version to version) differ in the last bits, which broke the tie differently from machine to machine.
+    # Rounded, the tie is exact and argmax takes the first axis everywhere.
+    axis = np.argmax(np.round(np.abs(normal) / length, 9), axis=1)
     sign = np.where(normal[np.arange(len(tri)), axis] < 0, -1.0, 1.0)[:, None]
     x, y, z = tri[..., 0], tri[..., 1], tri[..., 2]
     u = np.where(axis[:, None] == 0, sign * y, np.where(axis[:, None] == 1, -sign * x, x))
