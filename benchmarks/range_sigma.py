@@ -101,9 +101,10 @@ def main(argv: list[str] | None = None) -> int:
         command = (
             f"benchmarks/range_sigma.py --scenario {shown} --views {args.views} --seed {args.seed} --out {args.out}"
         )
+        sc = load_scenario(args.scenario)
         fit = {
             "resolution": list(size),
-            "scenario": load_scenario(args.scenario).name,
+            "scenario": f"{shown} ({sc.name!r}, scenario seed {sc.seed})",
             "views": args.views,
             "seed": args.seed,
             "classes": fitted,
