@@ -431,3 +431,19 @@ def test_the_batched_ekf_counts_a_standing_rovers_view_once_as_the_scalar_one():
         _check_ekf(batch, scalar)
     assert batch.reinitialisations.tolist() == [0, 1, 1, 1]  # standing never; turning slowly, later
     assert [s.reinitialisations for s in scalar] == [0, 1, 1, 1]
+
+
+def test_a_hint_that_is_not_a_number_gives_no_fix_as_in_the_scalar_solver():
+    # The kinematic world passes the estimate as the hint; a diverged filter's NaN must end that row's fix as
+    # the scalar solver ends it (no_solution), not start the refinement from a clipped guess.
+    rng, pos, truth, r, sig, valid = _problems(25, B=60, n=5)
+    hint = truth + rng.normal(0, 0.5, truth.shape)
+    hint[::4, 0] = np.nan
+    hint[1::4, 1] = np.inf
+    bounds = (0.0, 0.0, 100.0, 100.0)
+    got = trilaterate_batch(pos, r, sig, valid, bounds, hint=hint)
+    want = _scalar_fixes(pos, r, sig, valid, bounds, hint=hint)
+    _same_fixes(got, want)
+    bad = ~np.isfinite(hint).all(axis=1)
+    assert (got.code[bad & (got.code != CODES.index("too_few"))] == CODES.index("no_solution")).all()
+    assert got.ok[~bad].sum() > 10 and (got.code[bad] == CODES.index("no_solution")).sum() > 10

@@ -686,8 +686,9 @@ def test_a_linear_solution_that_overflows_is_no_fix():
 
 @pytest.mark.parametrize("bounds", [None, MAP])
 def test_a_hint_that_is_not_a_number_gives_no_position(bounds):
-    result = trilaterate(_exact((60.0, 30.0), RING), bounds, hint=(math.nan, 5.0))
-    assert result == NoFix("L-BFGS-B gave no finite position", ("L0", "L1", "L2", "L3", "L4"), "no_solution")
+    for hint in ((math.nan, 5.0), (5.0, math.inf), (-math.inf, 5.0)):
+        result = trilaterate(_exact((60.0, 30.0), RING), bounds, hint=hint)
+        assert result == NoFix("the hint is not a finite position", ("L0", "L1", "L2", "L3", "L4"), "no_solution")
 
 
 def test_a_rover_far_from_a_compact_layout_has_a_singular_covariance():

@@ -248,6 +248,8 @@ def trilaterate_batch(
     else:
         lo, hi = np.array([bounds[0], bounds[1]], dtype=float), np.array([bounds[2], bounds[3]], dtype=float)
     start = linear if hint is None else np.asarray(hint, dtype=float).reshape(B, 2)
+    if hint is not None:  # as the scalar solver: a hint that is not a number gives no position
+        code[(code == OK) & ~(np.isfinite(start[:, 0]) & np.isfinite(start[:, 1]))] = NO_SOLUTION
     start = clip(np.where(np.isfinite(start), start, 0.0), lo, hi)
     q = start.copy()
     go = np.nonzero(code == OK)[0]  # only the fixes still in the running are refined

@@ -327,6 +327,8 @@ def trilaterate(
     if isinstance(linear, NoFix):
         return linear
     centre, rel, q, initial = linear
+    if hint is not None and not (math.isfinite(float(hint[0])) and math.isfinite(float(hint[1]))):
+        return NoFix("the hint is not a finite position", ids, "no_solution")  # a diverged estimate's
     start = q if hint is None else np.array([float(hint[0]) - centre[0], float(hint[1]) - centre[1]])
     q, iterations = _refine(start, centre, rel, ranges, sigmas, bounds)
     if not np.all(np.isfinite(q)):
