@@ -137,3 +137,42 @@ def test_the_timeout_counts_turning_time_only():
     cmds, _, _ = _run(look, 40, stopped_since=0.0, t0=60.0, heading=0.0, turns=False)
     assert sum(c is not None for c in cmds) == pytest.approx(2.0 * math.pi / 0.5 / DT - 100, abs=1.5)
     assert look.finished
+
+
+def test_where_fixes_were_accepted_while_it_stood_an_accepted_fix_mid_turn_does_not_end_the_turn():
+    # A stop on the protection level alone: the standing view's fixes pass the gate. The turn goes on round (the
+    # nearer landmarks it may find are what brings the bound down); the fail-safe resuming still ends it.
+    cfg = LookAroundConfig(after_s=1.0, rate_rad_s=0.4, align_rad=0.05)
+    look = LookAround(cfg, DT, max_rate_rad_s=0.8)
+    assert look(0.5, 0.0, 0.2, accepted=True) is None  # standing: an accepted fix
+    t, heading, cmds = 1.0, 0.2, []
+    for _ in range(300):
+        cmd = look(t, 0.0, heading, accepted=True)  # and every tick of the turn
+        cmds.append(cmd)
+        heading = math.remainder(heading + (cmd or 0.0), 2.0 * math.pi)
+        t += DT
+    turning = [c for c in cmds if c is not None]
+    assert all(c > 0 for c in turning) and sum(turning) == pytest.approx(2.0 * math.pi, abs=0.04)
+    assert look.finished and look.looks == 1
+    # The next stop, whose standing view is refused, is a stop of the first kind again: found mid-turn, back.
+    assert look(t, None, heading) is None and not look.finished
+    _, t, heading = _run(look, 20, stopped_since=t + DT, t0=t + DT, heading=heading)  # 1 s standing, 1 s turning
+    assert look.looks == 2 and look(t, t - 2.0 + DT, heading, accepted=True) < 0  # turning back
+
+
+def test_where_fixes_were_accepted_while_it_stood_the_fail_safe_resuming_still_turns_it_back():
+    look = LookAround(LookAroundConfig(after_s=0.5, rate_rad_s=0.4), DT, max_rate_rad_s=0.8)
+    look(0.0, 0.0, 1.0, accepted=True)
+    _, t, heading = _run(look, 30, stopped_since=0.0, t0=0.5, heading=1.0)
+    assert heading > 1.5
+    cmds, _, heading = _run(look, 60, stopped_since=None, t0=t, heading=heading)
+    assert [c for c in cmds if c is not None] and abs(heading - 1.0) <= 0.05
+
+
+def test_a_stop_that_resumed_before_its_turn_leaves_nothing_to_the_next_one():
+    look = LookAround(LookAroundConfig(after_s=1.0, rate_rad_s=0.4), DT, max_rate_rad_s=0.8)
+    assert look(0.2, 0.0, 0.0, accepted=True) is None  # stood, accepted, then resumed before turning
+    assert look(0.5, None, 0.0) is None
+    _, t, heading = _run(look, 15, stopped_since=1.0, t0=1.0, heading=0.0)  # the next stop: refused while standing
+    assert look.looks == 1 and heading > 0.1
+    assert look(t, 1.0, heading, accepted=True) < 0  # found mid-turn: back

@@ -14,9 +14,12 @@ The turn ends early where it found what it looked for: once a fix is accepted mi
 or a re-initialisation taken), the rover turns back to the heading it stopped with, the path's direction there,
 and stands; the fail-safe decides from there. Turning on would take the view away from the landmarks whose fixes
 a re-initialisation needs to be released: under ``kidnap=5`` the full turn ended 3 of 10 trials ``safe_stop``
-that had reached the goal. When the fail-safe resumes mid-turn, the rover turns back first as well, so that
-guidance does not start with a heading error of up to half a turn. Pure state machine: time, heading and the
-estimator's verdict in, a heading change per tick out.
+that had reached the goal. That holds for a stop whose standing view gave no accepted fix. Where fixes were
+accepted while it stood (a stop on the protection level alone: few, far landmarks whose fixes pass the gate but
+keep the bound above the alert limit, as at the start of generator seed 71's class-1 paths), another accepted fix
+is no news, and the turn goes on round, so that nearer landmarks can bring the bound down. When the fail-safe
+resumes mid-turn, the rover turns back first as well, so that guidance does not start with a heading error of up
+to half a turn. Pure state machine: time, heading and the estimator's verdict in, a heading change per tick out.
 """
 
 from __future__ import annotations
@@ -72,6 +75,7 @@ class LookAround:
         self._turned = 0.0
         self._turning_s = 0.0
         self._returning = False  # a fix was accepted mid-turn, or the fail-safe resumed: turning back
+        self._accepted_standing = False  # a fix was accepted while this stop stood, before the turn
         self.finished = False  # the current stop's look-around is over
 
     def __call__(self, t: float, stopped_since: float | None, heading: float, accepted: bool = False) -> float | None:
@@ -80,13 +84,14 @@ class LookAround:
         c = self.config
         if not c.enabled:
             return None
-        if self._start_heading is not None and accepted:
+        if self._start_heading is not None and accepted and not self._accepted_standing:
             # Found: a view that gives accepted fixes (the refusal is cleared, or a re-initialisation taken).
             # Back to the stop heading, where the path goes: the fail-safe decides from there.
             self._returning = True
         if stopped_since is None or self._returning:
             if self._start_heading is None:
                 self.finished = self.finished and stopped_since is not None
+                self._accepted_standing = False
                 return None
             err = float(wrap_angle(self._start_heading - heading))
             if abs(err) <= c.align_rad:
@@ -95,6 +100,7 @@ class LookAround:
                 return None
             return math.copysign(min(self._step, abs(err)), err)
         if self.finished or t - stopped_since < c.after_s:
+            self._accepted_standing = self._accepted_standing or accepted
             return None
         if self._start_heading is None:
             self._start_heading, self._prev = float(heading), float(heading)
