@@ -176,3 +176,33 @@ def test_a_stop_that_resumed_before_its_turn_leaves_nothing_to_the_next_one():
     _, t, heading = _run(look, 15, stopped_since=1.0, t0=1.0, heading=0.0)  # the next stop: refused while standing
     assert look.looks == 1 and heading > 0.1
     assert look(t, 1.0, heading, accepted=True) < 0  # found mid-turn: back
+
+
+def test_the_way_back_ends_within_align_rad_inclusive():
+    look = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=0.4, align_rad=0.05), DT, max_rate_rad_s=0.8)
+    look(0.0, 0.0, 0.0)  # the turn starts at heading 0
+    assert look(0.1, None, 0.05) is None  # exactly align_rad off: handed back
+    look2 = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=0.4, align_rad=0.05), DT, max_rate_rad_s=0.8)
+    look2(0.0, 0.0, 0.0)
+    assert look2(0.1, None, 0.0501) == pytest.approx(-0.04)
+
+
+def test_the_wait_counts_from_the_stop_not_from_time_zero():
+    look = LookAround(LookAroundConfig(after_s=1.0, rate_rad_s=0.4), DT, max_rate_rad_s=0.8)
+    cmds, _, heading = _run(look, 15, stopped_since=5.0, t0=5.0, heading=0.0)
+    assert cmds[:10] == [None] * 10 and 0.15 < heading < 0.21  # 4 or 5 ticks of turning (t sums 0.1 s steps)
+
+
+def test_once_round_is_exactly_two_pi():
+    # Headings fed by hand: half a turn, then the other half, sum to 2 pi exactly (float doubling is exact).
+    look = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=0.4), DT, max_rate_rad_s=0.8)
+    assert look(0.0, 0.0, 0.0) is not None
+    assert look(0.1, 0.0, math.pi) is not None
+    assert look(0.2, 0.0, 0.0) is None and look.finished
+
+
+def test_the_timeout_ends_the_turn_on_the_tick_it_is_reached():
+    # rate pi/2 and dt 0.5: 2 pi / rate = 4 s of turning, 8 ticks, all exact in binary.
+    look = LookAround(LookAroundConfig(after_s=0.0, rate_rad_s=math.pi / 2, timeout_factor=1.0), 0.5, 2.0)
+    cmds = [look(0.5 * k, 0.0, 0.0) for k in range(12)]  # a rover that cannot turn
+    assert sum(c is not None for c in cmds) == 8 and look.finished

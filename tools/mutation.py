@@ -79,6 +79,7 @@ MODULES: dict[str, list[str]] = {
     "estimation/landmark_monitor.py": ["secnav.estimation.landmark_monitor.*"],
     "guidance/corners.py": ["secnav.guidance.corners.*"],
     "perception/raim.py": ["secnav.perception.raim.*"],
+    "guidance/look_around.py": ["secnav.guidance.look_around.*"],
     "perception/stereo.py": [  # the range/bearing maths only
         f"secnav.perception.stereo.{f}__mutmut_*" for f in _STEREO_PURE
     ],

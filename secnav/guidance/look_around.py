@@ -89,9 +89,8 @@ class LookAround:
             # Back to the stop heading, where the path goes: the fail-safe decides from there.
             self._returning = True
         if stopped_since is None or self._returning:
-            if self._start_heading is None:
-                self.finished = self.finished and stopped_since is not None
-                self._accepted_standing = False
+            if self._start_heading is None:  # not stopped (a return always has its start heading)
+                self.finished = self._accepted_standing = False
                 return None
             err = float(wrap_angle(self._start_heading - heading))
             if abs(err) <= c.align_rad:
