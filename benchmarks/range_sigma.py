@@ -29,22 +29,22 @@ import numpy as np
 
 from secnav.cli.common import positive_int
 from secnav.description.resources import DEFAULT_SCENARIO, PROJECT_ROOT
-from secnav.description.scenario import load_scenario
+from secnav.description.scenario import Scenario, load_scenario
 from secnav.files import atomic_write_text
 from secnav.perception.range_sigma import fit_factor
+from secnav.perception.trilateration import stereo_range_sigma
 
 BINS_M = ((0.0, 20.0), (20.0, 40.0), (40.0, math.inf))
 
 
-def survey(scenario_path: str, views: int, seed: int) -> tuple[list[dict], float, dict[str, float], tuple[int, int]]:
-    """The records of uncut, ranged landmarks; ``f B``; the factors in place; the image size."""
+def survey(scenario: Scenario, views: int, seed: int) -> tuple[list[dict], dict[str, float], tuple[int, int]]:
+    """The records of uncut, ranged landmarks; the factors in place; the image size."""
     from secnav.episode import rig_calibration
     from secnav.perception import stereo
     from secnav.perception_eval import survey as eval_survey
 
-    scenario = load_scenario(scenario_path)
     rig = rig_calibration(scenario)
-    fb = float(rig.K[0, 0]) * float(rig.baseline_m)
+    focal, baseline = float(rig.K[0, 0]), float(rig.baseline_m)
     size = tuple(scenario.camera.resolution)
     params = stereo.load_stereo_params(resolution=size)
     factors = {c: s.range_sigma_factor for c, s in params.landmark_sizes.items()}
@@ -55,11 +55,11 @@ def survey(scenario_path: str, views: int, seed: int) -> tuple[list[dict], float
         if r["detected"] and not r["cut_by_border"] and r["reported_sigma_m"] > 0 and math.isfinite(r["surface_m"])
     ]
     for r in keep:
-        base = r["surface_m"] ** 2 * params.disparity_sigma_px / fb  # the stereo part at k = 1
+        base = stereo_range_sigma(r["surface_m"], focal, baseline, params.disparity_sigma_px)  # the part at k = 1
         k = factors.get(r["cls"], 1.0)
         r["stereo_sigma_m"] = base
         r["offset_sigma_m"] = math.sqrt(max(r["reported_sigma_m"] ** 2 - (k * base) ** 2, 0.0))
-    return keep, fb, factors, size
+    return keep, factors, size
 
 
 def _rms(rs: list[dict], k: float) -> float:
@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, help="write the fitted factors here (e.g. sim/assets/range_sigma.json)")
     args = parser.parse_args(argv)
 
-    records, _, factors, size = survey(args.scenario, args.views, args.seed)
+    scenario = load_scenario(args.scenario)
+    records, factors, size = survey(scenario, args.views, args.seed)
     classes = sorted({r["cls"] for r in records})
     print(f"{len(records)} ranged landmarks not cut by the border, {args.views} views of {args.scenario}")
     head = "  ".join(f"{lo:.0f}-{hi:.0f} m" if math.isfinite(hi) else f">= {lo:.0f} m" for lo, hi in BINS_M)
@@ -96,15 +97,14 @@ def main(argv: list[str] | None = None) -> int:
             f"   fitted here {k:.2f}   [{per_bin}]"
         )
     if args.out is not None:
-        scenario = Path(args.scenario).resolve()
-        shown = scenario.relative_to(PROJECT_ROOT) if scenario.is_relative_to(PROJECT_ROOT) else scenario.name
+        where = Path(args.scenario).resolve()
+        shown = where.relative_to(PROJECT_ROOT) if where.is_relative_to(PROJECT_ROOT) else where.name
         command = (
             f"benchmarks/range_sigma.py --scenario {shown} --views {args.views} --seed {args.seed} --out {args.out}"
         )
-        sc = load_scenario(args.scenario)
         fit = {
             "resolution": list(size),
-            "scenario": f"{shown} ({sc.name!r}, scenario seed {sc.seed})",
+            "scenario": f"{shown} ({scenario.name!r}, scenario seed {scenario.seed})",
             "views": args.views,
             "seed": args.seed,
             "classes": fitted,
